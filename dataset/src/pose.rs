@@ -286,7 +286,7 @@ pub fn project_to_so3(m: &DMat3) -> Result<DMat3, PoseError> {
     };
     let mut s = svd.singular_values;
     s.as_mut_slice().sort_by(|a, b| b.total_cmp(a));
-    if !(s[1] > 1e-12 * s[0].max(1e-300)) {
+    if s[1].is_nan() || s[1] <= 1e-12 * s[0].max(1e-300) {
         return Err(PoseError::Degenerate);
     }
     let d = (u * v_t).determinant().signum();
