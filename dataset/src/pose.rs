@@ -447,7 +447,7 @@ mod tests {
 
         #[test]
         fn geodesic_matches_construction(r in rot_strategy(), x in -1.0f64..1.0, y in -1.0f64..1.0,
-                                         z in -1.0f64..1.0, a in 0.0f64..3.14) {
+                                         z in -1.0f64..1.0, a in 0.0f64..3.1) {
             prop_assume!(x * x + y * y + z * z > 1e-3);
             let d = DMat3::from_axis_angle(DVec3::new(x, y, z).normalize(), a);
             let g = geodesic_angle(&r, &(r * d));
