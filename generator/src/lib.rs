@@ -1,6 +1,12 @@
 //! bico-generator: scenes in, rendered BOP datasets out.
 //!
-//! Thin for now: the renderer, composer and sensor models arrive with the generator issues.
+//! [`render`] turns a scene (meshes, poses, camera, lights) into RGB, planar depth, instance ids
+//! and amodal silhouettes, on wgpu or on the CPU; [`visibility`] turns those into exact masks and
+//! BOP `scene_gt_info` values; [`shapes`] holds built-in meshes.
 //! It depends on `bico-dataset` only, never on the estimator.
+
+pub mod render;
+pub mod shapes;
+pub mod visibility;
 
 pub use bico_dataset as dataset;

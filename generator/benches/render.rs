@@ -1,0 +1,64 @@
+//! Render throughput: 640×480, 20 objects (~19k triangles), both backends, frames per second
+//! (criterion's "elements/s" with one element per frame). Run:
+//! `cargo bench -p bico-generator --bench render`.
+
+use bico_dataset::{Intrinsics, Pose32};
+use bico_generator::render::{CpuRenderer, Light, RenderObject, RenderScene, Renderer, WgpuRenderer};
+use bico_generator::shapes;
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use glam::{Mat3, Vec3};
+
+fn scene() -> (Vec<bico_dataset::Mesh>, RenderScene) {
+    let meshes = vec![
+        shapes::coloured(shapes::icosphere(0.04, 3), [200, 120, 60]),
+        shapes::coloured(shapes::cylinder(0.03, 0.1, 160), [60, 140, 200]),
+    ];
+    let k = Intrinsics::new(572.4, 573.6, 325.3, 242.0, 640, 480).unwrap();
+    let mut s = RenderScene::new(k);
+    s.lights.push(Light::Directional {
+        direction: Vec3::new(0.3, 0.5, 1.0),
+        colour: [1.0; 3],
+        intensity: 0.5,
+    });
+    for i in 0..20u32 {
+        let (gx, gy) = ((i % 5) as f32 - 2.0, (i / 5) as f32 - 1.5);
+        let z = 0.8 + 0.05 * (i % 3) as f32;
+        s.objects.push(RenderObject {
+            mesh_index: (i % 2) as usize,
+            pose: Pose32::new(
+                Mat3::from_rotation_x(0.3 * i as f32),
+                Vec3::new(gx * 0.09, gy * 0.09, z),
+            ),
+            instance_id: i + 1,
+        });
+    }
+    let tris: usize = s.objects.iter().map(|o| meshes[o.mesh_index].indices.len()).sum();
+    eprintln!("bench scene: 20 objects, {tris} triangles, 640×480");
+    (meshes, s)
+}
+
+fn bench(c: &mut Criterion) {
+    let (meshes, s) = scene();
+    let mut backends: Vec<(String, Box<dyn Renderer>)> = vec![("cpu".into(), Box::new(CpuRenderer::new()))];
+    match WgpuRenderer::new() {
+        Ok(r) => {
+            eprintln!("wgpu adapter: {}", r.backend_name());
+            backends.push(("wgpu".into(), Box::new(r)));
+        }
+        Err(e) => eprintln!("no wgpu adapter ({e}); benching the CPU backend only"),
+    }
+    let mut g = c.benchmark_group("render_640x480_20obj");
+    g.throughput(Throughput::Elements(1));
+    g.sample_size(10);
+    for (name, r) in backends.iter_mut() {
+        r.set_meshes(&meshes).unwrap();
+        g.bench_function(format!("{name}/frame"), |b| b.iter(|| r.render(&s).unwrap()));
+        g.bench_function(format!("{name}/silhouettes_3x"), |b| {
+            b.iter(|| r.render_silhouettes(&s, 3).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

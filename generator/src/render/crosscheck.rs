@@ -1,0 +1,365 @@
+//! Test-only: the wgpu backend against the CPU oracle on built-in shapes and (with
+//! `BICO_REAL_DATA`) the real LM-O and YCB-V models, plus a minimal PLY reader that exists only
+//! for these tests (the dataset crate's loader replaces it). Never used outside `cfg(test)`.
+
+use super::*;
+use crate::shapes;
+use crate::visibility::{compute_visibility, VisibilityOptions};
+use glam::{Mat3, Quat};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+/// Agreement figures of one scene.
+#[derive(Debug, Default, Clone, Copy)]
+struct Agreement {
+    /// Pixels where either backend sees an object.
+    foreground: usize,
+    /// Of those, the fraction where both give the same id.
+    id_agree: f64,
+    /// Pixels where both see the same object.
+    same: usize,
+    /// Of those, the fraction with |Δz| ≤ 1 mm.
+    depth_agree: f64,
+    /// Largest |Δz| over `same`, metres.
+    depth_max: f64,
+    /// Mean |Δ| of 8-bit colour over `same` (all channels).
+    colour_mean: f64,
+    /// Mean normal angle over `same`, radians.
+    normal_mean: f64,
+    /// Largest |Δ visib_fract| over instances (exact, BOP δ-test).
+    visib_max: f64,
+    visib_bop_max: f64,
+    /// Largest relative difference of px_count_all.
+    px_all_rel: f64,
+}
+
+fn compare(
+    cpu: &mut dyn Renderer,
+    gpu: &mut dyn Renderer,
+    scene: &RenderScene,
+    meshes: &[Mesh],
+) -> Agreement {
+    let fc = cpu.render(scene).unwrap();
+    let fg = gpu.render(scene).unwrap();
+    let sc = cpu.render_silhouettes(scene, 3).unwrap();
+    let sg = gpu.render_silhouettes(scene, 3).unwrap();
+    let mut a = Agreement::default();
+    let (mut ids, mut dz_ok, mut col, mut ang) = (0usize, 0usize, 0f64, 0f64);
+    let nc = fc.normals.as_ref().unwrap();
+    let ng = fg.normals.as_ref().unwrap();
+    for i in 0..fc.instance.len() {
+        let (ic, ig) = (fc.instance[i], fg.instance[i]);
+        if ic == 0 && ig == 0 {
+            continue;
+        }
+        a.foreground += 1;
+        if ic != ig {
+            continue;
+        }
+        ids += 1;
+        a.same += 1;
+        let dz = (fc.depth.data[i] - fg.depth.data[i]).abs() as f64;
+        a.depth_max = a.depth_max.max(dz);
+        if dz <= 1e-3 {
+            dz_ok += 1;
+        }
+        let (pc, pg) = (fc.rgb.as_raw(), fg.rgb.as_raw());
+        for c in 0..3 {
+            col += (pc[3 * i + c] as f64 - pg[3 * i + c] as f64).abs() / 3.0;
+        }
+        ang += nc[i].dot(ng[i]).clamp(-1.0, 1.0).acos() as f64;
+    }
+    let same = a.same.max(1) as f64;
+    a.id_agree = ids as f64 / a.foreground.max(1) as f64;
+    a.depth_agree = dz_ok as f64 / same;
+    a.colour_mean = col / same;
+    a.normal_mean = ang / same;
+    let opts = VisibilityOptions {
+        surface_samples: 0,
+        ..Default::default()
+    };
+    let vc = compute_visibility(scene, meshes, &fc, &sc, &fc.depth, &opts).unwrap();
+    let vg = compute_visibility(scene, meshes, &fg, &sg, &fg.depth, &opts).unwrap();
+    for (c, g) in vc.iter().zip(&vg) {
+        a.visib_max = a
+            .visib_max
+            .max((c.gt_info.visib_fract - g.gt_info.visib_fract).abs());
+        a.visib_bop_max = a
+            .visib_bop_max
+            .max((c.gt_info_bop.visib_fract - g.gt_info_bop.visib_fract).abs());
+        let (pa, pb) = (c.gt_info.px_count_all as f64, g.gt_info.px_count_all as f64);
+        if pa.max(pb) > 0.0 {
+            a.px_all_rel = a.px_all_rel.max((pa - pb).abs() / pa.max(pb));
+        }
+    }
+    a
+}
+
+fn assert_agreement(name: &str, a: &Agreement) {
+    eprintln!("cross-check {name}: {a:?}");
+    assert!(a.foreground > 0, "{name}: nothing rendered");
+    assert!(a.id_agree >= 0.995, "{name}: id agreement {}", a.id_agree);
+    assert!(a.depth_agree >= 0.999, "{name}: depth agreement {}", a.depth_agree);
+    assert!(a.visib_max <= 0.01, "{name}: visib_fract differs by {}", a.visib_max);
+    assert!(a.visib_bop_max <= 0.01, "{name}: bop visib_fract differs by {}", a.visib_bop_max);
+    assert!(a.px_all_rel <= 0.01, "{name}: px_count_all differs by {}", a.px_all_rel);
+    assert!(a.colour_mean <= 4.0, "{name}: mean colour difference {}", a.colour_mean);
+    assert!(a.normal_mean <= 0.02, "{name}: mean normal angle {}", a.normal_mean);
+}
+
+/// The wgpu renderer, or `None` (with a note on stderr) when no adapter exists.
+fn gpu_or_skip() -> Option<WgpuRenderer> {
+    match WgpuRenderer::new() {
+        Ok(r) => {
+            eprintln!("cross-check on {}", r.backend_name());
+            Some(r)
+        }
+        Err(e) => {
+            eprintln!("skipped the wgpu side ({e}): install mesa-vulkan-drivers; CPU only");
+            None
+        }
+    }
+}
+
+fn checker(n: u32) -> image::RgbImage {
+    image::RgbImage::from_fn(n, n, |x, y| {
+        if (x / 4 + y / 4) % 2 == 0 {
+            image::Rgb([230, 40, 30])
+        } else {
+            image::Rgb([20, 90, 220])
+        }
+    })
+}
+
+fn shape_meshes() -> Vec<Mesh> {
+    let mut textured = shapes::cuboid(Vec3::new(0.08, 0.06, 0.1));
+    textured.texture = Some(checker(32));
+    vec![
+        shapes::coloured(shapes::cuboid(Vec3::splat(0.1)), [200, 180, 40]),
+        shapes::coloured(shapes::icosphere(0.05, 3), [60, 200, 90]),
+        shapes::coloured(shapes::cylinder(0.03, 0.12, 32), [150, 60, 200]),
+        textured,
+        shapes::icosphere(0.035, 2), // plain grey
+    ]
+}
+
+/// A random scene: `n` objects at 0.5–1.5 m, crowded towards the image centre so they overlap.
+fn random_scene(k: Intrinsics, mesh_count: usize, n: usize, seed: u64) -> RenderScene {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut scene = RenderScene::new(k);
+    scene.lights = vec![
+        Light::Point {
+            position: Vec3::new(0.3, -0.4, 0.0),
+            colour: [1.0, 0.95, 0.9],
+            intensity: 0.7,
+        },
+        Light::Directional {
+            direction: Vec3::new(-0.2, 0.5, 1.0),
+            colour: [0.6, 0.7, 1.0],
+            intensity: 0.5,
+        },
+    ];
+    scene.ambient = [0.2, 0.2, 0.2];
+    scene.specular = 0.3;
+    scene.shininess = 24.0;
+    scene.background = [12, 34, 56];
+    for i in 0..n {
+        let z: f32 = rng.random_range(0.5..1.5);
+        // A point projecting near the middle of the image, with some spread.
+        let u = k.cx as f32 + rng.random_range(-0.3..0.3) * k.width as f32;
+        let v = k.cy as f32 + rng.random_range(-0.3..0.3) * k.height as f32;
+        let t = Vec3::new((u - k.cx as f32) * z / k.fx as f32, (v - k.cy as f32) * z / k.fy as f32, z);
+        let axis = Vec3::new(rng.random(), rng.random(), rng.random()) - 0.5;
+        let q = Quat::from_axis_angle(axis.normalize_or(Vec3::X), rng.random_range(0.0..6.28));
+        scene.objects.push(RenderObject {
+            mesh_index: i % mesh_count,
+            pose: Pose32::new(Mat3::from_quat(q), t),
+            instance_id: i as u32 + 1,
+        });
+    }
+    scene
+}
+
+#[test]
+fn wgpu_matches_cpu_on_built_in_shapes() {
+    let meshes = shape_meshes();
+    // Off-centre principal point, fx ≠ fy, an odd size.
+    let k = Intrinsics::new(410.0, 445.0, 171.3, 107.8, 320, 224).unwrap();
+    let mut cpu = CpuRenderer::new();
+    cpu.set_meshes(&meshes).unwrap();
+    // Even without a GPU, the CPU side must produce a sensible frame.
+    let scene = random_scene(k, meshes.len(), 8, 1);
+    let f = cpu.render(&scene).unwrap();
+    let seen: std::collections::BTreeSet<u32> =
+        f.instance.iter().copied().filter(|&i| i != 0).collect();
+    assert!(seen.len() >= 5, "only {seen:?} visible");
+    let Some(mut gpu) = gpu_or_skip() else { return };
+    gpu.set_meshes(&meshes).unwrap();
+    for seed in 1..=3u64 {
+        let scene = random_scene(k, meshes.len(), 8, seed);
+        let a = compare(&mut cpu, &mut gpu, &scene, &meshes);
+        assert_agreement(&format!("shapes seed {seed}"), &a);
+    }
+    // A truncated object: the silhouettes must agree off the image too.
+    let mut scene = random_scene(k, meshes.len(), 3, 9);
+    scene.objects[0].pose.t = Vec3::new(-0.2, 0.05, 0.6);
+    let a = compare(&mut cpu, &mut gpu, &scene, &meshes);
+    assert_agreement("truncated", &a);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Test-only PLY reader: ASCII (LM-O: x y z nx ny nz red green blue alpha, uchar/int faces) and
+// binary little-endian (YCB-V: float x y z nx ny nz, uchar count + int indices). Positions are
+// converted from mm to metres. Replaced by the dataset crate's loader once it exists.
+
+fn read_ply_test_only(path: &Path) -> Mesh {
+    let bytes = std::fs::read(path).unwrap();
+    let end = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .expect("PLY header")
+        + 11;
+    let header = std::str::from_utf8(&bytes[..end]).unwrap();
+    let mut nv = 0usize;
+    let mut nf = 0usize;
+    let mut props: Vec<String> = Vec::new();
+    let mut in_vertex = false;
+    for line in header.lines() {
+        let w: Vec<&str> = line.split_whitespace().collect();
+        match w.as_slice() {
+            ["element", "vertex", n] => {
+                nv = n.parse().unwrap();
+                in_vertex = true;
+            }
+            ["element", "face", n] => {
+                nf = n.parse().unwrap();
+                in_vertex = false;
+            }
+            ["property", _, name] if in_vertex => props.push(name.to_string()),
+            _ => {}
+        }
+    }
+    let col = |n: &str| props.iter().position(|p| p == n);
+    let (ix, inx, ir) = (col("x").unwrap(), col("nx"), col("red"));
+    let mut m = Mesh::default();
+    let mut normals = Vec::new();
+    let mut colours = Vec::new();
+    if header.contains("format ascii") {
+        let text = std::str::from_utf8(&bytes[end..]).unwrap();
+        let mut lines = text.lines();
+        for _ in 0..nv {
+            let v: Vec<f32> = lines
+                .next()
+                .unwrap()
+                .split_whitespace()
+                .map(|s| s.parse().unwrap())
+                .collect();
+            m.positions.push(Vec3::new(v[ix], v[ix + 1], v[ix + 2]) * 1e-3);
+            if let Some(n) = inx {
+                normals.push(Vec3::new(v[n], v[n + 1], v[n + 2]));
+            }
+            if let Some(r) = ir {
+                colours.push([v[r] as u8, v[r + 1] as u8, v[r + 2] as u8]);
+            }
+        }
+        for _ in 0..nf {
+            let f: Vec<u32> = lines
+                .next()
+                .unwrap()
+                .split_whitespace()
+                .map(|s| s.parse().unwrap())
+                .collect();
+            assert_eq!(f[0], 3, "triangles only");
+            m.indices.push([f[1], f[2], f[3]]);
+        }
+    } else {
+        assert!(header.contains("binary_little_endian"));
+        assert_eq!(props.len(), 6, "float x y z nx ny nz only");
+        let f32_at = |o: usize| f32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
+        let mut o = end;
+        for _ in 0..nv {
+            m.positions
+                .push(Vec3::new(f32_at(o), f32_at(o + 4), f32_at(o + 8)) * 1e-3);
+            normals.push(Vec3::new(f32_at(o + 12), f32_at(o + 16), f32_at(o + 20)));
+            o += 24;
+        }
+        for _ in 0..nf {
+            assert_eq!(bytes[o], 3, "triangles only");
+            let i = |k: usize| u32::from_le_bytes(bytes[o + 1 + 4 * k..o + 5 + 4 * k].try_into().unwrap());
+            m.indices.push([i(0), i(1), i(2)]);
+            o += 13;
+        }
+    }
+    m.normals = (!normals.is_empty()).then_some(normals);
+    m.colors = (!colours.is_empty()).then_some(colours);
+    m
+}
+
+/// (obj_id, pose) of one frame of a BOP scene_gt.json, poses in metres.
+fn read_gt_test_only(path: &Path, im_id: &str) -> Vec<(u32, Pose32)> {
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    v[im_id]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            let r: Vec<f64> = e["cam_R_m2c"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let t: Vec<f64> = e["cam_t_m2c"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let r: [f64; 9] = r.try_into().unwrap();
+            let t: [f64; 3] = t.try_into().unwrap();
+            let pose = bico_dataset::Pose::from_bop(&r, &t).unwrap().to_f32();
+            (e["obj_id"].as_u64().unwrap() as u32, pose)
+        })
+        .collect()
+}
+
+fn real_scene(models: &Path, gt: &Path, im_id: &str, k: Intrinsics) -> (RenderScene, Vec<Mesh>) {
+    let gt = read_gt_test_only(gt, im_id);
+    let mut ids: Vec<u32> = gt.iter().map(|g| g.0).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    let meshes: Vec<Mesh> = ids
+        .iter()
+        .map(|id| read_ply_test_only(&models.join(format!("obj_{id:06}.ply"))))
+        .collect();
+    let mut scene = RenderScene::new(k);
+    for (i, (obj, pose)) in gt.iter().enumerate() {
+        scene.objects.push(RenderObject {
+            mesh_index: ids.iter().position(|x| x == obj).unwrap(),
+            pose: *pose,
+            instance_id: i as u32 + 1,
+        });
+    }
+    (scene, meshes)
+}
+
+#[test]
+fn wgpu_matches_cpu_on_real_models() {
+    let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
+        eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+        return;
+    };
+    let root = Path::new(&root);
+    let lm_k = Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899, 640, 480).unwrap();
+    let yc_k = Intrinsics::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480).unwrap();
+    let cases = [
+        ("lmo 3", root.join("lmo/models"), root.join("lmo/test/000002/scene_gt.json"), "3", lm_k),
+        ("lmo 1144", root.join("lmo/models"), root.join("lmo/test/000002/scene_gt.json"), "1144", lm_k),
+        ("ycbv 2/1", root.join("ycbv/models"), root.join("ycbv/test/000002/scene_gt.json"), "1", yc_k),
+        ("ycbv 50/10", root.join("ycbv/models"), root.join("ycbv/test/000050/scene_gt.json"), "10", yc_k),
+    ];
+    let mut cpu = CpuRenderer::new();
+    let mut gpu = gpu_or_skip();
+    for (name, models, gt, im, k) in cases {
+        let (scene, meshes) = real_scene(&models, &gt, im, k);
+        cpu.set_meshes(&meshes).unwrap();
+        let f = cpu.render(&scene).unwrap();
+        assert!(f.instance.iter().any(|&i| i != 0), "{name}: nothing seen");
+        if let Some(g) = gpu.as_mut() {
+            g.set_meshes(&meshes).unwrap();
+            let a = compare(&mut cpu, g, &scene, &meshes);
+            assert_agreement(name, &a);
+        }
+    }
+}

@@ -1,0 +1,636 @@
+//! Off-screen rendering of RGB-D frames with exact ground truth: one [`Renderer`] trait, two
+//! backends (wgpu, and a CPU ray caster used as the oracle and as the fallback when no GPU
+//! adapter exists), the same outputs per frame.
+//!
+//! Conventions, shared by both backends and the rest of bico:
+//! - OpenCV camera axes (x right, y down, z forward); poses map model to camera, metres.
+//! - Pixel `(u, v)` has its centre at the integer coordinates `(u, v)`: a point projecting to
+//!   `u = 10.0` is sampled by the centre of pixel column 10. The projection is built exactly from
+//!   the intrinsics (off-centre principal point, `fx ≠ fy`); there is no near-plane drift.
+//! - Depth is **planar z in metres** (never the ray distance), 0 for background.
+//! - Instance ids are 1-based; 0 is background.
+//! - Shading is Blinn-Phong in linear light, written as 8-bit sRGB (the formula is in
+//!   [`shade`], mirrored line by line in `shader.wgsl`).
+//!
+//! This module never writes files and never decides what a scene contains: callers build the
+//! [`RenderScene`]; the BOP writer turns [`Frame`]s into files.
+
+use bico_dataset::{DepthMap, Intrinsics, Mesh, Pose32};
+use glam::{DVec3, Vec2, Vec3};
+
+pub mod cpu;
+pub mod gpu;
+
+pub use cpu::CpuRenderer;
+pub use gpu::WgpuRenderer;
+
+/// Errors of rendering.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    /// No wgpu adapter could be created (no driver, or none suitable).
+    #[error("no wgpu adapter: {0}")]
+    NoAdapter(String),
+    /// A device-side failure (device lost, out of memory, validation error).
+    #[error("wgpu error: {0}")]
+    Gpu(String),
+    /// A scene object names a mesh that was not uploaded with `set_meshes`.
+    #[error("object {object} refers to mesh {mesh_index}, but only {mesh_count} meshes are set")]
+    MeshIndex {
+        /// Position of the object in `RenderScene::objects`.
+        object: usize,
+        /// The mesh index it asked for.
+        mesh_index: usize,
+        /// Number of meshes set.
+        mesh_count: usize,
+    },
+    /// A mesh cannot be rendered (no triangles, an index out of range, attributes of the wrong
+    /// length, a non-finite position).
+    #[error("mesh {index}: {reason}")]
+    BadMesh {
+        /// Position of the mesh in the slice given to `set_meshes`.
+        index: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A scene value is unusable (non-finite pose, instance id 0, zero canvas scale).
+    #[error("bad scene: {0}")]
+    BadScene(String),
+}
+
+/// One object instance in a scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderObject {
+    /// Index into the meshes given to [`Renderer::set_meshes`].
+    pub mesh_index: usize,
+    /// Model to camera, metres, OpenCV axes.
+    pub pose: Pose32,
+    /// 1-based instance id written to the id buffer (0 is background, so 0 is rejected).
+    pub instance_id: u32,
+}
+
+/// A light, in the camera frame. Colours are linear RGB; there is no distance fall-off.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Light {
+    /// A point light at `position` (camera frame, metres).
+    Point {
+        /// Camera-frame position, metres.
+        position: Vec3,
+        /// Linear RGB colour.
+        colour: [f32; 3],
+        /// Scale of the colour.
+        intensity: f32,
+    },
+    /// A directional light travelling along `direction` (camera frame, need not be unit).
+    Directional {
+        /// Direction the light travels in, camera frame.
+        direction: Vec3,
+        /// Linear RGB colour.
+        colour: [f32; 3],
+        /// Scale of the colour.
+        intensity: f32,
+    },
+}
+
+/// At most this many lights are used per frame (extra lights are ignored with a warning).
+pub const MAX_LIGHTS: usize = 8;
+
+/// Everything needed to render one frame, given meshes already set on the renderer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderScene {
+    /// Intrinsics and image size.
+    pub camera: Intrinsics,
+    /// Object instances.
+    pub objects: Vec<RenderObject>,
+    /// Lights, camera frame (at most [`MAX_LIGHTS`] are used).
+    pub lights: Vec<Light>,
+    /// Ambient light, linear RGB, multiplied by the albedo.
+    pub ambient: [f32; 3],
+    /// Specular strength (0 = matte).
+    pub specular: f32,
+    /// Blinn-Phong exponent.
+    pub shininess: f32,
+    /// Background colour, 8-bit sRGB, written exactly where no object is seen.
+    pub background: [u8; 3],
+    /// Whether [`Frame::normals`] is filled.
+    pub normals: bool,
+}
+
+impl RenderScene {
+    /// A scene with no objects, one white point light at the camera centre, ambient 0.25,
+    /// specular 0.2 with shininess 32, black background and normals on.
+    pub fn new(camera: Intrinsics) -> Self {
+        Self {
+            camera,
+            objects: Vec::new(),
+            lights: vec![Light::Point {
+                position: Vec3::ZERO,
+                colour: [1.0; 3],
+                intensity: 0.8,
+            }],
+            ambient: [0.25; 3],
+            specular: 0.2,
+            shininess: 32.0,
+            background: [0, 0, 0],
+            normals: true,
+        }
+    }
+}
+
+/// One rendered frame. All images are `camera.width × camera.height`, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Colour, 8-bit sRGB.
+    pub rgb: image::RgbImage,
+    /// Planar z in metres, 0 for background.
+    pub depth: DepthMap,
+    /// Instance id per pixel, 0 for background.
+    pub instance: Vec<u32>,
+    /// Camera-frame unit normals of the seen surface, turned towards the camera (zero vector
+    /// for background). `None` when the scene asked for none. The wgpu backend stores them
+    /// octahedral-packed in 2×16 bits (error below 1e-4 rad).
+    pub normals: Option<Vec<Vec3>>,
+}
+
+/// One object's full (amodal) silhouette, rendered alone on an enlarged canvas.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Silhouette {
+    /// Position of the object in `RenderScene::objects`.
+    pub object: usize,
+    /// Its instance id.
+    pub instance_id: u32,
+    /// Silhouette pixels on the whole `scale·W × scale·H` canvas (truncated part included).
+    pub px_count_all: u64,
+    /// Inclusive `[x_min, y_min, x_max, y_max]` of the canvas silhouette, shifted back to image
+    /// pixel coordinates; not clipped (may be negative or past the image). `None` when empty.
+    pub bbox: Option<[i64; 4]>,
+    /// The in-image part: planar z in metres of the object alone, 0 outside its silhouette.
+    pub depth: DepthMap,
+}
+
+impl Silhouette {
+    /// The in-image amodal mask, 255 inside, 0 outside.
+    pub fn mask(&self) -> image::GrayImage {
+        let data = self
+            .depth
+            .data
+            .iter()
+            .map(|&z| if z > 0.0 { 255 } else { 0 })
+            .collect();
+        image::GrayImage::from_raw(self.depth.width, self.depth.height, data)
+            .expect("depth has width*height values")
+    }
+
+    /// Number of silhouette pixels inside the image.
+    pub fn px_count_in_image(&self) -> u64 {
+        self.depth.data.iter().filter(|&&z| z > 0.0).count() as u64
+    }
+}
+
+/// A renderer: meshes are set once, then frames are rendered many times.
+pub trait Renderer: Send {
+    /// "wgpu (<adapter name>, <api>)" or "cpu (parry3d ray casting)".
+    fn backend_name(&self) -> String;
+    /// Uploads the meshes of a scene (replacing earlier ones). Objects refer to them by index.
+    fn set_meshes(&mut self, meshes: &[Mesh]) -> Result<(), RenderError>;
+    /// Renders colour, depth, instance ids and (if asked) normals of the whole scene.
+    fn render(&mut self, scene: &RenderScene) -> Result<Frame, RenderError>;
+    /// Renders each object alone on a `canvas_scale·W × canvas_scale·H` canvas whose principal
+    /// point is shifted by `((scale−1)/2·W, (scale−1)/2·H)` (BOP's `calc_gt_info` uses scale 3:
+    /// a shift of `(W, H)`), one [`Silhouette`] per object in scene order. `canvas_scale` must be
+    /// odd so that the image sits in the canvas centre.
+    fn render_silhouettes(
+        &mut self,
+        scene: &RenderScene,
+        canvas_scale: u32,
+    ) -> Result<Vec<Silhouette>, RenderError>;
+}
+
+/// Which backend to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// wgpu; an error when no adapter exists.
+    Wgpu,
+    /// The CPU ray caster.
+    Cpu,
+    /// wgpu when an adapter exists, else the CPU.
+    #[default]
+    Auto,
+}
+
+/// Creates a renderer. With [`Backend::Auto`], falls back to the CPU when no wgpu adapter can be
+/// created; which backend ran is logged with `tracing::info`.
+pub fn create_renderer(backend: Backend) -> Result<Box<dyn Renderer>, RenderError> {
+    let r: Box<dyn Renderer> = match backend {
+        Backend::Cpu => Box::new(CpuRenderer::new()),
+        Backend::Wgpu => Box::new(WgpuRenderer::new()?),
+        Backend::Auto => match WgpuRenderer::new() {
+            Ok(r) => Box::new(r),
+            Err(e) => {
+                tracing::info!("no wgpu adapter ({e}); falling back to the CPU renderer");
+                Box::new(CpuRenderer::new())
+            }
+        },
+    };
+    tracing::info!("rendering with {}", r.backend_name());
+    Ok(r)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Shared helpers: validation, regions, shading.
+
+/// Per-mesh data both backends derive once in `set_meshes`.
+#[derive(Debug, Clone)]
+pub(crate) struct PreparedMesh {
+    pub positions: Vec<Vec3>,
+    pub indices: Vec<[u32; 3]>,
+    /// Unit vertex normals (given, or area-weighted from the faces).
+    pub normals: Vec<Vec3>,
+    /// Linear RGB albedo per vertex (vertex colours, or grey).
+    pub albedo: Vec<[f32; 3]>,
+    /// Texture coordinates (u right, v up), zero when the mesh has none.
+    pub uvs: Vec<Vec2>,
+    /// The texture, when the mesh has one and uvs.
+    pub texture: Option<image::RgbImage>,
+    /// Bounding sphere in the model frame.
+    pub centre: Vec3,
+    pub radius: f32,
+    /// Axis-aligned bounds in the model frame.
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+/// The albedo of a mesh with neither vertex colours nor a texture (linear).
+pub(crate) const DEFAULT_ALBEDO: f32 = 0.5;
+
+pub(crate) fn prepare_mesh(index: usize, m: &Mesh) -> Result<PreparedMesh, RenderError> {
+    let bad = |reason: String| RenderError::BadMesh { index, reason };
+    let n = m.positions.len();
+    if m.indices.is_empty() {
+        return Err(bad("no triangles".into()));
+    }
+    if let Some(p) = m.positions.iter().position(|p| !p.is_finite()) {
+        return Err(bad(format!("position {p} is not finite")));
+    }
+    if let Some(t) = m.indices.iter().position(|t| t.iter().any(|&i| i as usize >= n)) {
+        return Err(bad(format!(
+            "triangle {t} has an index past the {n} positions"
+        )));
+    }
+    for (name, len) in [
+        ("normals", m.normals.as_ref().map(|v| v.len())),
+        ("colors", m.colors.as_ref().map(|v| v.len())),
+        ("uvs", m.uvs.as_ref().map(|v| v.len())),
+    ] {
+        if let Some(len) = len {
+            if len != n {
+                return Err(bad(format!("{name} has {len} entries for {n} positions")));
+            }
+        }
+    }
+    let normals = match &m.normals {
+        Some(ns) if ns.iter().all(|v| v.is_finite()) => ns
+            .iter()
+            .map(|v| v.try_normalize().unwrap_or(Vec3::Z))
+            .collect(),
+        _ => face_weighted_normals(&m.positions, &m.indices),
+    };
+    let albedo = match &m.colors {
+        Some(c) => c
+            .iter()
+            .map(|c| [srgb_to_linear(c[0]), srgb_to_linear(c[1]), srgb_to_linear(c[2])])
+            .collect(),
+        None => vec![[DEFAULT_ALBEDO; 3]; n],
+    };
+    let texture = match (&m.texture, &m.uvs) {
+        (Some(t), Some(_)) if t.width() > 0 && t.height() > 0 => Some(t.clone()),
+        _ => None,
+    };
+    let uvs = m.uvs.clone().unwrap_or_else(|| vec![Vec2::ZERO; n]);
+    let used: Vec<Vec3> = m
+        .indices
+        .iter()
+        .flatten()
+        .map(|&i| m.positions[i as usize])
+        .collect();
+    let (min, max) = used
+        .iter()
+        .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), p| {
+            (a.min(*p), b.max(*p))
+        });
+    let centre = (min + max) * 0.5;
+    let radius = used
+        .iter()
+        .map(|p| p.distance(centre))
+        .fold(0.0f32, f32::max);
+    Ok(PreparedMesh {
+        positions: m.positions.clone(),
+        indices: m.indices.clone(),
+        normals,
+        albedo,
+        uvs,
+        texture,
+        centre,
+        radius,
+        min,
+        max,
+    })
+}
+
+fn face_weighted_normals(pos: &[Vec3], idx: &[[u32; 3]]) -> Vec<Vec3> {
+    let mut acc = vec![Vec3::ZERO; pos.len()];
+    for t in idx {
+        let [a, b, c] = t.map(|i| pos[i as usize]);
+        let n = (b - a).cross(c - a); // length = twice the area: area weighting
+        for &i in t {
+            acc[i as usize] += n;
+        }
+    }
+    acc.into_iter()
+        .map(|v| v.try_normalize().unwrap_or(Vec3::Z))
+        .collect()
+}
+
+pub(crate) fn validate_scene(scene: &RenderScene, mesh_count: usize) -> Result<(), RenderError> {
+    for (i, o) in scene.objects.iter().enumerate() {
+        if o.mesh_index >= mesh_count {
+            return Err(RenderError::MeshIndex {
+                object: i,
+                mesh_index: o.mesh_index,
+                mesh_count,
+            });
+        }
+        if o.instance_id == 0 {
+            return Err(RenderError::BadScene(format!(
+                "object {i} has instance id 0 (reserved for background)"
+            )));
+        }
+        if !o.pose.r.is_finite() || !o.pose.t.is_finite() || o.pose.r.determinant().abs() < 1e-6
+        {
+            return Err(RenderError::BadScene(format!(
+                "object {i} has a non-finite or singular pose"
+            )));
+        }
+    }
+    if scene.lights.len() > MAX_LIGHTS {
+        tracing::warn!(
+            "{} lights given; only the first {MAX_LIGHTS} are used",
+            scene.lights.len()
+        );
+    }
+    Ok(())
+}
+
+/// A pixel rectangle `[x0, x0+w) × [y0, y0+h)` of a (possibly enlarged) image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Region {
+    pub x0: u32,
+    pub y0: u32,
+    pub w: u32,
+    pub h: u32,
+}
+
+/// The canvas of `render_silhouettes`: intrinsics of the enlarged image, and the image's offset
+/// on it.
+pub(crate) fn canvas(camera: &Intrinsics, scale: u32) -> Result<(Intrinsics, u32, u32), RenderError> {
+    if scale == 0 || scale % 2 == 0 {
+        return Err(RenderError::BadScene(format!(
+            "canvas scale must be odd and positive, got {scale}"
+        )));
+    }
+    let ox = (scale - 1) / 2 * camera.width;
+    let oy = (scale - 1) / 2 * camera.height;
+    let k = Intrinsics {
+        cx: camera.cx + ox as f64,
+        cy: camera.cy + oy as f64,
+        width: camera.width * scale,
+        height: camera.height * scale,
+        ..*camera
+    };
+    Ok((k, ox, oy))
+}
+
+/// A conservative pixel region of `camera` that contains the projection of the mesh's bounding
+/// box under `pose` (one pixel of margin), clipped to the image; `None` when it is empty or
+/// wholly behind the camera. When a box corner is behind the near plane, the whole image.
+pub(crate) fn object_region(camera: &Intrinsics, mesh: &PreparedMesh, pose: &Pose32) -> Option<Region> {
+    let full = Region {
+        x0: 0,
+        y0: 0,
+        w: camera.width,
+        h: camera.height,
+    };
+    let (mut umin, mut vmin, mut umax, mut vmax) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    let mut all_behind = true;
+    for i in 0..8 {
+        let c = Vec3::new(
+            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
+            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
+            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
+        );
+        let p: DVec3 = pose.apply(c).as_dvec3();
+        if p.z > 0.0 {
+            all_behind = false;
+        }
+        if p.z < 1e-4 {
+            continue;
+        }
+        let uv = camera.project(p)?;
+        umin = umin.min(uv.x);
+        vmin = vmin.min(uv.y);
+        umax = umax.max(uv.x);
+        vmax = vmax.max(uv.y);
+    }
+    if all_behind {
+        return None;
+    }
+    let any_near = (0..8).any(|i| {
+        let c = Vec3::new(
+            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
+            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
+            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
+        );
+        pose.apply(c).z < 1e-4
+    });
+    if any_near {
+        return Some(full);
+    }
+    let x0 = (umin - 1.0).floor().max(0.0);
+    let y0 = (vmin - 1.0).floor().max(0.0);
+    let x1 = (umax + 1.0).ceil().min(camera.width as f64 - 1.0);
+    let y1 = (vmax + 1.0).ceil().min(camera.height as f64 - 1.0);
+    if x1 < x0 || y1 < y0 {
+        return None;
+    }
+    Some(Region {
+        x0: x0 as u32,
+        y0: y0 as u32,
+        w: (x1 - x0) as u32 + 1,
+        h: (y1 - y0) as u32 + 1,
+    })
+}
+
+/// Crops a silhouette rendered on a canvas region into a [`Silhouette`].
+/// `zs` holds the region's planar depths (row-major `region.w × region.h`).
+pub(crate) fn silhouette_from_region(
+    object: usize,
+    instance_id: u32,
+    camera: &Intrinsics,
+    region: Option<Region>,
+    zs: &[f32],
+    ox: u32,
+    oy: u32,
+) -> Silhouette {
+    let mut depth = DepthMap::zeros(camera.width, camera.height);
+    let mut count = 0u64;
+    let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+    if let Some(r) = region {
+        for ry in 0..r.h {
+            for rx in 0..r.w {
+                let z = zs[(ry * r.w + rx) as usize];
+                if z <= 0.0 {
+                    continue;
+                }
+                count += 1;
+                let u = (r.x0 + rx) as i64 - ox as i64;
+                let v = (r.y0 + ry) as i64 - oy as i64;
+                x0 = x0.min(u);
+                y0 = y0.min(v);
+                x1 = x1.max(u);
+                y1 = y1.max(v);
+                if u >= 0 && v >= 0 && u < camera.width as i64 && v < camera.height as i64 {
+                    depth.set(u as u32, v as u32, z);
+                }
+            }
+        }
+    }
+    Silhouette {
+        object,
+        instance_id,
+        px_count_all: count,
+        bbox: (count > 0).then_some([x0, y0, x1, y1]),
+        depth,
+    }
+}
+
+/// sRGB (8-bit) to linear, the exact piecewise formula.
+pub fn srgb_to_linear(c: u8) -> f32 {
+    let c = c as f32 / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Linear to 8-bit sRGB, clamped, rounded to nearest (what an `Rgba8UnormSrgb` target does).
+pub fn linear_to_srgb(c: f32) -> u8 {
+    let c = c.clamp(0.0, 1.0);
+    let s = if c <= 0.003_130_8 {
+        c * 12.92
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0 + 0.5).floor().clamp(0.0, 255.0) as u8
+}
+
+/// The shading formula (linear RGB): Blinn-Phong with the camera at the origin.
+/// `p` camera-frame point, `n` unit normal already turned towards the camera, `albedo` linear.
+/// For each light `L` (unit, towards the light) with radiance `c·intensity`:
+/// `albedo·(ambient + Σ max(n·L, 0)·c) + specular·Σ [n·L > 0] max(n·H, 0)^shininess·c`,
+/// `H = normalize(L + V)`, `V = normalize(−p)`. Point lights have no distance fall-off.
+pub fn shade(scene: &RenderScene, p: Vec3, n: Vec3, albedo: [f32; 3]) -> [f32; 3] {
+    let v = (-p).normalize_or_zero();
+    let mut diffuse = Vec3::from(scene.ambient);
+    let mut spec = Vec3::ZERO;
+    for light in scene.lights.iter().take(MAX_LIGHTS) {
+        let (l, c) = match *light {
+            Light::Point {
+                position,
+                colour,
+                intensity,
+            } => ((position - p).normalize_or_zero(), Vec3::from(colour) * intensity),
+            Light::Directional {
+                direction,
+                colour,
+                intensity,
+            } => ((-direction).normalize_or_zero(), Vec3::from(colour) * intensity),
+        };
+        let ndl = n.dot(l);
+        if ndl > 0.0 {
+            diffuse += c * ndl;
+            let h = (l + v).normalize_or_zero();
+            spec += c * n.dot(h).max(0.0).powf(scene.shininess);
+        }
+    }
+    let out = Vec3::from(albedo) * diffuse + spec * scene.specular;
+    out.to_array()
+}
+
+/// Bilinear texture lookup in linear light with repeat addressing, `uv` with v up (texel row 0
+/// at v = 1), texel centres at half-integers, as a GPU sampler with linear filtering does.
+pub(crate) fn sample_texture(tex: &image::RgbImage, uv: Vec2) -> [f32; 3] {
+    let (w, h) = (tex.width() as f32, tex.height() as f32);
+    let s = uv.x * w - 0.5;
+    let t = (1.0 - uv.y) * h - 0.5;
+    let (s0, t0) = (s.floor(), t.floor());
+    let (fs, ft) = (s - s0, t - t0);
+    let wrap = |x: f32, n: f32| -> u32 { (x.rem_euclid(n)) as u32 % n as u32 };
+    let texel = |x: f32, y: f32| -> Vec3 {
+        let p = tex.get_pixel(wrap(x, w), wrap(y, h)).0;
+        Vec3::new(srgb_to_linear(p[0]), srgb_to_linear(p[1]), srgb_to_linear(p[2]))
+    };
+    let a = texel(s0, t0).lerp(texel(s0 + 1.0, t0), fs);
+    let b = texel(s0, t0 + 1.0).lerp(texel(s0 + 1.0, t0 + 1.0), fs);
+    a.lerp(b, ft).to_array()
+}
+
+/// Octahedral packing of a unit vector into 2×16-bit snorm (the wgpu normals target).
+pub(crate) fn oct_decode(packed: u32) -> Vec3 {
+    let x = ((packed & 0xffff) as u16 as i16) as f32 / 32767.0;
+    let y = ((packed >> 16) as u16 as i16) as f32 / 32767.0;
+    let (x, y) = (x.max(-1.0), y.max(-1.0));
+    let z = 1.0 - x.abs() - y.abs();
+    let (x, y) = if z < 0.0 {
+        (
+            (1.0 - y.abs()) * x.signum(),
+            (1.0 - x.abs()) * y.signum(),
+        )
+    } else {
+        (x, y)
+    };
+    Vec3::new(x, y, z).normalize_or_zero()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn srgb_round_trip() {
+        for c in 0..=255u8 {
+            assert_eq!(linear_to_srgb(srgb_to_linear(c)), c);
+        }
+    }
+
+    #[test]
+    fn oct_decode_axes() {
+        // +z packs to (0, 0); −z to (1, 1); +x to (1, 0).
+        assert!((oct_decode(0) - Vec3::Z).length() < 1e-6);
+        let one = 32767u32;
+        assert!((oct_decode(one | (one << 16)) + Vec3::Z).length() < 1e-4);
+        assert!((oct_decode(one) - Vec3::X).length() < 1e-4);
+    }
+
+    #[test]
+    fn canvas_shift_is_w_h_for_scale_3() {
+        let k = Intrinsics::new(500.0, 510.0, 300.5, 200.25, 64, 48).unwrap();
+        let (c, ox, oy) = canvas(&k, 3).unwrap();
+        assert_eq!((ox, oy, c.width, c.height), (64, 48, 192, 144));
+        assert_eq!((c.cx, c.cy), (364.5, 248.25));
+        assert!(canvas(&k, 2).is_err());
+        assert!(canvas(&k, 0).is_err());
+    }
+}
+
+#[cfg(test)]
+mod crosscheck;
