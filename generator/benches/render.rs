@@ -3,7 +3,9 @@
 //! `cargo bench -p bico-generator --bench render`.
 
 use bico_dataset::{Intrinsics, Pose32};
-use bico_generator::render::{CpuRenderer, Light, RenderObject, RenderScene, Renderer, WgpuRenderer};
+use bico_generator::render::{
+    CpuRenderer, Light, RenderObject, RenderScene, Renderer, WgpuRenderer,
+};
 use bico_generator::shapes;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::{Mat3, Vec3};
@@ -32,14 +34,19 @@ fn scene() -> (Vec<bico_dataset::Mesh>, RenderScene) {
             instance_id: i + 1,
         });
     }
-    let tris: usize = s.objects.iter().map(|o| meshes[o.mesh_index].indices.len()).sum();
+    let tris: usize = s
+        .objects
+        .iter()
+        .map(|o| meshes[o.mesh_index].indices.len())
+        .sum();
     eprintln!("bench scene: 20 objects, {tris} triangles, 640×480");
     (meshes, s)
 }
 
 fn bench(c: &mut Criterion) {
     let (meshes, s) = scene();
-    let mut backends: Vec<(String, Box<dyn Renderer>)> = vec![("cpu".into(), Box::new(CpuRenderer::new()))];
+    let mut backends: Vec<(String, Box<dyn Renderer>)> =
+        vec![("cpu".into(), Box::new(CpuRenderer::new()))];
     match WgpuRenderer::new() {
         Ok(r) => {
             eprintln!("wgpu adapter: {}", r.backend_name());
@@ -52,7 +59,9 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     for (name, r) in backends.iter_mut() {
         r.set_meshes(&meshes).unwrap();
-        g.bench_function(format!("{name}/frame"), |b| b.iter(|| r.render(&s).unwrap()));
+        g.bench_function(format!("{name}/frame"), |b| {
+            b.iter(|| r.render(&s).unwrap())
+        });
         g.bench_function(format!("{name}/silhouettes_3x"), |b| {
             b.iter(|| r.render_silhouettes(&s, 3).unwrap())
         });

@@ -188,10 +188,7 @@ mod tests {
         let c = cuboid(Vec3::new(0.1, 0.2, 0.3));
         assert_eq!((c.positions.len(), c.indices.len()), (24, 12));
         assert!(outward(&c));
-        let ext = c
-            .positions
-            .iter()
-            .fold(Vec3::ZERO, |a, p| a.max(p.abs()));
+        let ext = c.positions.iter().fold(Vec3::ZERO, |a, p| a.max(p.abs()));
         assert!((ext - Vec3::new(0.05, 0.1, 0.15)).length() < 1e-6);
         let s = icosphere(0.05, 2);
         assert_eq!(s.indices.len(), 320);

@@ -356,8 +356,8 @@ mod tests {
                 *c += (m > 0) as u8;
             }
         }
-        for p in 0..n {
-            assert_eq!(cover[p], (f.instance[p] != 0) as u8, "pixel {p}");
+        for (p, (&c, &id)) in cover.iter().zip(&f.instance).enumerate() {
+            assert_eq!(c, (id != 0) as u8, "pixel {p}");
         }
         let (a, b, c, d) = (&v[0].gt_info, &v[1].gt_info, &v[2].gt_info, &v[3].gt_info);
         // B is in front and inside the image: fully visible.
@@ -376,8 +376,15 @@ mod tests {
         assert!(d.visib_fract < 1.0 && d.visib_fract > 0.0);
         // Box format: [x, y, w, h] with inclusive indices.
         let mb = &v[1].mask_visib;
-        let xs: Vec<u32> = mb.enumerate_pixels().filter(|p| p.2[0] > 0).map(|p| p.0).collect();
-        assert_eq!(b.bbox_visib[2], (*xs.iter().max().unwrap() - *xs.iter().min().unwrap()) as i64);
+        let xs: Vec<u32> = mb
+            .enumerate_pixels()
+            .filter(|p| p.2[0] > 0)
+            .map(|p| p.0)
+            .collect();
+        assert_eq!(
+            b.bbox_visib[2],
+            (*xs.iter().max().unwrap() - *xs.iter().min().unwrap()) as i64
+        );
         // With the clean depth, objects 2 cm or more apart: the δ-test equals the exact rule.
         for iv in &v {
             assert_eq!(iv.gt_info_bop, iv.gt_info, "instance {}", iv.instance_id);
@@ -422,7 +429,10 @@ mod tests {
         assert!(in_band > 0);
         assert_eq!(hidden.gt_info_bop.px_count_visib, in_band);
         assert_eq!(hidden.gt_info.px_count_visib, 0);
-        assert_eq!(hidden.gt_info.px_count_valid, clean[2].gt_info.px_count_valid - in_band);
+        assert_eq!(
+            hidden.gt_info.px_count_valid,
+            clean[2].gt_info.px_count_valid - in_band
+        );
         assert!(v[2].surface.is_none());
         // Bad inputs are errors, not panics.
         let bad = VisibilityOptions {

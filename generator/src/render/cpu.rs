@@ -155,6 +155,9 @@ impl CpuRenderer {
     }
 }
 
+/// One rendered row: colour bytes, depths, ids, normals.
+type Row = (Vec<u8>, Vec<f32>, Vec<u32>, Vec<Vec3>);
+
 /// Barycentric weights of `p` (on or near the plane of `abc`).
 fn barycentric(a: Vec3, b: Vec3, c: Vec3, p: Vec3) -> (f32, f32, f32) {
     let (e0, e1, e2) = (b - a, c - a, p - a);
@@ -188,12 +191,13 @@ impl Renderer for CpuRenderer {
             .enumerate()
             .map(|(i, m)| {
                 let prep = prepare_mesh(i, m)?;
-                let tri = TriMesh::new(prep.positions.clone(), prep.indices.clone()).map_err(
-                    |e| RenderError::BadMesh {
-                        index: i,
-                        reason: format!("parry3d rejected it: {e}"),
-                    },
-                )?;
+                let tri =
+                    TriMesh::new(prep.positions.clone(), prep.indices.clone()).map_err(|e| {
+                        RenderError::BadMesh {
+                            index: i,
+                            reason: format!("parry3d rejected it: {e}"),
+                        }
+                    })?;
                 Ok(CpuMesh { prep, tri })
             })
             .collect::<Result<_, RenderError>>()?;
@@ -208,7 +212,7 @@ impl Renderer for CpuRenderer {
         let want_normals = scene.normals;
         let bg = scene.background;
         // One row per task: (rgb, depth, ids, normals) of that row.
-        let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u32>, Vec<Vec3>)> = (0..k.height)
+        let rows: Vec<Row> = (0..k.height)
             .into_par_iter()
             .map(|v| {
                 let mut rgb = Vec::with_capacity(w * 3);
@@ -330,7 +334,8 @@ mod tests {
         let (v0, v1) = (20.6 - 33.333, 20.6 + 33.333);
         for v in 0..60u32 {
             for u in 0..80u32 {
-                let inside = (u as f64) > u0 && (u as f64) < u1 && (v as f64) > v0 && (v as f64) < v1;
+                let inside =
+                    (u as f64) > u0 && (u as f64) < u1 && (v as f64) > v0 && (v as f64) < v1;
                 let i = (v * 80 + u) as usize;
                 assert_eq!(f.instance[i] == 7, inside, "pixel ({u}, {v})");
                 if inside {
@@ -348,6 +353,9 @@ mod tests {
         let b = s[0].bbox.unwrap();
         assert_eq!(b, [-7, -12, 81, 53]);
         assert!(s[0].px_count_all > s[0].px_count_in_image());
-        assert_eq!(s[0].px_count_in_image(), f.instance.iter().filter(|&&i| i == 7).count() as u64);
+        assert_eq!(
+            s[0].px_count_in_image(),
+            f.instance.iter().filter(|&&i| i == 7).count() as u64
+        );
     }
 }

@@ -100,12 +100,36 @@ fn assert_agreement(name: &str, a: &Agreement) {
     eprintln!("cross-check {name}: {a:?}");
     assert!(a.foreground > 0, "{name}: nothing rendered");
     assert!(a.id_agree >= 0.995, "{name}: id agreement {}", a.id_agree);
-    assert!(a.depth_agree >= 0.999, "{name}: depth agreement {}", a.depth_agree);
-    assert!(a.visib_max <= 0.01, "{name}: visib_fract differs by {}", a.visib_max);
-    assert!(a.visib_bop_max <= 0.01, "{name}: bop visib_fract differs by {}", a.visib_bop_max);
-    assert!(a.px_all_rel <= 0.01, "{name}: px_count_all differs by {}", a.px_all_rel);
-    assert!(a.colour_mean <= 4.0, "{name}: mean colour difference {}", a.colour_mean);
-    assert!(a.normal_mean <= 0.02, "{name}: mean normal angle {}", a.normal_mean);
+    assert!(
+        a.depth_agree >= 0.999,
+        "{name}: depth agreement {}",
+        a.depth_agree
+    );
+    assert!(
+        a.visib_max <= 0.01,
+        "{name}: visib_fract differs by {}",
+        a.visib_max
+    );
+    assert!(
+        a.visib_bop_max <= 0.01,
+        "{name}: bop visib_fract differs by {}",
+        a.visib_bop_max
+    );
+    assert!(
+        a.px_all_rel <= 0.01,
+        "{name}: px_count_all differs by {}",
+        a.px_all_rel
+    );
+    assert!(
+        a.colour_mean <= 4.0,
+        "{name}: mean colour difference {}",
+        a.colour_mean
+    );
+    assert!(
+        a.normal_mean <= 0.02,
+        "{name}: mean normal angle {}",
+        a.normal_mean
+    );
 }
 
 /// The wgpu renderer, or `None` (with a note on stderr) when no adapter exists.
@@ -169,9 +193,16 @@ fn random_scene(k: Intrinsics, mesh_count: usize, n: usize, seed: u64) -> Render
         // A point projecting near the middle of the image, with some spread.
         let u = k.cx as f32 + rng.random_range(-0.3..0.3) * k.width as f32;
         let v = k.cy as f32 + rng.random_range(-0.3..0.3) * k.height as f32;
-        let t = Vec3::new((u - k.cx as f32) * z / k.fx as f32, (v - k.cy as f32) * z / k.fy as f32, z);
+        let t = Vec3::new(
+            (u - k.cx as f32) * z / k.fx as f32,
+            (v - k.cy as f32) * z / k.fy as f32,
+            z,
+        );
         let axis = Vec3::new(rng.random(), rng.random(), rng.random()) - 0.5;
-        let q = Quat::from_axis_angle(axis.normalize_or(Vec3::X), rng.random_range(0.0..6.28));
+        let q = Quat::from_axis_angle(
+            axis.normalize_or(Vec3::X),
+            rng.random_range(0.0..std::f32::consts::TAU),
+        );
         scene.objects.push(RenderObject {
             mesh_index: i % mesh_count,
             pose: Pose32::new(Mat3::from_quat(q), t),
@@ -255,7 +286,8 @@ fn read_ply_test_only(path: &Path) -> Mesh {
                 .split_whitespace()
                 .map(|s| s.parse().unwrap())
                 .collect();
-            m.positions.push(Vec3::new(v[ix], v[ix + 1], v[ix + 2]) * 1e-3);
+            m.positions
+                .push(Vec3::new(v[ix], v[ix + 1], v[ix + 2]) * 1e-3);
             if let Some(n) = inx {
                 normals.push(Vec3::new(v[n], v[n + 1], v[n + 2]));
             }
@@ -286,7 +318,9 @@ fn read_ply_test_only(path: &Path) -> Mesh {
         }
         for _ in 0..nf {
             assert_eq!(bytes[o], 3, "triangles only");
-            let i = |k: usize| u32::from_le_bytes(bytes[o + 1 + 4 * k..o + 5 + 4 * k].try_into().unwrap());
+            let i = |k: usize| {
+                u32::from_le_bytes(bytes[o + 1 + 4 * k..o + 5 + 4 * k].try_into().unwrap())
+            };
             m.indices.push([i(0), i(1), i(2)]);
             o += 13;
         }
@@ -304,8 +338,18 @@ fn read_gt_test_only(path: &Path, im_id: &str) -> Vec<(u32, Pose32)> {
         .unwrap()
         .iter()
         .map(|e| {
-            let r: Vec<f64> = e["cam_R_m2c"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
-            let t: Vec<f64> = e["cam_t_m2c"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let r: Vec<f64> = e["cam_R_m2c"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            let t: Vec<f64> = e["cam_t_m2c"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
             let r: [f64; 9] = r.try_into().unwrap();
             let t: [f64; 3] = t.try_into().unwrap();
             let pose = bico_dataset::Pose::from_bop(&r, &t).unwrap().to_f32();
@@ -344,10 +388,34 @@ fn wgpu_matches_cpu_on_real_models() {
     let lm_k = Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899, 640, 480).unwrap();
     let yc_k = Intrinsics::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480).unwrap();
     let cases = [
-        ("lmo 3", root.join("lmo/models"), root.join("lmo/test/000002/scene_gt.json"), "3", lm_k),
-        ("lmo 1144", root.join("lmo/models"), root.join("lmo/test/000002/scene_gt.json"), "1144", lm_k),
-        ("ycbv 2/1", root.join("ycbv/models"), root.join("ycbv/test/000002/scene_gt.json"), "1", yc_k),
-        ("ycbv 50/10", root.join("ycbv/models"), root.join("ycbv/test/000050/scene_gt.json"), "10", yc_k),
+        (
+            "lmo 3",
+            root.join("lmo/models"),
+            root.join("lmo/test/000002/scene_gt.json"),
+            "3",
+            lm_k,
+        ),
+        (
+            "lmo 1144",
+            root.join("lmo/models"),
+            root.join("lmo/test/000002/scene_gt.json"),
+            "1144",
+            lm_k,
+        ),
+        (
+            "ycbv 2/1",
+            root.join("ycbv/models"),
+            root.join("ycbv/test/000002/scene_gt.json"),
+            "1",
+            yc_k,
+        ),
+        (
+            "ycbv 50/10",
+            root.join("ycbv/models"),
+            root.join("ycbv/test/000050/scene_gt.json"),
+            "10",
+            yc_k,
+        ),
     ];
     let mut cpu = CpuRenderer::new();
     let mut gpu = gpu_or_skip();

@@ -12,9 +12,9 @@
 //! the buffers.
 
 use super::{
-    canvas, object_region, oct_decode, prepare_mesh, silhouette_from_region,
-    srgb_to_linear, validate_scene, Frame, Light, PreparedMesh, Region, RenderError, RenderScene,
-    Renderer, Silhouette, MAX_LIGHTS,
+    canvas, object_region, oct_decode, prepare_mesh, silhouette_from_region, srgb_to_linear,
+    validate_scene, Frame, Light, PreparedMesh, Region, RenderError, RenderScene, Renderer,
+    Silhouette, MAX_LIGHTS,
 };
 use bico_dataset::{DepthMap, Intrinsics};
 use bytemuck::{Pod, Zeroable};
@@ -110,15 +110,30 @@ impl WgpuRenderer {
     /// Creates a device on the first adapter wgpu offers (`WGPU_BACKEND=vulkan|gl` forces a
     /// backend). Fails with [`RenderError::NoAdapter`] when there is none.
     pub fn new() -> Result<Self, RenderError> {
-        let instance =
-            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            force_fallback_adapter: false,
-            compatible_surface: None,
-            apply_limit_buckets: false,
-        }))
-        .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
+        // Vulkan / Metal / DX12 first; GL (EGL) only when none of those has an adapter.
+        // `WGPU_BACKEND=vulkan|gl` overrides the choice. On a headless machine Mesa's drivers
+        // print "XDG_RUNTIME_DIR is invalid or not set" to stderr: harmless (no window system
+        // is used), silenced by pointing XDG_RUNTIME_DIR at a 0700 folder.
+        let request = |backends: wgpu::Backends| {
+            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+            if wgpu::Backends::from_env().is_none() {
+                desc.backends = backends;
+            }
+            let instance = wgpu::Instance::new(desc);
+            pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                force_fallback_adapter: false,
+                compatible_surface: None,
+                apply_limit_buckets: false,
+            }))
+        };
+        let adapter = match request(wgpu::Backends::PRIMARY) {
+            Ok(a) => a,
+            Err(_) if wgpu::Backends::from_env().is_none() => {
+                request(wgpu::Backends::GL).map_err(|e| RenderError::NoAdapter(e.to_string()))?
+            }
+            Err(e) => return Err(RenderError::NoAdapter(e.to_string())),
+        };
         let info = adapter.get_info();
         let name = format!("wgpu ({}, {:?})", info.name, info.backend);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -174,7 +189,11 @@ impl WgpuRenderer {
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("bico layout"),
-            bind_group_layouts: &[Some(&frame_layout), Some(&object_layout), Some(&texture_layout)],
+            bind_group_layouts: &[
+                Some(&frame_layout),
+                Some(&object_layout),
+                Some(&texture_layout),
+            ],
             immediate_size: 0,
         });
         let vertex_layout = wgpu::VertexBufferLayout {
@@ -416,7 +435,14 @@ impl WgpuRenderer {
     }
 
     /// Writes the frame uniforms for a region of an image with intrinsics `k`.
-    fn write_frame_uniforms(&self, scene: &RenderScene, k: &Intrinsics, region: Region, tw: u32, th: u32) {
+    fn write_frame_uniforms(
+        &self,
+        scene: &RenderScene,
+        k: &Intrinsics,
+        region: Region,
+        tw: u32,
+        th: u32,
+    ) {
         // Region pixel (x, y) is image pixel (x0 + x, y0 + y): shift the principal point, then
         // NDC x = 2(u + 0.5)/W − 1, NDC y = 1 − 2(v + 0.5)/H with u = fx·x/z + cx.
         let cx = k.cx - region.x0 as f64;
@@ -438,7 +464,12 @@ impl WgpuRenderer {
                     intensity,
                 } => LightU {
                     v: [position.x, position.y, position.z, 1.0],
-                    c: [colour[0] * intensity, colour[1] * intensity, colour[2] * intensity, 0.0],
+                    c: [
+                        colour[0] * intensity,
+                        colour[1] * intensity,
+                        colour[2] * intensity,
+                        0.0,
+                    ],
                 },
                 Light::Directional {
                     direction,
@@ -446,7 +477,12 @@ impl WgpuRenderer {
                     intensity,
                 } => LightU {
                     v: [direction.x, direction.y, direction.z, 0.0],
-                    c: [colour[0] * intensity, colour[1] * intensity, colour[2] * intensity, 0.0],
+                    c: [
+                        colour[0] * intensity,
+                        colour[1] * intensity,
+                        colour[2] * intensity,
+                        0.0,
+                    ],
                 },
             };
         }
@@ -456,7 +492,8 @@ impl WgpuRenderer {
             ambient: [scene.ambient[0], scene.ambient[1], scene.ambient[2], 0.0],
             lights,
         };
-        self.queue.write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(&u));
+        self.queue
+            .write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(&u));
     }
 
     fn write_object_uniforms(&mut self, scene: &RenderScene) {
@@ -481,10 +518,16 @@ impl WgpuRenderer {
             let u = ObjectU {
                 mv: mv.to_cols_array(),
                 nm: nm.to_cols_array(),
-                info: [o.instance_id, self.meshes[o.mesh_index].has_texture as u32, 0, 0],
+                info: [
+                    o.instance_id,
+                    self.meshes[o.mesh_index].has_texture as u32,
+                    0,
+                    0,
+                ],
             };
             let off = i * OBJECT_STRIDE as usize;
-            bytes[off..off + std::mem::size_of::<ObjectU>()].copy_from_slice(bytemuck::bytes_of(&u));
+            bytes[off..off + std::mem::size_of::<ObjectU>()]
+                .copy_from_slice(bytemuck::bytes_of(&u));
         }
         if !bytes.is_empty() {
             self.queue.write_buffer(&self.object_buf, 0, &bytes);
@@ -497,17 +540,17 @@ impl WgpuRenderer {
         &self,
         objects: &[usize],
         scene: &RenderScene,
-        tw: u32,
-        th: u32,
-        rw: u32,
-        rh: u32,
+        (tw, th): (u32, u32),
+        (rw, rh): (u32, u32),
         silhouette: bool,
         read: &[usize],
     ) -> Result<Vec<Vec<u8>>, RenderError> {
         let t = &self.targets[&(tw, th)];
         let mut enc = self
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("frame"),
+            });
         {
             let bg = scene.background;
             let clear_colour = wgpu::Color {
@@ -648,16 +691,20 @@ impl Renderer for WgpuRenderer {
                     uv: prep.uvs[k].to_array(),
                 })
                 .collect();
-            let vertices = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("vertices"),
-                contents: bytemuck::cast_slice(&verts),
-                usage: wgpu::BufferUsages::VERTEX,
-            });
-            let indices = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("indices"),
-                contents: bytemuck::cast_slice(&prep.indices),
-                usage: wgpu::BufferUsages::INDEX,
-            });
+            let vertices = self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("vertices"),
+                    contents: bytemuck::cast_slice(&verts),
+                    usage: wgpu::BufferUsages::VERTEX,
+                });
+            let indices = self
+                .device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("indices"),
+                    contents: bytemuck::cast_slice(&prep.indices),
+                    usage: wgpu::BufferUsages::INDEX,
+                });
             let texture_group = self.texture_group(prep.texture.as_ref());
             out.push(GpuMesh {
                 vertices,
@@ -681,8 +728,12 @@ impl Renderer for WgpuRenderer {
         let full = Region { x0: 0, y0: 0, w, h };
         self.write_frame_uniforms(scene, &k, full, w, h);
         let all: Vec<usize> = (0..scene.objects.len()).collect();
-        let read: &[usize] = if scene.normals { &[0, 1, 2, 3] } else { &[0, 1, 2] };
-        let bufs = self.draw_and_read(&all, scene, w, h, w, h, false, read)?;
+        let read: &[usize] = if scene.normals {
+            &[0, 1, 2, 3]
+        } else {
+            &[0, 1, 2]
+        };
+        let bufs = self.draw_and_read(&all, scene, (w, h), (w, h), false, read)?;
         let instance: Vec<u32> = words(&bufs[2]).collect();
         let depth: Vec<f32> = words(&bufs[1]).map(f32::from_bits).collect();
         let bg = scene.background;
@@ -730,7 +781,7 @@ impl Renderer for WgpuRenderer {
                     let (tw, th) = (round_target(r.w, limit), round_target(r.h, limit));
                     self.ensure_targets(tw, th)?;
                     self.write_frame_uniforms(scene, &ck, r, tw, th);
-                    let bufs = self.draw_and_read(&[i], scene, tw, th, r.w, r.h, true, &[1])?;
+                    let bufs = self.draw_and_read(&[i], scene, (tw, th), (r.w, r.h), true, &[1])?;
                     words(&bufs[0]).map(f32::from_bits).collect()
                 }
             };

@@ -271,7 +271,11 @@ pub(crate) fn prepare_mesh(index: usize, m: &Mesh) -> Result<PreparedMesh, Rende
     if let Some(p) = m.positions.iter().position(|p| !p.is_finite()) {
         return Err(bad(format!("position {p} is not finite")));
     }
-    if let Some(t) = m.indices.iter().position(|t| t.iter().any(|&i| i as usize >= n)) {
+    if let Some(t) = m
+        .indices
+        .iter()
+        .position(|t| t.iter().any(|&i| i as usize >= n))
+    {
         return Err(bad(format!(
             "triangle {t} has an index past the {n} positions"
         )));
@@ -297,7 +301,13 @@ pub(crate) fn prepare_mesh(index: usize, m: &Mesh) -> Result<PreparedMesh, Rende
     let albedo = match &m.colors {
         Some(c) => c
             .iter()
-            .map(|c| [srgb_to_linear(c[0]), srgb_to_linear(c[1]), srgb_to_linear(c[2])])
+            .map(|c| {
+                [
+                    srgb_to_linear(c[0]),
+                    srgb_to_linear(c[1]),
+                    srgb_to_linear(c[2]),
+                ]
+            })
             .collect(),
         None => vec![[DEFAULT_ALBEDO; 3]; n],
     };
@@ -312,11 +322,10 @@ pub(crate) fn prepare_mesh(index: usize, m: &Mesh) -> Result<PreparedMesh, Rende
         .flatten()
         .map(|&i| m.positions[i as usize])
         .collect();
-    let (min, max) = used
-        .iter()
-        .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), p| {
-            (a.min(*p), b.max(*p))
-        });
+    let (min, max) = used.iter().fold(
+        (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+        |(a, b), p| (a.min(*p), b.max(*p)),
+    );
     let centre = (min + max) * 0.5;
     let radius = used
         .iter()
@@ -364,8 +373,7 @@ pub(crate) fn validate_scene(scene: &RenderScene, mesh_count: usize) -> Result<(
                 "object {i} has instance id 0 (reserved for background)"
             )));
         }
-        if !o.pose.r.is_finite() || !o.pose.t.is_finite() || o.pose.r.determinant().abs() < 1e-6
-        {
+        if !o.pose.r.is_finite() || !o.pose.t.is_finite() || o.pose.r.determinant().abs() < 1e-6 {
             return Err(RenderError::BadScene(format!(
                 "object {i} has a non-finite or singular pose"
             )));
@@ -391,8 +399,11 @@ pub(crate) struct Region {
 
 /// The canvas of `render_silhouettes`: intrinsics of the enlarged image, and the image's offset
 /// on it.
-pub(crate) fn canvas(camera: &Intrinsics, scale: u32) -> Result<(Intrinsics, u32, u32), RenderError> {
-    if scale == 0 || scale % 2 == 0 {
+pub(crate) fn canvas(
+    camera: &Intrinsics,
+    scale: u32,
+) -> Result<(Intrinsics, u32, u32), RenderError> {
+    if scale == 0 || scale.is_multiple_of(2) {
         return Err(RenderError::BadScene(format!(
             "canvas scale must be odd and positive, got {scale}"
         )));
@@ -412,7 +423,11 @@ pub(crate) fn canvas(camera: &Intrinsics, scale: u32) -> Result<(Intrinsics, u32
 /// A conservative pixel region of `camera` that contains the projection of the mesh's bounding
 /// box under `pose` (one pixel of margin), clipped to the image; `None` when it is empty or
 /// wholly behind the camera. When a box corner is behind the near plane, the whole image.
-pub(crate) fn object_region(camera: &Intrinsics, mesh: &PreparedMesh, pose: &Pose32) -> Option<Region> {
+pub(crate) fn object_region(
+    camera: &Intrinsics,
+    mesh: &PreparedMesh,
+    pose: &Pose32,
+) -> Option<Region> {
     let full = Region {
         x0: 0,
         y0: 0,
@@ -548,12 +563,18 @@ pub fn shade(scene: &RenderScene, p: Vec3, n: Vec3, albedo: [f32; 3]) -> [f32; 3
                 position,
                 colour,
                 intensity,
-            } => ((position - p).normalize_or_zero(), Vec3::from(colour) * intensity),
+            } => (
+                (position - p).normalize_or_zero(),
+                Vec3::from(colour) * intensity,
+            ),
             Light::Directional {
                 direction,
                 colour,
                 intensity,
-            } => ((-direction).normalize_or_zero(), Vec3::from(colour) * intensity),
+            } => (
+                (-direction).normalize_or_zero(),
+                Vec3::from(colour) * intensity,
+            ),
         };
         let ndl = n.dot(l);
         if ndl > 0.0 {
@@ -577,7 +598,11 @@ pub(crate) fn sample_texture(tex: &image::RgbImage, uv: Vec2) -> [f32; 3] {
     let wrap = |x: f32, n: f32| -> u32 { (x.rem_euclid(n)) as u32 % n as u32 };
     let texel = |x: f32, y: f32| -> Vec3 {
         let p = tex.get_pixel(wrap(x, w), wrap(y, h)).0;
-        Vec3::new(srgb_to_linear(p[0]), srgb_to_linear(p[1]), srgb_to_linear(p[2]))
+        Vec3::new(
+            srgb_to_linear(p[0]),
+            srgb_to_linear(p[1]),
+            srgb_to_linear(p[2]),
+        )
     };
     let a = texel(s0, t0).lerp(texel(s0 + 1.0, t0), fs);
     let b = texel(s0, t0 + 1.0).lerp(texel(s0 + 1.0, t0 + 1.0), fs);
@@ -591,10 +616,7 @@ pub(crate) fn oct_decode(packed: u32) -> Vec3 {
     let (x, y) = (x.max(-1.0), y.max(-1.0));
     let z = 1.0 - x.abs() - y.abs();
     let (x, y) = if z < 0.0 {
-        (
-            (1.0 - y.abs()) * x.signum(),
-            (1.0 - x.abs()) * y.signum(),
-        )
+        ((1.0 - y.abs()) * x.signum(), (1.0 - x.abs()) * y.signum())
     } else {
         (x, y)
     };
