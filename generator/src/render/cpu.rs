@@ -310,6 +310,54 @@ mod tests {
     use crate::shapes;
     use bico_dataset::Pose32;
 
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        /// A fronto-parallel box face is seen exactly on the pixels whose centres fall inside
+        /// the projection of its corners, at its exact planar depth, for any intrinsics.
+        #[test]
+        fn face_coverage_follows_the_intrinsics(
+            fx in 80.0f64..400.0, fy in 80.0f64..400.0, cx in 5.0f64..35.0, cy in 5.0f64..25.0,
+            x in -0.05f32..0.05, y in -0.05f32..0.05, z in 0.5f32..1.5,
+        ) {
+            let k = Intrinsics::new(fx, fy, cx, cy, 40, 30).unwrap();
+            let mut r = CpuRenderer::new();
+            r.set_meshes(&[shapes::cuboid(Vec3::new(0.06, 0.04, 0.02))]).unwrap();
+            let mut scene = RenderScene::new(k);
+            scene.normals = false;
+            scene.objects.push(RenderObject {
+                mesh_index: 0,
+                pose: Pose32::new(Mat3::IDENTITY, Vec3::new(x, y, z)),
+                instance_id: 1,
+            });
+            let f = r.render(&scene).unwrap();
+            let zf = (z - 0.01) as f64;
+            let (u0, u1) = (fx * (x as f64 - 0.03) / zf + cx, fx * (x as f64 + 0.03) / zf + cx);
+            let (v0, v1) = (fy * (y as f64 - 0.02) / zf + cy, fy * (y as f64 + 0.02) / zf + cy);
+            let zb = (z + 0.01) as f64;
+            let (ub0, ub1) = (fx * (x as f64 - 0.03) / zb + cx, fx * (x as f64 + 0.03) / zb + cx);
+            let (vb0, vb1) = (fy * (y as f64 - 0.02) / zb + cy, fy * (y as f64 + 0.02) / zb + cy);
+            for v in 0..30u32 {
+                for u in 0..40u32 {
+                    let (uf, vf) = (u as f64, v as f64);
+                    let margin = 1e-3;
+                    let inside = uf > u0 + margin && uf < u1 - margin && vf > v0 + margin && vf < v1 - margin;
+                    // The silhouette is the hull of the front and back faces' projections.
+                    let outside = uf < u0.min(ub0) - margin
+                        || uf > u1.max(ub1) + margin
+                        || vf < v0.min(vb0) - margin
+                        || vf > v1.max(vb1) + margin;
+                    let i = (v * 40 + u) as usize;
+                    if inside {
+                        proptest::prop_assert_eq!(f.instance[i], 1);
+                        proptest::prop_assert!((f.depth.data[i] as f64 - zf).abs() < 1e-5);
+                    } else if outside {
+                        proptest::prop_assert_eq!(f.instance[i], 0);
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn cube_face_depth_and_projection_are_exact() {
         // A 0.2 m cube at z = 1 m: its front face is the plane z = 0.9, seen exactly where
