@@ -8,6 +8,18 @@ use std::path::{Path, PathBuf};
 
 pub mod json;
 pub mod models_info;
+pub mod images;
+pub mod reader;
+pub mod scene;
+pub mod writer;
+
+pub use images::{DepthWriteStats, RgbFormat};
+pub use reader::{Dataset, DatasetInfo, Scene, Split};
+pub use writer::{DatasetWriter, FrameData};
+pub use scene::{
+    BicoTarget, CameraJson, GtInfo, GtInstance, GtStats, SceneBico, SceneCamera, SceneCameras,
+    SceneGt, SceneGtInfo,
+};
 
 pub use models_info::{
     read_models_info, write_models_info, ContinuousSymmetryMm, ModelInfo, ModelsInfo,
