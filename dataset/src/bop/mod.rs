@@ -10,11 +10,15 @@ pub mod json;
 pub mod models_info;
 pub mod images;
 pub mod reader;
+pub mod results;
 pub mod scene;
+pub mod validate;
 pub mod writer;
 
 pub use images::{DepthWriteStats, RgbFormat};
 pub use reader::{Dataset, DatasetInfo, Scene, Split};
+pub use results::{read_results, write_results, Estimate};
+pub use validate::{validate, Problem, Severity};
 pub use writer::{DatasetWriter, FrameData};
 pub use scene::{
     BicoTarget, CameraJson, GtInfo, GtInstance, GtStats, SceneBico, SceneCamera, SceneCameras,
