@@ -88,7 +88,12 @@ fn decode(path: &Path) -> Result<DynamicImage, BopError> {
         .with_guessed_format()
         .map_err(|e| BopError::io(path, e))?
         .decode()
-        .map_err(|e| img_err(path, format!("cannot decode image (truncated or corrupt?): {e}")))
+        .map_err(|e| {
+            img_err(
+                path,
+                format!("cannot decode image (truncated or corrupt?): {e}"),
+            )
+        })
 }
 
 /// Reads an RGB image (PNG or JPEG, 8 bits per channel). Grayscale and RGBA images are converted
@@ -98,9 +103,9 @@ pub fn read_rgb(path: &Path, expected: Option<(u32, u32)>) -> Result<RgbImage, B
     check_size(path, (img.width(), img.height()), expected)?;
     match img {
         DynamicImage::ImageRgb8(i) => Ok(i),
-        DynamicImage::ImageLuma8(_) | DynamicImage::ImageLumaA8(_) | DynamicImage::ImageRgba8(_) => {
-            Ok(img.to_rgb8())
-        }
+        DynamicImage::ImageLuma8(_)
+        | DynamicImage::ImageLumaA8(_)
+        | DynamicImage::ImageRgba8(_) => Ok(img.to_rgb8()),
         other => Err(img_err(
             path,
             format!(
@@ -136,7 +141,11 @@ pub fn read_depth(
     Ok(DepthMap {
         width: buf.width(),
         height: buf.height(),
-        data: buf.as_raw().iter().map(|&v| (v as f64 * s) as f32).collect(),
+        data: buf
+            .as_raw()
+            .iter()
+            .map(|&v| (v as f64 * s) as f32)
+            .collect(),
     })
 }
 
@@ -264,7 +273,10 @@ pub fn write_depth(
         return Err(img_err(path, format!("invalid depth_scale {depth_scale}")));
     }
     if depth.data.len() != depth.width as usize * depth.height as usize {
-        return Err(img_err(path, "depth map data length does not match its size"));
+        return Err(img_err(
+            path,
+            "depth map data length does not match its size",
+        ));
     }
     let (data, stats) = depth_to_u16(depth, depth_scale);
     let buf: ImageBuffer<Luma<u16>, Vec<u16>> =
@@ -292,7 +304,11 @@ mod tests {
 
     fn test_rgb(w: u32, h: u32) -> RgbImage {
         RgbImage::from_fn(w, h, |x, y| {
-            image::Rgb([(x * 7 % 256) as u8, (y * 13 % 256) as u8, ((x + y) * 3 % 256) as u8])
+            image::Rgb([
+                (x * 7 % 256) as u8,
+                (y * 13 % 256) as u8,
+                ((x + y) * 3 % 256) as u8,
+            ])
         })
     }
 
@@ -305,7 +321,9 @@ mod tests {
         assert_eq!(read_rgb(&p, Some((32, 24))).unwrap(), img);
 
         // A smooth image so that JPEG's error is small.
-        let smooth = RgbImage::from_fn(32, 24, |x, y| image::Rgb([(x * 4) as u8, (y * 5) as u8, 128]));
+        let smooth = RgbImage::from_fn(32, 24, |x, y| {
+            image::Rgb([(x * 4) as u8, (y * 5) as u8, 128])
+        });
         let p = d.path().join("rgb/000001.jpg");
         write_rgb(&p, &smooth, RgbFormat::default()).unwrap();
         let back = read_rgb(&p, Some((32, 24))).unwrap();
@@ -348,7 +366,13 @@ mod tests {
             dm.data[3] = 1e4; // beyond 65535 units
             let p = d.path().join(format!("depth_{scale}.png"));
             let stats = write_depth(&p, &dm, scale).unwrap();
-            assert_eq!(stats, DepthWriteStats { clamped: 1, invalid: 2 });
+            assert_eq!(
+                stats,
+                DepthWriteStats {
+                    clamped: 1,
+                    invalid: 2
+                }
+            );
             let back = read_depth(&p, scale, Some((7, 5))).unwrap();
             assert_eq!(back.data[0..3], [0.0, 0.0, 0.0]);
             assert!((back.data[3] as f64 - 65535.0 * scale * 1e-3).abs() < 1e-5);
@@ -411,6 +435,9 @@ mod tests {
         // A 16-bit image is not a mask.
         let p = d.path().join("m16.png");
         write_depth(&p, &DepthMap::zeros(2, 2), 1.0).unwrap();
-        assert!(read_mask(&p, None).unwrap_err().to_string().contains("8-bit"));
+        assert!(read_mask(&p, None)
+            .unwrap_err()
+            .to_string()
+            .contains("8-bit"));
     }
 }

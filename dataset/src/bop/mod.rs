@@ -6,9 +6,10 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod images;
+pub mod inspect;
 pub mod json;
 pub mod models_info;
-pub mod images;
 pub mod reader;
 pub mod results;
 pub mod scene;
@@ -16,14 +17,15 @@ pub mod validate;
 pub mod writer;
 
 pub use images::{DepthWriteStats, RgbFormat};
+pub use inspect::{summarize, Summary};
 pub use reader::{Dataset, DatasetInfo, Scene, Split};
 pub use results::{read_results, write_results, Estimate};
-pub use validate::{validate, Problem, Severity};
-pub use writer::{DatasetWriter, FrameData};
 pub use scene::{
     BicoTarget, CameraJson, GtInfo, GtInstance, GtStats, SceneBico, SceneCamera, SceneCameras,
     SceneGt, SceneGtInfo,
 };
+pub use validate::{validate, Problem, Severity};
+pub use writer::{DatasetWriter, FrameData};
 
 pub use models_info::{
     read_models_info, write_models_info, ContinuousSymmetryMm, ModelInfo, ModelsInfo,

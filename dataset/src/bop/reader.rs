@@ -197,11 +197,7 @@ impl Dataset {
                 })
                 .collect();
             if !scenes.is_empty() {
-                splits.push(Split {
-                    name,
-                    path,
-                    scenes,
-                });
+                splits.push(Split { name, path, scenes });
             }
         }
         Ok(Dataset {
@@ -459,8 +455,7 @@ impl Scene {
     /// (or the frame is not in it).
     pub fn gt_info(&self, im_id: u32) -> Result<Option<&[GtInfo]>, BopError> {
         let s = self.check_frame(im_id)?;
-        Ok(s
-            .gt_info
+        Ok(s.gt_info
             .as_ref()
             .and_then(|m| m.get(&im_id))
             .map(|v| v.as_slice()))
@@ -499,7 +494,11 @@ impl Scene {
 
     /// The visible mask file of instance `gt_id` of `im_id`, if it exists.
     pub fn mask_visib_path(&self, im_id: u32, gt_id: u32) -> Option<PathBuf> {
-        find_image(&self.path, &["mask_visib"], &format!("{im_id:06}_{gt_id:06}"))
+        find_image(
+            &self.path,
+            &["mask_visib"],
+            &format!("{im_id:06}_{gt_id:06}"),
+        )
     }
 
     /// Reads the RGB image of `im_id` (checked against `camera.json`'s size when present).
@@ -596,7 +595,10 @@ mod tests {
         assert!(stats.non_orthonormal > 0, "{stats:?}");
         let (field, err, det) = stats.worst.clone().unwrap();
         assert!(field.starts_with("867["), "{field}");
-        assert!((err - 9.5e-3).abs() < 5e-4 && (det - 1.0137).abs() < 1e-3, "{err} {det}");
+        assert!(
+            (err - 9.5e-3).abs() < 5e-4 && (det - 1.0137).abs() < 1e-3,
+            "{err} {det}"
+        );
         assert!(sc.depth(3).unwrap().is_none());
         assert!(sc.mask(3, 0).unwrap().is_none());
         assert!(sc.gt_info(3).unwrap().is_none());
@@ -634,7 +636,14 @@ mod tests {
         // YCB-V depth: metres within a tabletop range.
         let mean = valid.iter().map(|&z| z as f64).sum::<f64>() / valid.len() as f64;
         assert!((0.3..3.0).contains(&mean), "mean depth {mean}");
-        assert_eq!(sc.gt(1).unwrap().iter().map(|g| g.obj_id).collect::<Vec<_>>(), vec![8, 14, 21]);
+        assert_eq!(
+            sc.gt(1)
+                .unwrap()
+                .iter()
+                .map(|g| g.obj_id)
+                .collect::<Vec<_>>(),
+            vec![8, 14, 21]
+        );
         let sym = ds.dataset_info().unwrap().symmetric_ids();
         assert!(sym.contains(&13) && sym.contains(&1));
     }
@@ -642,7 +651,9 @@ mod tests {
     #[test]
     fn open_missing_folder_names_it() {
         let d = tempfile::tempdir().unwrap();
-        let e = Dataset::open(&d.path().join("nope")).unwrap_err().to_string();
+        let e = Dataset::open(&d.path().join("nope"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("nope"), "{e}");
     }
 }

@@ -179,7 +179,11 @@ pub fn results_to_string(estimates: &[Estimate]) -> String {
 pub fn write_results(path: &Path, estimates: &[Estimate]) -> Result<(), BopError> {
     for (i, e) in estimates.iter().enumerate() {
         if !e.pose.is_finite() || !e.score.is_finite() || !e.time.is_finite() {
-            return Err(csv_err(path, i as u64 + 2, "non-finite pose, score or time"));
+            return Err(csv_err(
+                path,
+                i as u64 + 2,
+                "non-finite pose, score or time",
+            ));
         }
     }
     crate::io::write_atomic(path, results_to_string(estimates).as_bytes())
@@ -266,7 +270,10 @@ mod tests {
         let e = parse_results(p, format!("scene,im,obj,score,R,t,time\n{body}").as_bytes())
             .unwrap_err()
             .to_string();
-        assert!(e.contains("r.csv") && e.contains("line 1") && e.contains("header"), "{e}");
+        assert!(
+            e.contains("r.csv") && e.contains("line 1") && e.contains("header"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -275,7 +282,10 @@ mod tests {
         let good = "2,3,1,0.5,1 0 0 0 1 0 0 0 1,10 20 1000,0.25";
         let cases = [
             ("2,3,1,0.5,1 0 0 0 1 0 0 0,10 20 1000,0.25", "column 5 `R`"),
-            ("2,3,x,0.5,1 0 0 0 1 0 0 0 1,10 20 1000,0.25", "column 3 `obj_id`"),
+            (
+                "2,3,x,0.5,1 0 0 0 1 0 0 0 1,10 20 1000,0.25",
+                "column 3 `obj_id`",
+            ),
             ("2,3,1,0.5,1 0 0 0 NaN 0 0 0 1,10 20 1000,0.25", "NaN pose"),
             ("2,3,1,0.5,1 0 0 0 1 0 0 0 1,10 nan 1000,0.25", "NaN pose"),
             ("2,3,1,0.5,1 0 0 0 1 0 0 0 1,10 20 1000", "7 columns"),

@@ -417,7 +417,11 @@ pub fn write_scene_camera(path: &Path, cams: &SceneCameras) -> Result<(), BopErr
         let w2c = match &c.cam_w2c {
             Some(p) => {
                 if !p.is_finite() {
-                    return Err(field_err(path, format!("{id}.cam_R_w2c"), "non-finite pose"));
+                    return Err(field_err(
+                        path,
+                        format!("{id}.cam_R_w2c"),
+                        "non-finite pose",
+                    ));
                 }
                 Some(p.to_bop())
             }
@@ -488,7 +492,11 @@ pub fn parse_scene_gt(file: &Path, bytes: &[u8]) -> Result<(Parsed<SceneGt>, GtS
             let pose = match Pose::from_bop(&r, &t) {
                 Ok(p) => p,
                 Err(e) => {
-                    problems.push(field_err(file, format!("{id}[{g}].cam_R_m2c"), e.to_string()));
+                    problems.push(field_err(
+                        file,
+                        format!("{id}[{g}].cam_R_m2c"),
+                        e.to_string(),
+                    ));
                     bad = true;
                     continue;
                 }
@@ -497,11 +505,7 @@ pub fn parse_scene_gt(file: &Path, bytes: &[u8]) -> Result<(Parsed<SceneGt>, GtS
             if err > ORTHONORMALITY_TOLERANCE {
                 stats.non_orthonormal += 1;
                 if stats.worst.as_ref().is_none_or(|w| err > w.1) {
-                    stats.worst = Some((
-                        format!("{id}[{g}].cam_R_m2c"),
-                        err,
-                        pose.r.determinant(),
-                    ));
+                    stats.worst = Some((format!("{id}[{g}].cam_R_m2c"), err, pose.r.determinant()));
                 }
             }
             out.push(GtInstance {
@@ -547,7 +551,11 @@ pub fn write_scene_gt(path: &Path, gt: &SceneGt) -> Result<(), BopError> {
         let mut v = Vec::with_capacity(list.len());
         for (g, inst) in list.iter().enumerate() {
             if !inst.pose.is_finite() {
-                return Err(field_err(path, format!("{id}[{g}].cam_R_m2c"), "non-finite pose"));
+                return Err(field_err(
+                    path,
+                    format!("{id}[{g}].cam_R_m2c"),
+                    "non-finite pose",
+                ));
             }
             let (r, t) = inst.pose.to_bop();
             v.push(GtRaw {
@@ -607,7 +615,11 @@ pub fn write_scene_gt_info(path: &Path, info: &SceneGtInfo) -> Result<(), BopErr
     for (id, list) in info {
         for (g, i) in list.iter().enumerate() {
             if !i.visib_fract.is_finite() {
-                return Err(field_err(path, format!("{id}[{g}].visib_fract"), "not finite"));
+                return Err(field_err(
+                    path,
+                    format!("{id}[{g}].visib_fract"),
+                    "not finite",
+                ));
             }
         }
     }
@@ -659,7 +671,11 @@ pub fn parse_camera_json(file: &Path, bytes: &[u8]) -> Result<CameraJson, BopErr
     c.intrinsics()
         .map_err(|e| field_err(file, "fx/fy/cx/cy/width/height", e.to_string()))?;
     if !(c.depth_scale.is_finite() && c.depth_scale > 0.0) {
-        return Err(field_err(file, "depth_scale", "must be finite and positive"));
+        return Err(field_err(
+            file,
+            "depth_scale",
+            "must be finite and positive",
+        ));
     }
     Ok(c)
 }
@@ -692,7 +708,9 @@ mod tests {
         m.insert(
             3,
             SceneCamera {
-                cam_k: [572.4114, 0.0, 325.2611, 0.0, 573.57043, 242.04899, 0.0, 0.0, 1.0],
+                cam_k: [
+                    572.4114, 0.0, 325.2611, 0.0, 573.57043, 242.04899, 0.0, 0.0, 1.0,
+                ],
                 depth_scale: 0.1,
                 cam_w2c: None,
                 view_level: None,
@@ -701,7 +719,9 @@ mod tests {
         m.insert(
             1144,
             SceneCamera {
-                cam_k: [1066.778, 0.0, 312.9869, 0.0, 1067.487, 241.3109, 0.0, 0.0, 1.0],
+                cam_k: [
+                    1066.778, 0.0, 312.9869, 0.0, 1067.487, 241.3109, 0.0, 0.0, 1.0,
+                ],
                 depth_scale: 1.0,
                 cam_w2c: Some(Pose::new(rot(0.1, 0.2, 0.3), DVec3::new(0.01, -0.2, 1.5))),
                 view_level: Some(2),
@@ -709,7 +729,10 @@ mod tests {
         );
         write_scene_camera(&p, &m).unwrap();
         let s = std::fs::read_to_string(&p).unwrap();
-        assert!(s.starts_with("{\n  \"3\": {\"cam_K\": [572.4114, 0.0"), "{s}");
+        assert!(
+            s.starts_with("{\n  \"3\": {\"cam_K\": [572.4114, 0.0"),
+            "{s}"
+        );
         assert!(s.contains("\"cam_R_w2c\"") && s.contains("\"view_level\": 2"));
         let back = read_scene_camera(&p).unwrap();
         assert_eq!(back[&3], m[&3]);
@@ -862,13 +885,19 @@ mod tests {
         let p = d.path().join("scene_gt_info.json");
         std::fs::write(&p, "{\"0\": [{\"bbox_obj\": [1,2,3]").unwrap();
         let e = read_scene_gt_info(&p).unwrap_err().to_string();
-        assert!(e.contains("scene_gt_info.json") && e.contains("malformed"), "{e}");
+        assert!(
+            e.contains("scene_gt_info.json") && e.contains("malformed"),
+            "{e}"
+        );
         let missing = d.path().join("nope/scene_gt.json");
         let e = read_scene_gt(&missing).unwrap_err().to_string();
         assert!(e.contains("nope/scene_gt.json"), "{e}");
         let p = d.path().join("camera.json");
-        std::fs::write(&p, r#"{"cx": 1, "cy": 1, "fx": -5, "fy": 1, "width": 4, "height": 4}"#)
-            .unwrap();
+        std::fs::write(
+            &p,
+            r#"{"cx": 1, "cy": 1, "fx": -5, "fy": 1, "width": 4, "height": 4}"#,
+        )
+        .unwrap();
         let e = read_camera_json(&p).unwrap_err().to_string();
         assert!(e.contains("camera.json") && e.contains("focal"), "{e}");
     }

@@ -106,7 +106,12 @@ impl Problem {
                 file,
                 line,
                 problem,
-            } => Self::new(severity, file, Some(format!("line {line}")), problem.clone()),
+            } => Self::new(
+                severity,
+                file,
+                Some(format!("line {line}")),
+                problem.clone(),
+            ),
         }
     }
 }
@@ -298,8 +303,11 @@ pub fn validate_results(
     cx.out
 }
 
+/// (im_id, gt_id) pairs of the mask files in a folder.
+type MaskIndex = BTreeSet<(u32, u32)>;
+
 /// Lists `dir` files named `{im:06}_{gt:06}.*`, as (im, gt) pairs.
-fn mask_files(dir: &Path) -> BTreeSet<(u32, u32)> {
+fn mask_files(dir: &Path) -> MaskIndex {
     std::fs::read_dir(dir)
         .into_iter()
         .flatten()
@@ -479,13 +487,9 @@ fn validate_scene(
 
     let has_depth = dir.join("depth").is_dir();
     if !has_depth && !rgb_only {
-        cx.warn(
-            &dir.join("depth"),
-            None,
-            "no depth folder (RGB-only scene)",
-        );
+        cx.warn(&dir.join("depth"), None, "no depth folder (RGB-only scene)");
     }
-    let mask_dirs: Vec<(&str, Option<BTreeSet<(u32, u32)>>)> = ["mask", "mask_visib"]
+    let mask_dirs: Vec<(&str, Option<MaskIndex>)> = ["mask", "mask_visib"]
         .into_iter()
         .map(|f| {
             let d = dir.join(f);
@@ -538,7 +542,11 @@ fn validate_scene(
                     }
                     frame_size.get_or_insert(wh);
                     if !eight_bit_rgb(c) {
-                        cx.err(&p, None, format!("RGB must be 8 bits per channel, is {c:?}"));
+                        cx.err(
+                            &p,
+                            None,
+                            format!("RGB must be 8 bits per channel, is {c:?}"),
+                        );
                     }
                 }
             },
@@ -546,12 +554,20 @@ fn validate_scene(
         // Depth.
         if has_depth {
             match find(dir, &["depth"], &stem) {
-                None => cx.err(&dir.join(format!("depth/{stem}.png")), None, "depth missing"),
+                None => cx.err(
+                    &dir.join(format!("depth/{stem}.png")),
+                    None,
+                    "depth missing",
+                ),
                 Some(p) => match images::image_header(&p) {
                     Err(e) => cx.bop(&e),
                     Ok((wh, c)) => {
                         if c != image::ColorType::L16 {
-                            cx.err(&p, None, format!("depth must be 16-bit grayscale, is {c:?}"));
+                            cx.err(
+                                &p,
+                                None,
+                                format!("depth must be 16-bit grayscale, is {c:?}"),
+                            );
                         }
                         if let Some(s) = frame_size.filter(|s| *s != wh) {
                             cx.err(
@@ -671,7 +687,9 @@ fn validate_scene(
     if let Some(info) = &gt_info {
         let extra: Vec<u32> = info
             .keys()
-            .filter(|k| !gt.contains_key(k) && !bad_gt_frames.contains(k)).copied().collect();
+            .filter(|k| !gt.contains_key(k) && !bad_gt_frames.contains(k))
+            .copied()
+            .collect();
         if !extra.is_empty() {
             cx.err(
                 &info_p,
@@ -828,16 +846,43 @@ mod tests {
         );
         let text: Vec<String> = p.iter().map(|p| p.to_string()).collect();
         let has = |s: &[&str]| text.iter().any(|t| s.iter().all(|x| t.contains(x)));
-        assert!(has(&["error", "scene_gt.json", "`0[0].cam_R_m2c`", "non-finite"]), "{text:#?}");
-        assert!(has(&["error", "scene_gt.json", "`1[1].obj_id`", "obj_id 7"]), "{text:#?}");
+        assert!(
+            has(&["error", "scene_gt.json", "`0[0].cam_R_m2c`", "non-finite"]),
+            "{text:#?}"
+        );
+        assert!(
+            has(&["error", "scene_gt.json", "`1[1].obj_id`", "obj_id 7"]),
+            "{text:#?}"
+        );
         assert!(has(&["error", "depth/000001.png", "16-bit"]), "{text:#?}");
-        assert!(has(&["error", "mask/000001_000000.png", "5x5", "16x12"]), "{text:#?}");
-        assert!(has(&["warning", "mask_visib/000001_000000.png", "other than 0 and 255"]));
-        assert!(has(&["error", "mask_visib", "extra gt_ids [5]"]), "{text:#?}");
-        assert!(has(&["error", "mask_visib/000001_000001.png", "missing"]), "{text:#?}");
+        assert!(
+            has(&["error", "mask/000001_000000.png", "5x5", "16x12"]),
+            "{text:#?}"
+        );
+        assert!(has(&[
+            "warning",
+            "mask_visib/000001_000000.png",
+            "other than 0 and 255"
+        ]));
+        assert!(
+            has(&["error", "mask_visib", "extra gt_ids [5]"]),
+            "{text:#?}"
+        );
+        assert!(
+            has(&["error", "mask_visib/000001_000001.png", "missing"]),
+            "{text:#?}"
+        );
         assert!(has(&["error", "rgb/000000.png", "missing"]), "{text:#?}");
-        assert!(has(&["error", "scene_gt_info.json", "visib_fract", "1.5"]), "{text:#?}");
-        assert!(has(&["error", "scene_gt_info.json", "bbox_visib", "px_count_visib is 0"]));
+        assert!(
+            has(&["error", "scene_gt_info.json", "visib_fract", "1.5"]),
+            "{text:#?}"
+        );
+        assert!(has(&[
+            "error",
+            "scene_gt_info.json",
+            "bbox_visib",
+            "px_count_visib is 0"
+        ]));
         assert!(has(&["error", "m_x-test.csv", "1 ms"]), "{text:#?}");
     }
 
@@ -850,8 +895,12 @@ mod tests {
         std::fs::remove_file(d.path().join("models/obj_000002.ply")).unwrap();
         let p = validate(d.path());
         let text: Vec<String> = p.iter().map(|p| p.to_string()).collect();
-        assert!(text.iter().any(|t| t.contains("scene_camera.json") && t.contains("malformed")));
-        assert!(text.iter().any(|t| t.contains("obj_000002.ply") && t.contains("missing")));
+        assert!(text
+            .iter()
+            .any(|t| t.contains("scene_camera.json") && t.contains("malformed")));
+        assert!(text
+            .iter()
+            .any(|t| t.contains("obj_000002.ply") && t.contains("missing")));
         // Frames of scene_gt now lack a camera entry.
         assert!(text
             .iter()
@@ -871,7 +920,10 @@ mod tests {
             let p = validate(&root.join(name));
             assert!(errors(&p).is_empty(), "{name}: {:#?}", errors(&p));
             if name == "lmo" {
-                let w: Vec<_> = p.iter().filter(|p| p.message.contains("orthonormal")).collect();
+                let w: Vec<_> = p
+                    .iter()
+                    .filter(|p| p.message.contains("orthonormal"))
+                    .collect();
                 assert_eq!(w.len(), 1, "{p:#?}");
                 assert!(w[0].message.contains("det = 1.01"), "{}", w[0].message);
             }

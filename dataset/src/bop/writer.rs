@@ -174,7 +174,10 @@ impl DatasetWriter {
         }
         if let Some(d) = f.depth {
             if (d.width, d.height) != want {
-                return Err(size_err(format!("depth/{im_id:06}.png"), (d.width, d.height)));
+                return Err(size_err(
+                    format!("depth/{im_id:06}.png"),
+                    (d.width, d.height),
+                ));
             }
         }
         let n = f.gt.len();
@@ -250,10 +253,10 @@ impl DatasetWriter {
     ) -> Result<DepthWriteStats, BopError> {
         let dir = self.scene_dir(scene_id);
         Self::check(&dir, im_id, &frame)?;
-        if !self.scenes.contains_key(&scene_id) {
-            let buf = SceneBuf::open(dir.clone())?;
-            self.scenes.insert(scene_id, buf);
-        }
+        let buf = match self.scenes.entry(scene_id) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => e.insert(SceneBuf::open(dir.clone())?),
+        };
         let stem = format!("{im_id:06}");
         images::write_rgb(
             &dir.join(format!("rgb/{stem}.{}", frame.rgb_format.extension())),
@@ -261,11 +264,9 @@ impl DatasetWriter {
             frame.rgb_format,
         )?;
         let stats = match frame.depth {
-            Some(d) => images::write_depth(
-                &dir.join(format!("depth/{stem}.png")),
-                d,
-                frame.depth_scale,
-            )?,
+            Some(d) => {
+                images::write_depth(&dir.join(format!("depth/{stem}.png")), d, frame.depth_scale)?
+            }
             None => DepthWriteStats::default(),
         };
         for (folder, list) in [("mask", &frame.masks), ("mask_visib", &frame.masks_visib)] {
@@ -273,9 +274,6 @@ impl DatasetWriter {
                 images::write_mask(&dir.join(format!("{folder}/{stem}_{g:06}.png")), m)?;
             }
         }
-        let Some(buf) = self.scenes.get_mut(&scene_id) else {
-            unreachable!("scene buffer inserted above")
-        };
         buf.cameras.insert(
             im_id,
             SceneCamera {
@@ -473,11 +471,17 @@ mod tests {
         let mut f = frame(&rgb, &depth, 2);
         f.masks.pop();
         let e = w.write_frame(0, 5, f).unwrap_err().to_string();
-        assert!(e.contains("scene_gt.json") && e.contains("1 masks for 2"), "{e}");
+        assert!(
+            e.contains("scene_gt.json") && e.contains("1 masks for 2"),
+            "{e}"
+        );
         let mut f = frame(&rgb, &depth, 2);
         f.masks_visib[1] = GrayImage::new(8, 8);
         let e = w.write_frame(0, 5, f).unwrap_err().to_string();
-        assert!(e.contains("mask_visib/000005_000001.png") && e.contains("8x8"), "{e}");
+        assert!(
+            e.contains("mask_visib/000005_000001.png") && e.contains("8x8"),
+            "{e}"
+        );
         let mut f = frame(&rgb, &depth, 1);
         f.gt[0].pose.t.x = f64::NAN;
         let e = w.write_frame(0, 5, f).unwrap_err().to_string();
