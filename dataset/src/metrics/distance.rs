@@ -1,0 +1,466 @@
+//! Average point-distance errors: ADD, ADD-S (k-d tree), ADD(-S), and the BOP `ad` error.
+//!
+//! ADD-S is computed in a **model frame**: `min_y ‖(R̄x + t̄) − (R̂y + t̂)‖ = min_y ‖x' − y‖` with
+//! `x' = R̂ᵀ(R̄x + t̄ − t̂)`, which holds exactly when R̂ is orthonormal. So one k-d tree over the
+//! untransformed model points ([`AddsIndex`]) serves every estimate of that model.
+
+use glam::{DMat3, DVec3, Vec3};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+
+use super::MetricsError;
+use crate::pose::{orthonormality_error, Pose};
+
+/// YCB-Video symmetric objects under the BOP convention (1-based obj_ids): 002_master_chef_can,
+/// 024_bowl, 025_mug, 036_wood_block, 040_large_marker, 051_large_clamp, 052_extra_large_clamp,
+/// 061_foam_brick.
+pub const YCBV_BOP_SYMMETRIC_OBJ_IDS: [u32; 8] = [1, 13, 14, 16, 18, 19, 20, 21];
+/// YCB-Video symmetric objects under the PoseCNN / DenseFusion / PVN3D ADD(-S) convention
+/// (1-based obj_ids; PVN3D's `ycb_sym_cls_ids`): bowl, wood block, both clamps, foam brick.
+pub const YCBV_POSECNN_SYMMETRIC_OBJ_IDS: [u32; 5] = [13, 16, 19, 20, 21];
+/// LineMOD symmetric objects (BOP `symmetric_obj_ids`): 3 bowl, 7 cup, 10 eggbox, 11 glue.
+/// DenseFusion / BiCo-Net / PVN3D treat only 10 and 11 as symmetric on LM.
+pub const LM_SYMMETRIC_OBJ_IDS: [u32; 4] = [3, 7, 10, 11];
+/// LineMOD-Occluded symmetric objects: 10 eggbox, 11 glue.
+pub const LMO_SYMMETRIC_OBJ_IDS: [u32; 2] = [10, 11];
+
+/// Above this [`orthonormality_error`] a rotation is not trusted for the model-frame ADD-S: the
+/// exact camera-frame path (a tree over the posed points, built per call) is used instead.
+pub const ORTHONORMALITY_TOLERANCE: f64 = 1e-6;
+
+/// True when `obj_id` is in `symmetric_ids` (one of the `*_SYMMETRIC_OBJ_IDS` lists).
+pub fn is_symmetric_in(symmetric_ids: &[u32], obj_id: u32) -> bool {
+    symmetric_ids.contains(&obj_id)
+}
+
+/// Which point set is queried against which in ADD-S.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AddsDirection {
+    /// For each GT-posed point, the nearest estimate-posed point: the YCB-Video toolbox
+    /// (`KDTreeSearcher` on the estimate), PVN3D's `cal_adds_dis` and the BOP `adi`. Default.
+    #[default]
+    GtToEst,
+    /// For each estimate-posed point, the nearest GT-posed point: DenseFusion / BiCo-Net
+    /// `eval_*.py` (their custom KNN).
+    EstToGt,
+}
+
+/// ADD: mean over the model points `x` of `‖(R̂x + t̂) − (R̄x + t̄)‖`, metres, in f64.
+///
+/// `points` are model-frame metres. Returns NaN for an empty point set (a failure for every
+/// summary function). The rotations are used as given (no projection).
+pub fn add(points: &[Vec3], est: &Pose, gt: &Pose) -> f64 {
+    if points.is_empty() {
+        return f64::NAN;
+    }
+    let sum: f64 = points
+        .iter()
+        .map(|p| {
+            let x = p.as_dvec3();
+            (est.apply(x) - gt.apply(x)).length()
+        })
+        .sum();
+    sum / points.len() as f64
+}
+
+/// The largest point displacement `max_x ‖(R̂x + t̂) − (R̄x + t̄)‖`, metres: MSSD with the
+/// identity as the only symmetry. NaN for an empty point set.
+pub fn max_distance(points: &[Vec3], est: &Pose, gt: &Pose) -> f64 {
+    if points.is_empty() {
+        return f64::NAN;
+    }
+    points
+        .iter()
+        .map(|p| {
+            let x = p.as_dvec3();
+            (est.apply(x) - gt.apply(x)).length_squared()
+        })
+        .fold(0.0f64, f64::max)
+        .sqrt()
+}
+
+/// ADD-S by exhaustive search, f64, camera frame: the reference that [`AddsIndex`] is tested
+/// against. O(n²): use it only for small point sets. NaN for an empty point set.
+pub fn adds_brute_force(points: &[Vec3], est: &Pose, gt: &Pose, dir: AddsDirection) -> f64 {
+    if points.is_empty() {
+        return f64::NAN;
+    }
+    let (from, to) = match dir {
+        AddsDirection::GtToEst => (gt, est),
+        AddsDirection::EstToGt => (est, gt),
+    };
+    let targets: Vec<DVec3> = points.iter().map(|p| to.apply(p.as_dvec3())).collect();
+    let sum: f64 = points
+        .iter()
+        .map(|p| {
+            let q = from.apply(p.as_dvec3());
+            targets
+                .iter()
+                .map(|y| (q - *y).length_squared())
+                .fold(f64::INFINITY, f64::min)
+                .sqrt()
+        })
+        .sum();
+    sum / points.len() as f64
+}
+
+type Tree = ImmutableKdTree<f32, 3>;
+
+fn build_tree(points: &[DVec3]) -> Result<Tree, MetricsError> {
+    let coords: Vec<[f32; 3]> = points.iter().map(|p| p.as_vec3().to_array()).collect();
+    Tree::new_from_slice(&coords).map_err(|e| MetricsError::Tree(e.to_string()))
+}
+
+/// Nearest neighbour in `tree` (built over `targets`), distance recomputed exactly in f64.
+#[inline]
+fn nearest_distance(tree: &Tree, targets: &[DVec3], q: DVec3) -> f64 {
+    let nn = tree
+        .query(&q.as_vec3().to_array())
+        .nearest_one::<SquaredEuclidean<f32>>()
+        .execute();
+    (q - targets[nn.item as usize]).length()
+}
+
+/// A k-d tree over one model's untransformed points, built once and reused for every estimate of
+/// that model (what scoring many estimates uses). `Send + Sync`: share it across threads.
+///
+/// The tree stores f32 coordinates; the distance to the neighbour it returns is recomputed in
+/// f64, so results equal the exhaustive f64 ADD-S up to near-ties closer than f32 rounding
+/// (≈ 1e-8 m at object scale).
+#[derive(Debug)]
+pub struct AddsIndex {
+    points: Vec<DVec3>,
+    tree: Tree,
+}
+
+impl AddsIndex {
+    /// Builds the tree over model-frame points (metres). Fails on an empty set or a non-finite
+    /// coordinate.
+    pub fn new(points: &[Vec3]) -> Result<Self, MetricsError> {
+        if points.is_empty() {
+            return Err(MetricsError::EmptyPoints { what: "points" });
+        }
+        if let Some(index) = points.iter().position(|p| !p.is_finite()) {
+            return Err(MetricsError::NonFinitePoint {
+                what: "points",
+                index,
+            });
+        }
+        let points: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
+        let tree = build_tree(&points)?;
+        Ok(Self { points, tree })
+    }
+
+    /// Number of model points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Always false (construction rejects an empty set); present for API symmetry with `len`.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The model points, metres, f64.
+    pub fn points(&self) -> &[DVec3] {
+        &self.points
+    }
+
+    /// ADD over the indexed points, metres (see [`add`]).
+    pub fn add(&self, est: &Pose, gt: &Pose) -> f64 {
+        let sum: f64 = self
+            .points
+            .iter()
+            .map(|x| (est.apply(*x) - gt.apply(*x)).length())
+            .sum();
+        sum / self.points.len() as f64
+    }
+
+    /// ADD-S, metres: the mean over the source-posed points of the distance to the nearest
+    /// target-posed point; `GtToEst` takes the GT as the source (YCB-Video toolbox).
+    ///
+    /// Frames: the source points are mapped into the *target's* model frame,
+    /// `x' = R_tᵀ(R_s x + t_s − t_t)`, and queried against the prebuilt tree. This is exact only
+    /// if the target rotation R_t is orthonormal: when its [`orthonormality_error`] exceeds
+    /// [`ORTHONORMALITY_TOLERANCE`] (e.g. LM-O ground truth with det ≈ 1.014), the exact
+    /// camera-frame path is taken (a tree over the target-posed points, built for this call), so
+    /// raw non-orthonormal matrices give the same number as DenseFusion's camera-frame code.
+    /// Returns NaN if a pose is non-finite.
+    pub fn adds(&self, est: &Pose, gt: &Pose, dir: AddsDirection) -> f64 {
+        if !est.is_finite() || !gt.is_finite() {
+            return f64::NAN;
+        }
+        let (source, target) = match dir {
+            AddsDirection::GtToEst => (gt, est),
+            AddsDirection::EstToGt => (est, gt),
+        };
+        let n = self.points.len() as f64;
+        if orthonormality_error(&target.r) > ORTHONORMALITY_TOLERANCE {
+            return self.adds_camera_frame(source, target);
+        }
+        let rt: DMat3 = target.r.transpose();
+        let a = rt * source.r;
+        let b = rt * (source.t - target.t);
+        let sum: f64 = self
+            .points
+            .iter()
+            .map(|x| nearest_distance(&self.tree, &self.points, a * *x + b))
+            .sum();
+        sum / n
+    }
+
+    fn adds_camera_frame(&self, source: &Pose, target: &Pose) -> f64 {
+        let posed: Vec<DVec3> = self.points.iter().map(|x| target.apply(*x)).collect();
+        let Ok(tree) = build_tree(&posed) else {
+            return f64::NAN;
+        };
+        let sum: f64 = self
+            .points
+            .iter()
+            .map(|x| nearest_distance(&tree, &posed, source.apply(*x)))
+            .sum();
+        sum / self.points.len() as f64
+    }
+
+    /// ADD(-S): ADD-S in direction `dir` when `symmetric`, ADD otherwise, metres.
+    pub fn add_or_adds(&self, symmetric: bool, est: &Pose, gt: &Pose, dir: AddsDirection) -> f64 {
+        if symmetric {
+            self.adds(est, gt, dir)
+        } else {
+            self.add(est, gt)
+        }
+    }
+}
+
+/// ADD-S, metres, building the tree for this one call (see [`AddsIndex::adds`] for the frames and
+/// the non-orthonormal fallback). For many estimates of one model build an [`AddsIndex`] once.
+/// NaN for an empty point set or a non-finite point.
+pub fn adds(points: &[Vec3], est: &Pose, gt: &Pose, dir: AddsDirection) -> f64 {
+    match AddsIndex::new(points) {
+        Ok(index) => index.adds(est, gt, dir),
+        Err(_) => f64::NAN,
+    }
+}
+
+/// ADD(-S), metres: ADD-S (direction `dir`) when `symmetric`, ADD otherwise. Decide `symmetric`
+/// with [`is_symmetric_in`] and the list of the convention being reproduced.
+pub fn add_or_adds(
+    symmetric: bool,
+    points: &[Vec3],
+    est: &Pose,
+    gt: &Pose,
+    dir: AddsDirection,
+) -> f64 {
+    if symmetric {
+        adds(points, est, gt, dir)
+    } else {
+        add(points, est, gt)
+    }
+}
+
+/// The BOP toolkit's `ad` error, metres: ADI (ADD-S, GT → estimate) for symmetric objects, ADD
+/// otherwise, and `+∞` when the bounding spheres do not overlap (`‖t̂ − t̄‖ ≥ diameter`), the
+/// shortcut of `eval_calc_errors.py`. The scorer then divides by the diameter and thresholds at
+/// 0.1 (use [`super::add_below_fraction_of_diameter`]).
+pub fn ad_bop(index: &AddsIndex, diameter: f64, symmetric: bool, est: &Pose, gt: &Pose) -> f64 {
+    if (est.t - gt.t).length() >= diameter {
+        return f64::INFINITY;
+    }
+    index.add_or_adds(symmetric, est, gt, AddsDirection::GtToEst)
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    pub(crate) fn random_cloud(n: usize, seed: u64, scale: f32) -> Vec<Vec3> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                Vec3::new(
+                    rng.random_range(-scale..scale),
+                    rng.random_range(-scale..scale),
+                    rng.random_range(-scale..scale),
+                )
+            })
+            .collect()
+    }
+
+    fn rot_strategy() -> impl Strategy<Value = DMat3> {
+        (
+            -1.0f64..1.0,
+            -1.0f64..1.0,
+            -1.0f64..1.0,
+            0.0f64..std::f64::consts::PI,
+        )
+            .prop_filter("axis non-zero", |(x, y, z, _)| x * x + y * y + z * z > 1e-3)
+            .prop_map(|(x, y, z, a)| DMat3::from_axis_angle(DVec3::new(x, y, z).normalize(), a))
+    }
+
+    pub(crate) fn pose_strategy() -> impl Strategy<Value = Pose> {
+        (rot_strategy(), -0.3f64..0.3, -0.3f64..0.3, 0.3f64..1.5)
+            .prop_map(|(r, x, y, z)| Pose::new(r, DVec3::new(x, y, z)))
+    }
+
+    /// A regular k-gon prism about the axis (0,0,1) through `offset`: several rings, each closed
+    /// under rotation by 2π/k, so the point set is exactly symmetric (up to f32 rounding).
+    fn prism(k: usize, offset: DVec3) -> Vec<Vec3> {
+        let mut pts = Vec::new();
+        let rings = [(0.05, -0.04, 0.1), (0.03, 0.0, 0.7), (0.045, 0.035, 1.9)];
+        for (r, z, phase) in rings {
+            for i in 0..k {
+                let a = phase + 2.0 * std::f64::consts::PI * i as f64 / k as f64;
+                pts.push((offset + DVec3::new(r * a.cos(), r * a.sin(), z)).as_vec3());
+            }
+        }
+        pts
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        #[test]
+        fn zero_at_ground_truth(gt in pose_strategy(), seed in 0u64..1000) {
+            let pts = random_cloud(200, seed, 0.1);
+            prop_assert!(add(&pts, &gt, &gt) == 0.0);
+            prop_assert!(adds(&pts, &gt, &gt, AddsDirection::GtToEst) < 1e-9);
+            prop_assert!(adds(&pts, &gt, &gt, AddsDirection::EstToGt) < 1e-9);
+            prop_assert!(max_distance(&pts, &gt, &gt) == 0.0);
+        }
+
+        #[test]
+        fn adds_at_most_add(gt in pose_strategy(), est in pose_strategy(), seed in 0u64..1000) {
+            let pts = random_cloud(300, seed, 0.08);
+            let a = add(&pts, &est, &gt);
+            for dir in [AddsDirection::GtToEst, AddsDirection::EstToGt] {
+                let s = adds(&pts, &est, &gt, dir);
+                prop_assert!(s <= a + 1e-9, "ADD-S {} > ADD {}", s, a);
+            }
+            prop_assert!(a <= max_distance(&pts, &est, &gt) + 1e-12);
+        }
+
+        #[test]
+        fn kiddo_matches_brute_force(gt in pose_strategy(), est in pose_strategy(),
+                                     seed in 0u64..1000, n in 1usize..400) {
+            let pts = random_cloud(n, seed, 0.1);
+            let index = AddsIndex::new(&pts).unwrap();
+            for dir in [AddsDirection::GtToEst, AddsDirection::EstToGt] {
+                let fast = index.adds(&est, &gt, dir);
+                let slow = adds_brute_force(&pts, &est, &gt, dir);
+                prop_assert!((fast - slow).abs() < 1e-6, "{:?}: {} vs {}", dir, fast, slow);
+            }
+            prop_assert!((index.add(&est, &gt) - add(&pts, &est, &gt)).abs() < 1e-12);
+        }
+
+        #[test]
+        fn non_orthonormal_takes_exact_path(gt in pose_strategy(), est in pose_strategy(),
+                                            seed in 0u64..1000,
+                                            e in proptest::array::uniform9(-0.02f64..0.02)) {
+            // A sheared, scaled "rotation" as in LM-O GT: the model-frame trick would be wrong,
+            // the camera-frame path must still agree with brute force on the raw matrices.
+            let pts = random_cloud(150, seed, 0.1);
+            let mut bent_est = est;
+            bent_est.r = est.r * 1.01 + crate::pose::mat3_from_row_major(&e);
+            let mut bent_gt = gt;
+            bent_gt.r = gt.r * 0.99 - crate::pose::mat3_from_row_major(&e);
+            let index = AddsIndex::new(&pts).unwrap();
+            for dir in [AddsDirection::GtToEst, AddsDirection::EstToGt] {
+                let fast = index.adds(&bent_est, &bent_gt, dir);
+                let slow = adds_brute_force(&pts, &bent_est, &bent_gt, dir);
+                prop_assert!((fast - slow).abs() < 1e-6, "{:?}: {} vs {}", dir, fast, slow);
+            }
+        }
+
+        #[test]
+        fn adds_invariant_under_model_symmetry(gt in pose_strategy(), est in pose_strategy(),
+                                               k in 3usize..12, m in 1usize..11,
+                                               ox in -0.02f64..0.02, oy in -0.02f64..0.02) {
+            let offset = DVec3::new(ox, oy, 0.0);
+            let pts = prism(k, offset);
+            let r = DMat3::from_rotation_z(2.0 * std::f64::consts::PI * (m % k) as f64 / k as f64);
+            let sym = Pose::new(r, offset - r * offset);
+            let est_sym = est.compose(&sym);
+            let index = AddsIndex::new(&pts).unwrap();
+            for dir in [AddsDirection::GtToEst, AddsDirection::EstToGt] {
+                let a = index.adds(&est, &gt, dir);
+                let b = index.adds(&est_sym, &gt, dir);
+                prop_assert!((a - b).abs() < 1e-6, "{:?}: {} vs {}", dir, a, b);
+            }
+            // ... and ADD-S of GT∘S against GT is zero, while ADD is not (for m ≠ 0 mod k).
+            let gt_sym = gt.compose(&sym);
+            prop_assert!(index.adds(&gt_sym, &gt, AddsDirection::GtToEst) < 1e-6);
+            if m % k != 0 {
+                prop_assert!(index.add(&gt_sym, &gt) > 1e-3);
+            }
+        }
+    }
+
+    #[test]
+    fn add_of_a_pure_translation_is_its_length() {
+        let pts = random_cloud(50, 3, 0.1);
+        let gt = Pose::from_translation(DVec3::new(0.0, 0.0, 1.0));
+        let est = Pose::from_translation(DVec3::new(0.003, -0.004, 1.0));
+        assert!((add(&pts, &est, &gt) - 0.005).abs() < 1e-15);
+        assert!((max_distance(&pts, &est, &gt) - 0.005).abs() < 1e-15);
+        // Two points: ADD-S of a shift that swaps them is 0, ADD is their distance.
+        let two = [Vec3::new(-0.01, 0.0, 0.0), Vec3::new(0.01, 0.0, 0.0)];
+        let swap = Pose::from_translation(DVec3::new(0.02, 0.0, 1.0));
+        assert!((add(&two, &swap, &gt) - 0.02).abs() < 1e-12);
+        // GT→est: GT points at ±0.01, est points at 0.01, 0.03: distances 0.02 and 0.
+        assert!((adds(&two, &swap, &gt, AddsDirection::GtToEst) - 0.01).abs() < 1e-9);
+        assert!((adds(&two, &swap, &gt, AddsDirection::EstToGt) - 0.01).abs() < 1e-9);
+    }
+
+    #[test]
+    fn directions_differ_on_asymmetric_sets() {
+        // A cloud and a shifted pose: GT→est and est→GT averages are in general different, so
+        // the direction argument is wired through (not silently ignored).
+        let mut pts = random_cloud(60, 9, 0.05);
+        pts.push(Vec3::new(0.3, 0.0, 0.0));
+        let gt = Pose::from_translation(DVec3::new(0.0, 0.0, 1.0));
+        let est = Pose::new(
+            DMat3::from_rotation_y(0.4),
+            DVec3::new(0.01, 0.0, 1.02),
+        );
+        let a = adds(&pts, &est, &gt, AddsDirection::GtToEst);
+        let b = adds(&pts, &est, &gt, AddsDirection::EstToGt);
+        assert!((a - adds_brute_force(&pts, &est, &gt, AddsDirection::GtToEst)).abs() < 1e-9);
+        assert!((b - adds_brute_force(&pts, &est, &gt, AddsDirection::EstToGt)).abs() < 1e-9);
+        assert!((a - b).abs() > 1e-5, "{a} vs {b}");
+    }
+
+    #[test]
+    fn bad_point_sets() {
+        assert!(matches!(
+            AddsIndex::new(&[]),
+            Err(MetricsError::EmptyPoints { .. })
+        ));
+        assert!(matches!(
+            AddsIndex::new(&[Vec3::ZERO, Vec3::new(f32::NAN, 0.0, 0.0)]),
+            Err(MetricsError::NonFinitePoint { index: 1, .. })
+        ));
+        let p = Pose::IDENTITY;
+        assert!(add(&[], &p, &p).is_nan());
+        assert!(adds(&[], &p, &p, AddsDirection::GtToEst).is_nan());
+        let bad = Pose::from_translation(DVec3::new(f64::NAN, 0.0, 0.0));
+        assert!(adds(&[Vec3::ZERO], &bad, &p, AddsDirection::GtToEst).is_nan());
+        fn assert_sync<T: Send + Sync>() {}
+        assert_sync::<AddsIndex>();
+    }
+
+    #[test]
+    fn symmetric_lists_and_ad_shortcut() {
+        assert!(is_symmetric_in(&YCBV_BOP_SYMMETRIC_OBJ_IDS, 1));
+        assert!(!is_symmetric_in(&YCBV_POSECNN_SYMMETRIC_OBJ_IDS, 1));
+        assert!(is_symmetric_in(&LMO_SYMMETRIC_OBJ_IDS, 11));
+        assert!(!is_symmetric_in(&LM_SYMMETRIC_OBJ_IDS, 1));
+        let pts = random_cloud(40, 1, 0.05);
+        let index = AddsIndex::new(&pts).unwrap();
+        let gt = Pose::from_translation(DVec3::new(0.0, 0.0, 1.0));
+        let far = Pose::from_translation(DVec3::new(0.1, 0.0, 1.0));
+        assert_eq!(ad_bop(&index, 0.1, false, &far, &gt), f64::INFINITY);
+        assert!((ad_bop(&index, 0.1001, false, &far, &gt) - 0.1).abs() < 1e-12);
+    }
+}
