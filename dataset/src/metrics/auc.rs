@@ -23,7 +23,8 @@ fn kept_sorted(errors: &[f64], max: f64) -> Vec<f64> {
         .copied()
         .filter(|e| is_valid(*e) && *e <= max)
         .collect();
-    d.sort_by(f64::total_cmp);
+    // Unstable sort: equal values are indistinguishable, so the result is the same as a stable one.
+    d.sort_unstable_by(f64::total_cmp);
     d
 }
 
@@ -188,7 +189,11 @@ mod tests {
         // Closed form: 100/(0.1·5) · (0.1·3 − (0.02 + 0.05)) = 200 · 0.23 = 46.0 %.
         // Exact area: 0.03·0.2 + 0.03·0.4 + 0.02·0.6 = 0.03 → 30.0 %; the gap 16 = 1000·0.08/5.
         let e = [0.08, 0.02, f64::INFINITY, 0.15, 0.05];
-        assert!((auc_ycb(&e, 0.1) - 46.0).abs() < 1e-9, "{}", auc_ycb(&e, 0.1));
+        assert!(
+            (auc_ycb(&e, 0.1) - 46.0).abs() < 1e-9,
+            "{}",
+            auc_ycb(&e, 0.1)
+        );
         assert!((auc_exact(&e, 0.1) - 30.0).abs() < 1e-9);
         assert!((auc_ycb_pvn3d(&e, 0.1) - 46.0).abs() < 1e-5);
         // < 2 cm: 0.02 itself is not below (strict) → 0/5; < 5.1 cm: 0.02, 0.05 → 2/5.

@@ -420,10 +420,7 @@ pub(crate) mod tests {
         let mut pts = random_cloud(60, 9, 0.05);
         pts.push(Vec3::new(0.3, 0.0, 0.0));
         let gt = Pose::from_translation(DVec3::new(0.0, 0.0, 1.0));
-        let est = Pose::new(
-            DMat3::from_rotation_y(0.4),
-            DVec3::new(0.01, 0.0, 1.02),
-        );
+        let est = Pose::new(DMat3::from_rotation_y(0.4), DVec3::new(0.01, 0.0, 1.02));
         let a = adds(&pts, &est, &gt, AddsDirection::GtToEst);
         let b = adds(&pts, &est, &gt, AddsDirection::EstToGt);
         assert!((a - adds_brute_force(&pts, &est, &gt, AddsDirection::GtToEst)).abs() < 1e-9);

@@ -26,14 +26,13 @@ pub use auc::{
 };
 pub use bootstrap::{bootstrap_ci, paired_bootstrap_diff, PairedBootstrap};
 pub use distance::{
-    ad_bop, add, add_or_adds, adds, adds_brute_force, is_symmetric_in, max_distance,
-    AddsDirection, AddsIndex, LMO_SYMMETRIC_OBJ_IDS, LM_SYMMETRIC_OBJ_IDS,
-    ORTHONORMALITY_TOLERANCE, YCBV_BOP_SYMMETRIC_OBJ_IDS, YCBV_POSECNN_SYMMETRIC_OBJ_IDS,
+    ad_bop, add, add_or_adds, adds, adds_brute_force, is_symmetric_in, max_distance, AddsDirection,
+    AddsIndex, LMO_SYMMETRIC_OBJ_IDS, LM_SYMMETRIC_OBJ_IDS, ORTHONORMALITY_TOLERANCE,
+    YCBV_BOP_SYMMETRIC_OBJ_IDS, YCBV_POSECNN_SYMMETRIC_OBJ_IDS,
 };
 pub use symmetric::{
-    bop_mspd_scale, mspd, mspd_scored, mspd_with_symmetries, mssd, mssd_with_symmetries,
-    re_te, rotation_error_deg, symmetry_set, translation_error, SymmetricErrorOptions,
-    SymmetrySet,
+    bop_mspd_scale, mspd, mspd_scored, mspd_with_symmetries, mssd, mssd_with_symmetries, re_te,
+    rotation_error_deg, symmetry_set, translation_error, SymmetricErrorOptions, SymmetrySet,
 };
 pub use xyz::{read_xyz, MM_TO_M};
 

@@ -47,9 +47,7 @@ impl Default for SymmetricErrorOptions {
 /// Cache it when scoring many estimates and call the `*_with_symmetries` functions.
 pub fn symmetry_set(model: &ObjectModel, opts: &SymmetricErrorOptions) -> Vec<Pose> {
     match opts.set {
-        SymmetrySet::Bop => model
-            .symmetries
-            .transformations_bop(opts.max_sym_disc_step),
+        SymmetrySet::Bop => model.symmetries.transformations_bop(opts.max_sym_disc_step),
         SymmetrySet::WithIdentity => model.symmetries.transformations(opts.max_sym_disc_step),
     }
 }
@@ -132,7 +130,10 @@ pub fn mspd_with_symmetries(
         return f64::NAN;
     }
     let model: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
-    let proj: Vec<DVec2> = model.iter().map(|x| project_bop(k, est.apply(*x))).collect();
+    let proj: Vec<DVec2> = model
+        .iter()
+        .map(|x| project_bop(k, est.apply(*x)))
+        .collect();
     let mut best_sq = f64::INFINITY;
     for s in symmetries {
         let g = gt.compose(s);
@@ -192,9 +193,9 @@ pub fn re_te(est: &Pose, gt: &Pose) -> (f64, f64) {
 mod tests {
     use super::*;
     use crate::mesh::Mesh;
-    use crate::model::{ContinuousSymmetry, Symmetries};
     use crate::metrics::distance::tests::{pose_strategy, random_cloud};
     use crate::metrics::max_distance;
+    use crate::model::{ContinuousSymmetry, Symmetries};
     use glam::DMat3;
     use proptest::prelude::*;
 
@@ -338,7 +339,10 @@ mod tests {
         let opts = SymmetricErrorOptions::default();
         assert!((mspd(&m, &k, &est, &gt, &opts) - 1.0).abs() < 1e-9);
         assert!((mspd_scored(&m, &k, &est, &gt, &opts) - 0.5).abs() < 1e-9);
-        let rot = Pose::new(DMat3::from_rotation_y(10f64.to_radians()), DVec3::new(0.03, 0.04, 1.0));
+        let rot = Pose::new(
+            DMat3::from_rotation_y(10f64.to_radians()),
+            DVec3::new(0.03, 0.04, 1.0),
+        );
         let (re, te) = re_te(&rot, &gt);
         assert!((re - 10.0).abs() < 1e-9);
         assert!((te - 0.05).abs() < 1e-15);
