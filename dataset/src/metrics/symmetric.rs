@@ -7,7 +7,9 @@ use glam::{DVec2, DVec3, Vec3};
 
 use crate::camera::Intrinsics;
 use crate::model::{ObjectModel, BOP_MAX_SYM_DISC_STEP};
-use crate::pose::{rotation_error_bop, Pose};
+#[cfg(doc)]
+use crate::pose::rotation_error_bop;
+use crate::pose::Pose;
 
 /// Which discretised symmetry set 𝒮 the symmetric errors minimise over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -173,10 +175,21 @@ pub fn mspd_scored(
     mspd(model, k, est, gt, opts) * bop_mspd_scale(k)
 }
 
-/// BOP rotation error in **degrees**: `arccos(clamp((tr(R̂ R̄ᵀ) − 1)/2, −1, 1))` via
-/// [`rotation_error_bop`], on the rotations as given.
+/// BOP rotation error in **degrees**, exactly as `pose_error.re`:
+/// `180 · arccos(clamp(½(tr(R̂ R̄⁻¹) − 1), −1, 1)) / π`, on the rotations as given.
+///
+/// The toolkit uses the matrix **inverse** of R̄, not its transpose: the two differ for the
+/// slightly non-orthonormal GT rotations of LM-O, and only the inverse gives RE(R̄, R̄) = 0 there.
+/// For rotations in SO(3) this equals [`rotation_error_bop`] (transpose form) to rounding.
+/// NaN when R̄ is singular or a matrix is non-finite.
 pub fn rotation_error_deg(est: &Pose, gt: &Pose) -> f64 {
-    rotation_error_bop(&est.r, &gt.r).to_degrees()
+    let det = gt.r.determinant();
+    if det == 0.0 || !det.is_finite() || !est.r.is_finite() {
+        return f64::NAN;
+    }
+    let m = est.r * gt.r.inverse();
+    let cos = (0.5 * (m.x_axis.x + m.y_axis.y + m.z_axis.z - 1.0)).clamp(-1.0, 1.0);
+    180.0 * cos.acos() / std::f64::consts::PI
 }
 
 /// Translation error `‖t̂ − t̄‖`, metres (BOP's `te` is the same in mm).
@@ -345,6 +358,20 @@ mod tests {
         );
         let (re, te) = re_te(&rot, &gt);
         assert!((re - 10.0).abs() < 1e-9);
+        assert!((re.to_radians() - crate::pose::rotation_error_bop(&rot.r, &gt.r)).abs() < 1e-12);
+        // A non-orthonormal GT (det ≈ 0.987, LM-O has 0.986 … 1.014): the inverse form gives 0
+        // at the GT, the transpose form ½(‖R‖²_F − 1) does not (for det > 1 it clamps to 0).
+        let bent = Pose::new(
+            DMat3::from_rotation_z(0.7) * 0.9955
+                + crate::pose::mat3_from_row_major(&[
+                    0.0, 0.004, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                ]),
+            gt.t,
+        );
+        assert!(rotation_error_deg(&bent, &bent) < 1e-5);
+        assert!(crate::pose::rotation_error_bop(&bent.r, &bent.r).to_degrees() > 0.1);
+        let singular = Pose::new(DMat3::ZERO, gt.t);
+        assert!(rotation_error_deg(&gt, &singular).is_nan());
         assert!((te - 0.05).abs() < 1e-15);
         assert!(mssd_with_symmetries(&[], &[Pose::IDENTITY], &gt, &gt).is_nan());
         assert_eq!(
