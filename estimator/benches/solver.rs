@@ -29,7 +29,9 @@ fn solver(c: &mut Criterion) {
     let mut g = c.benchmark_group("solver");
     g.sample_size(30);
     g.bench_function("fps_z100_n1000", |bch| {
-        bch.iter(|| farthest_point_sampling(black_box(&w.scene_p), 100, FpsStart::Random { seed: 3 }))
+        bch.iter(|| {
+            farthest_point_sampling(black_box(&w.scene_p), 100, FpsStart::Random { seed: 3 })
+        })
     });
     g.bench_function("normals_n1000", |bch| {
         bch.iter(|| estimate_normals(black_box(&w.scene_p), &NormalParams::default()))
@@ -55,7 +57,10 @@ fn solver(c: &mut Criterion) {
         pred_scene: &w.pred_scene,
         pose_reg: &w.pose_reg,
     };
-    for (name, early) in [("bico_both_branches_early", true), ("bico_both_branches_exhaustive", false)] {
+    for (name, early) in [
+        ("bico_both_branches_early", true),
+        ("bico_both_branches_exhaustive", false),
+    ] {
         let cfg = SolverConfig {
             mode: AveragingMode::Parity,
             branch: BranchConfig {

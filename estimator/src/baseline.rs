@@ -18,11 +18,12 @@ use crate::geometry::{check_finite, normalized_normals, KnnIndex};
 use crate::SolverError;
 
 /// The rigid transform minimising `Σ wᵢ ‖dstᵢ − (R srcᵢ + t)‖²` (Kabsch/Umeyama without
-/// scale): `src` in the model frame, `dst` in the scene frame, metres; `weights` (default all
-/// 1) must be finite, ≥ 0 and not all zero. The rotation is `V diag(1, 1, d) Uᵀ` from the SVD of
-/// the cross-covariance `H = U Σ Vᵀ`, with `d = sign det(V Uᵀ)`, so a reflection is never
-/// returned. Errors: fewer than 3 points, unequal lengths, NaN, bad weights, or points whose
-/// weighted spread has rank < 2 (coincident or collinear: the rotation is undetermined).
+/// scale): `src` in the model frame, `dst` in the scene frame, metres. `weights` default to
+/// one each and must be finite, non-negative and not all zero. The rotation is
+/// `V diag(1, 1, d) Uᵀ` from the SVD of the cross-covariance `H = U Σ Vᵀ`, with
+/// `d = sign det(V Uᵀ)`, so a reflection is never returned. Errors: fewer than 3 points,
+/// unequal lengths, NaN, bad weights, or points whose weighted spread has rank < 2 (coincident
+/// or collinear: the rotation is undetermined).
 pub fn kabsch(src: &[Vec3], dst: &[Vec3], weights: Option<&[f64]>) -> Result<Pose, SolverError> {
     if src.len() != dst.len() {
         return Err(SolverError::LengthMismatch {
@@ -57,7 +58,7 @@ pub fn kabsch(src: &[Vec3], dst: &[Vec3], weights: Option<&[f64]>) -> Result<Pos
     }
     let w = |i: usize| weights.map_or(1.0, |w| w[i]);
     let wsum: f64 = (0..src.len()).map(w).sum();
-    if !(wsum > 0.0) {
+    if wsum.is_nan() || wsum <= 0.0 {
         return Err(SolverError::Degenerate {
             what: "Kabsch weights",
             why: "all weights are zero",
@@ -84,7 +85,7 @@ pub fn kabsch(src: &[Vec3], dst: &[Vec3], weights: Option<&[f64]>) -> Result<Pos
     // Rank of the source spread: coincident (rank 0) or collinear (rank 1) points.
     let mut ev: Vec<f64> = cov_s.symmetric_eigenvalues().iter().copied().collect();
     ev.sort_by(|a, b| b.total_cmp(a));
-    if !(ev[0] > 1e-18) || !(ev[1] > 1e-10 * ev[0]) {
+    if ev[0].is_nan() || ev[0] <= 1e-18 || ev[1].is_nan() || ev[1] <= 1e-10 * ev[0] {
         return Err(SolverError::Degenerate {
             what: "Kabsch source points",
             why: "coincident or collinear",
@@ -181,7 +182,7 @@ pub fn ransac(
     }
     check_finite("RANSAC model", model)?;
     check_finite("RANSAC scene", scene)?;
-    if cfg.iterations == 0 || !(cfg.inlier_threshold_m > 0.0) {
+    if cfg.iterations == 0 || cfg.inlier_threshold_m.is_nan() || cfg.inlier_threshold_m <= 0.0 {
         return Err(SolverError::BadConfig {
             what: "RANSAC needs iterations ≥ 1 and a positive threshold",
         });
@@ -205,15 +206,16 @@ pub fn ransac(
             [i, j, k]
         })
         .collect();
-    let area = |p: &[Vec3], s: &[usize; 3]| {
-        0.5 * (p[s[1]] - p[s[0]]).cross(p[s[2]] - p[s[0]]).length()
-    };
+    let area =
+        |p: &[Vec3], s: &[usize; 3]| 0.5 * (p[s[1]] - p[s[0]]).cross(p[s[2]] - p[s[0]]).length();
     let thr = cfg.inlier_threshold_m as f64;
     let best = samples
         .par_iter()
         .enumerate()
         .filter_map(|(it, s)| {
-            if area(model, s) < cfg.min_triangle_area_m2 || area(scene, s) < cfg.min_triangle_area_m2 {
+            if area(model, s) < cfg.min_triangle_area_m2
+                || area(scene, s) < cfg.min_triangle_area_m2
+            {
                 return None;
             }
             let m = [model[s[0]], model[s[1]], model[s[2]]];
@@ -224,11 +226,10 @@ pub fn ransac(
         })
         .collect::<Vec<_>>();
     let hypotheses = best.len();
-    let Some((_, _, _, mut pose)) = best.into_iter().max_by(|a, b| {
-        a.0.cmp(&b.0)
-            .then(b.1.total_cmp(&a.1))
-            .then(b.2.cmp(&a.2))
-    }) else {
+    let Some((_, _, _, mut pose)) = best
+        .into_iter()
+        .max_by(|a, b| a.0.cmp(&b.0).then(b.1.total_cmp(&a.1)).then(b.2.cmp(&a.2)))
+    else {
         return Err(SolverError::Degenerate {
             what: "RANSAC samples",
             why: "every minimal set was degenerate",
@@ -325,7 +326,11 @@ pub fn icp(
 ) -> Result<IcpResult, SolverError> {
     if model.len() < 3 || scene.len() < 3 {
         return Err(SolverError::TooFewPoints {
-            what: if model.len() < 3 { "ICP model" } else { "ICP scene" },
+            what: if model.len() < 3 {
+                "ICP model"
+            } else {
+                "ICP scene"
+            },
             got: model.len().min(scene.len()),
             need: 3,
         });
@@ -535,7 +540,11 @@ mod tests {
         let mut pts = Vec::with_capacity(count);
         let mut nrm = Vec::with_capacity(count);
         for l in lines.take(count) {
-            let v: Vec<f32> = l.split_whitespace().take(6).map(|x| x.parse().unwrap()).collect();
+            let v: Vec<f32> = l
+                .split_whitespace()
+                .take(6)
+                .map(|x| x.parse().unwrap())
+                .collect();
             pts.push(Vec3::new(v[0], v[1], v[2]) * 1e-3);
             nrm.push(Vec3::new(v[3], v[4], v[5]));
         }
@@ -578,7 +587,10 @@ mod tests {
             let r = icp(&pts, Some(&nrm), &scene, &init, &cfg).unwrap();
             let er = geodesic_angle(&r.pose.r, &truth.r).to_degrees();
             let et = (r.pose.t - truth.t).length();
-            assert!(er < 1.0 && et < 0.002, "{metric:?}: {er} deg, {et} m, {r:?}");
+            assert!(
+                er < 1.0 && et < 0.002,
+                "{metric:?}: {er} deg, {et} m, {r:?}"
+            );
             assert!(r.fitness > 0.99);
         }
         // Point-to-plane without normals is a typed error.

@@ -190,8 +190,14 @@ fn run_once(inst: &Workload, z: usize, seed: u64, early: bool) -> RepTimes {
     let sp = &inst.scene_p;
     let cp: Vec<Vec3> = inst.cad.iter().map(|c| c.p).collect();
     let fps = |p: &[Vec3], i| {
-        farthest_point_sampling(p, z, FpsStart::Random { seed: fps_seed(seed, i) })
-            .expect("bench FPS")
+        farthest_point_sampling(
+            p,
+            z,
+            FpsStart::Random {
+                seed: fps_seed(seed, i),
+            },
+        )
+        .expect("bench FPS")
     };
     let (a_s, b_s, a_m, b_m) = (fps(sp, 0), fps(sp, 1), fps(&cp, 2), fps(&cp, 3));
     let fps_ms = ms(t0);
@@ -309,7 +315,11 @@ impl fmt::Display for BenchReport {
             "solver bench: Z = {}, N = M = {}, {} reps, {} threads (median ms)",
             self.z, self.n, self.reps, self.threads
         )?;
-        writeln!(f, "{:<12} {:>16} {:>12}", "stage", "early rejection", "exhaustive")?;
+        writeln!(
+            f,
+            "{:<12} {:>16} {:>12}",
+            "stage", "early rejection", "exhaustive"
+        )?;
         let rows = [
             ("fps (4 runs)", self.fps_ms, e.fps_ms),
             ("normals", self.normals_ms, e.normals_ms),
@@ -341,10 +351,17 @@ mod tests {
         let r = bench_solver_sized(1, 3, 20, 120);
         let s = r.to_string();
         let last = s.lines().last().unwrap();
-        assert!(last.starts_with("solver median ms (both branches): "), "{last}");
+        assert!(
+            last.starts_with("solver median ms (both branches): "),
+            "{last}"
+        );
         let v: f64 = last.rsplit(' ').next().unwrap().parse().unwrap();
         assert!(v >= 0.0 && v.is_finite());
         // The synthetic instance is solvable: the ensemble lands near the truth.
-        assert!(r.error_deg_m.0 < 5.0 && r.error_deg_m.1 < 0.01, "{:?}", r.error_deg_m);
+        assert!(
+            r.error_deg_m.0 < 5.0 && r.error_deg_m.1 < 0.01,
+            "{:?}",
+            r.error_deg_m
+        );
     }
 }

@@ -173,7 +173,10 @@ pub const FALLBACK_NORMAL: Vec3 = Vec3::Z;
 /// to Open3D 0.9. Fallback [`FALLBACK_NORMAL`] when there are fewer than 3 neighbours, when the
 /// covariance is zero or isotropic, or when λ_min is a repeated eigenvalue (λ_mid − λ_min ≤
 /// 1e-6 λ_max: collinear neighbours), i.e. whenever the plane is not determined.
-pub fn estimate_normals(points: &[Vec3], params: &NormalParams) -> Result<NormalField, SolverError> {
+pub fn estimate_normals(
+    points: &[Vec3],
+    params: &NormalParams,
+) -> Result<NormalField, SolverError> {
     if !(params.radius.is_finite() && params.radius > 0.0) || params.max_nn == 0 {
         return Err(SolverError::BadConfig {
             what: "normal radius must be > 0 and max_nn ≥ 1",
@@ -253,7 +256,7 @@ pub(crate) fn smallest_eigenvector(c: [[f64; 3]; 3]) -> Option<DVec3> {
     let lambda_mid = 3.0 * q - lambda_max - lambda_min;
     // A repeated smallest eigenvalue (collinear points): the plane is undetermined. The closed
     // form is accurate to ~1e-8 relative near repeated roots, hence the 1e-6 gap test.
-    if !(lambda_mid - lambda_min > 1e-6 * lambda_max.abs()) {
+    if lambda_mid.is_nan() || lambda_mid - lambda_min <= 1e-6 * lambda_max.abs() {
         return None;
     }
     let row = |i: usize| {
@@ -265,13 +268,16 @@ pub(crate) fn smallest_eigenvector(c: [[f64; 3]; 3]) -> Option<DVec3> {
     };
     let (r0, r1, r2) = (row(0), row(1), row(2));
     let cands = [r0.cross(r1), r0.cross(r2), r1.cross(r2)];
-    let best = cands
-        .iter()
-        .copied()
-        .fold(DVec3::ZERO, |m, v| if v.length_squared() > m.length_squared() { v } else { m });
+    let best = cands.iter().copied().fold(DVec3::ZERO, |m, v| {
+        if v.length_squared() > m.length_squared() {
+            v
+        } else {
+            m
+        }
+    });
     let l2 = best.length_squared();
     // Rows are O(1) after scaling; a tiny cross product means rank(C − λI) < 2: λ_min repeated.
-    if !(l2 > 1e-20) {
+    if l2.is_nan() || l2 <= 1e-20 {
         return None;
     }
     Some(best / l2.sqrt())
@@ -443,7 +449,9 @@ mod tests {
         assert_eq!(f.fallbacks, 5);
         assert!(f.normals.iter().all(|n| *n == FALLBACK_NORMAL));
         // Collinear points inside the radius: the plane is undetermined.
-        let pts: Vec<Vec3> = (0..10).map(|i| Vec3::new(i as f32 * 1e-3, 0.0, 1.0)).collect();
+        let pts: Vec<Vec3> = (0..10)
+            .map(|i| Vec3::new(i as f32 * 1e-3, 0.0, 1.0))
+            .collect();
         let o = NormalParams {
             orientation: NormalOrientation::TowardsViewpoint(Vec3::ZERO),
             ..Default::default()
@@ -474,8 +482,11 @@ mod tests {
         let idx = KnnIndex::new("pts", &pts).unwrap();
         for q in pts.iter().take(20) {
             let q = *q + Vec3::splat(0.001);
-            let mut bf: Vec<(usize, f32)> =
-                pts.iter().enumerate().map(|(i, p)| (i, p.distance(q))).collect();
+            let mut bf: Vec<(usize, f32)> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i, p.distance(q)))
+                .collect();
             bf.sort_by(|a, b| a.1.total_cmp(&b.1));
             let got = idx.nearest_n_within(q, 30, 0.02);
             let want: Vec<_> = bf.iter().filter(|x| x.1 <= 0.02).take(30).collect();

@@ -20,7 +20,7 @@ use super::OrientedPoint;
 use crate::dataset::Pose32;
 use crate::SolverError;
 
-/// Points per early-rejection check (a multiple of 8).
+/// Points per block: the unit of the early-rejection check and of the padding.
 const BLOCK: usize = 64;
 /// Candidate pairs per rayon task.
 const PAIRS_PER_TASK: usize = 128;
@@ -77,12 +77,14 @@ pub struct BranchResult {
     pub rejected_early: usize,
 }
 
-/// Correspondences as structure of arrays (f32), for the scoring kernel.
+/// Correspondences as structure of arrays (f32) for the scoring kernel, zero-padded to a
+/// multiple of the block size (padding is masked out of every sum).
 #[derive(Debug, Clone, Default)]
 pub struct Soa {
     x: Vec<f32>,
     y: Vec<f32>,
     z: Vec<f32>,
+    len: usize,
 }
 
 impl Soa {
@@ -94,68 +96,92 @@ impl Soa {
             s.y.push(v.y);
             s.z.push(v.z);
         }
+        s.len = s.x.len();
+        let padded = s.len.div_ceil(BLOCK) * BLOCK;
+        s.x.resize(padded, 0.0);
+        s.y.resize(padded, 0.0);
+        s.z.resize(padded, 0.0);
         s
     }
 
-    /// Number of points.
+    /// Number of points (without padding).
     pub fn len(&self) -> usize {
-        self.x.len()
+        self.len
     }
 
     /// True when empty.
     pub fn is_empty(&self) -> bool {
-        self.x.is_empty()
+        self.len == 0
     }
 }
 
+/// Fixed-order sum of the block accumulators (the same order on every call).
 #[inline(always)]
-fn hsum(a: &[f32; 8]) -> f32 {
-    ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))
+fn hsum(a: &[f32; BLOCK]) -> f32 {
+    let mut t = [0.0f32; 8];
+    for k in 0..BLOCK / 8 {
+        for l in 0..8 {
+            t[l] += a[k * 8 + l];
+        }
+    }
+    ((t[0] + t[1]) + (t[2] + t[3])) + ((t[4] + t[5]) + (t[6] + t[7]))
+}
+
+/// Adds the residuals of one block of points to the per-position accumulators.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn block<const MASK: bool>(
+    acc: &mut [f32; BLOCK],
+    r: &[f32; 9],
+    t: &[f32; 3],
+    sx: &[f32; BLOCK],
+    sy: &[f32; BLOCK],
+    sz: &[f32; BLOCK],
+    mx: &[f32; BLOCK],
+    my: &[f32; BLOCK],
+    mz: &[f32; BLOCK],
+    valid: usize,
+) {
+    for j in 0..BLOCK {
+        let px = r[0] * mx[j] + r[1] * my[j] + r[2] * mz[j] + t[0];
+        let py = r[3] * mx[j] + r[4] * my[j] + r[5] * mz[j] + t[1];
+        let pz = r[6] * mx[j] + r[7] * my[j] + r[8] * mz[j] + t[2];
+        let dx = sx[j] - px;
+        let dy = sy[j] - py;
+        let dz = sz[j] - pz;
+        let e = (dx * dx + dy * dy + dz * dz).sqrt();
+        acc[j] += if MASK && j >= valid { 0.0 } else { e };
+    }
 }
 
 /// Sum of residuals ‖s_k − (R m_k + t)‖; `None` as soon as a partial sum exceeds `bound`.
 #[inline(always)]
 fn residual_sum_impl(r: &[f32; 9], t: &[f32; 3], s: &Soa, m: &Soa, bound: f32) -> Option<f32> {
-    let n = s.len();
-    let n8 = n / 8 * 8;
-    let mut acc = [0.0f32; 8];
-    let mut start = 0;
-    while start < n8 {
-        let end = (start + BLOCK).min(n8);
-        let it = s.x[start..end]
-            .chunks_exact(8)
-            .zip(s.y[start..end].chunks_exact(8))
-            .zip(s.z[start..end].chunks_exact(8))
-            .zip(m.x[start..end].chunks_exact(8))
-            .zip(m.y[start..end].chunks_exact(8))
-            .zip(m.z[start..end].chunks_exact(8));
-        for (((((sx, sy), sz), mx), my), mz) in it {
-            for l in 0..8 {
-                let px = r[0] * mx[l] + r[1] * my[l] + r[2] * mz[l] + t[0];
-                let py = r[3] * mx[l] + r[4] * my[l] + r[5] * mz[l] + t[1];
-                let pz = r[6] * mx[l] + r[7] * my[l] + r[8] * mz[l] + t[2];
-                let dx = sx[l] - px;
-                let dy = sy[l] - py;
-                let dz = sz[l] - pz;
-                acc[l] += (dx * dx + dy * dy + dz * dz).sqrt();
+    let (sx, _) = s.x.as_chunks::<BLOCK>();
+    let (sy, _) = s.y.as_chunks::<BLOCK>();
+    let (sz, _) = s.z.as_chunks::<BLOCK>();
+    let (mx, _) = m.x.as_chunks::<BLOCK>();
+    let (my, _) = m.y.as_chunks::<BLOCK>();
+    let (mz, _) = m.z.as_chunks::<BLOCK>();
+    let nb = sx.len().min(mx.len());
+    let full = s.len / BLOCK;
+    let mut acc = [0.0f32; BLOCK];
+    for b in 0..nb {
+        if b < full {
+            block::<false>(
+                &mut acc, r, t, &sx[b], &sy[b], &sz[b], &mx[b], &my[b], &mz[b], BLOCK,
+            );
+            if hsum(&acc) > bound {
+                return None;
             }
+        } else {
+            let valid = s.len - b * BLOCK;
+            block::<true>(
+                &mut acc, r, t, &sx[b], &sy[b], &sz[b], &mx[b], &my[b], &mz[b], valid,
+            );
         }
-        if hsum(&acc) > bound {
-            return None;
-        }
-        start = end;
     }
-    let mut tail = 0.0f32;
-    for k in n8..n {
-        let px = r[0] * m.x[k] + r[1] * m.y[k] + r[2] * m.z[k] + t[0];
-        let py = r[3] * m.x[k] + r[4] * m.y[k] + r[5] * m.z[k] + t[1];
-        let pz = r[6] * m.x[k] + r[7] * m.y[k] + r[8] * m.z[k] + t[2];
-        let dx = s.x[k] - px;
-        let dy = s.y[k] - py;
-        let dz = s.z[k] - pz;
-        tail += (dx * dx + dy * dy + dz * dz).sqrt();
-    }
-    let total = hsum(&acc) + tail;
+    let total = hsum(&acc);
     if total > bound || total.is_nan() {
         None
     } else {
@@ -229,7 +255,7 @@ pub(crate) fn prepare(
         let n: Vec<Vec3> = v.iter().map(|o| o.n).collect();
         let n = crate::geometry::normalized_normals(what_n, &n)?;
         let extent = p.iter().map(|q| q.distance(p[0])).fold(0.0f32, f32::max);
-        if !(extent > 1e-9) {
+        if extent.is_nan() || extent <= 1e-9 {
             return Err(SolverError::Degenerate {
                 what: what_p,
                 why: "all points coincide",
@@ -362,7 +388,10 @@ pub(crate) fn run_branch(
                 }
             }
         });
-    let mut best = heap.into_inner().unwrap_or_else(|e| e.into_inner()).into_vec();
+    let mut best = heap
+        .into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+        .into_vec();
     best.sort_unstable();
     let inv_n = 1.0 / n as f32;
     let kept = best

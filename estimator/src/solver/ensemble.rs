@@ -110,7 +110,10 @@ pub fn average_poses(poses: &[Pose32], mode: AveragingMode) -> Result<Pose, Solv
                 |a, b| frob(&(*a - *b)),
                 |it, w| {
                     let ws: f64 = w.iter().sum();
-                    it.iter().zip(w).fold(DMat3::ZERO, |a, (r, wi)| a + *r * *wi) * (1.0 / ws)
+                    it.iter()
+                        .zip(w)
+                        .fold(DMat3::ZERO, |a, (r, wi)| a + *r * *wi)
+                        * (1.0 / ws)
                 },
             );
             let ts: Vec<DVec3> = poses.iter().map(|p| p.t.as_dvec3()).collect();
@@ -120,7 +123,10 @@ pub fn average_poses(poses: &[Pose32], mode: AveragingMode) -> Result<Pose, Solv
                 |a, b| a.distance(*b),
                 |it, w| {
                     let ws: f64 = w.iter().sum();
-                    it.iter().zip(w).fold(DVec3::ZERO, |a, (t, wi)| a + *t * *wi) / ws
+                    it.iter()
+                        .zip(w)
+                        .fold(DVec3::ZERO, |a, (t, wi)| a + *t * *wi)
+                        / ws
                 },
             );
             Pose::new(project_to_so3(&r)?, t)
@@ -195,7 +201,10 @@ mod tests {
         ] {
             let p = average_poses(&c, mode).unwrap();
             let r = project_to_so3(&p.r).unwrap();
-            assert!(geodesic_angle(&r, &truth.r.as_dmat3()).to_degrees() < 0.5, "{mode:?}");
+            assert!(
+                geodesic_angle(&r, &truth.r.as_dmat3()).to_degrees() < 0.5,
+                "{mode:?}"
+            );
             assert!(p.t.distance(truth.t.as_dvec3()) < 5e-4, "{mode:?}");
             if mode == AveragingMode::Parity {
                 assert!(p.orthonormality_error() > 1e-5);

@@ -151,7 +151,10 @@ pub struct BicoResult {
 /// `cfg.z` points (BCM-S over the observed points, BCM-M over the CAD points), filtered, then
 /// the ensemble of T_PR ∪ T_BCM-S ∪ T_BCM-M averaged with `cfg.mode` (`Parity` reproduces
 /// the reference).
-pub fn solve_bico(pred: &BicoPrediction<'_>, cfg: &SolverConfig) -> Result<BicoResult, SolverError> {
+pub fn solve_bico(
+    pred: &BicoPrediction<'_>,
+    cfg: &SolverConfig,
+) -> Result<BicoResult, SolverError> {
     let s = candidates::prepare(pred.scene, pred.pred_model)?;
     let m = candidates::prepare(pred.pred_scene, pred.cad)?;
     let fps = |pts: &[Vec3], i| {
@@ -262,7 +265,7 @@ pub(crate) mod tests {
             o.p += centre;
         }
         let n_out = (outliers * n as f32).round() as usize;
-        let mut g = |rng: &mut ChaCha8Rng| Vec3::new(gauss(rng), gauss(rng), gauss(rng));
+        let g = |rng: &mut ChaCha8Rng| Vec3::new(gauss(rng), gauss(rng), gauss(rng));
         let predicted: Vec<OrientedPoint> = exact
             .iter()
             .enumerate()
@@ -274,7 +277,10 @@ pub(crate) mod tests {
                             rng.random_range(-0.1..0.1),
                             rng.random_range(-0.1..0.1),
                         );
-                    OrientedPoint { p, n: g(rng).normalize() }
+                    OrientedPoint {
+                        p,
+                        n: g(rng).normalize(),
+                    }
                 } else {
                     OrientedPoint {
                         p: m.p + g(rng) * sigma,
@@ -400,9 +406,16 @@ pub(crate) mod tests {
         };
         let cfg = small_cfg(AveragingMode::Parity, 2);
         let r = solve_bico(&pred, &cfg).unwrap();
-        assert_eq!(r.spread.count, 200 + r.bcm_s.kept.len() + r.bcm_m.kept.len());
+        assert_eq!(
+            r.spread.count,
+            200 + r.bcm_s.kept.len() + r.bcm_m.kept.len()
+        );
         let (er, et) = errors(&r.pose, &truth);
-        assert!(er.to_degrees() < 2.0 && et < 0.01, "{} {et}", er.to_degrees());
+        assert!(
+            er.to_degrees() < 2.0 && et < 0.01,
+            "{} {et}",
+            er.to_degrees()
+        );
         assert!(r.pose.orthonormality_error() > 0.0);
         // Same seed, same answer (the early-rejection count alone depends on thread timing).
         let again = solve_bico(&pred, &cfg).unwrap();
@@ -424,7 +437,9 @@ pub(crate) mod tests {
             Err(SolverError::TooFewPoints { got: 2, .. })
         ));
         let same = [op(0.1, 0.1); 10];
-        let ok: Vec<_> = (0..10).map(|i| op(i as f32 * 0.01, (i * i) as f32 * 0.003)).collect();
+        let ok: Vec<_> = (0..10)
+            .map(|i| op(i as f32 * 0.01, (i * i) as f32 * 0.003))
+            .collect();
         assert!(matches!(
             solve_correspondences(&same, &ok, &cfg),
             Err(SolverError::Degenerate { .. })

@@ -162,9 +162,19 @@ mod tests {
     }
 
     fn rigid() -> impl Strategy<Value = Pose32> {
-        (unit(), -3.14f32..3.14, -0.3f32..0.3, -0.3f32..0.3, 0.3f32..1.5).prop_map(
-            |(ax, ang, x, y, z)| Pose32::new(Mat3::from_quat(Quat::from_axis_angle(ax, ang)), Vec3::new(x, y, z)),
+        (
+            unit(),
+            -std::f32::consts::PI..std::f32::consts::PI,
+            -0.3f32..0.3,
+            -0.3f32..0.3,
+            0.3f32..1.5,
         )
+            .prop_map(|(ax, ang, x, y, z)| {
+                Pose32::new(
+                    Mat3::from_quat(Quat::from_axis_angle(ax, ang)),
+                    Vec3::new(x, y, z),
+                )
+            })
     }
 
     fn max_abs(m: Mat3) -> f32 {
