@@ -35,7 +35,8 @@ pub struct BranchConfig {
     /// Residuals are non-negative and f32 addition is monotone, so the partial sum never
     /// exceeds the final one; the bound is always the k-th best of candidates already fully
     /// scored. A rejected candidate therefore has k strictly better ones and the kept set is
-    /// exactly the exhaustive one (tested).
+    /// exactly the exhaustive one (tested). To make the bound tight early, the k candidates
+    /// with the lowest residual sum over the first 64 correspondences are scored first.
     pub early_rejection: bool,
     /// Drop pairs that are degenerate by [`super::ppf::pair_is_degenerate`] (lever arm below
     /// `min_lever_m`) before counting N_valid. The reference keeps them (false).
@@ -112,6 +113,12 @@ impl Soa {
     /// True when empty.
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+
+    /// The first `n` points (all if fewer).
+    pub fn prefix(&self, n: usize) -> Soa {
+        let n = n.min(self.len);
+        Soa::new((0..n).map(|i| Vec3::new(self.x[i], self.y[i], self.z[i])))
     }
 }
 
@@ -352,21 +359,19 @@ pub(crate) fn run_branch(
     let heap: Mutex<BinaryHeap<(u32, u32)>> = Mutex::new(BinaryHeap::with_capacity(k + 1));
     let bound = AtomicU32::new(f32::INFINITY.to_bits());
     let rejected = AtomicUsize::new(0);
-    pairs
-        .par_chunks(PAIRS_PER_TASK)
-        .enumerate()
-        .for_each(|(ci, chunk)| {
+    let score_all = |idx: &[u32]| {
+        idx.par_chunks(PAIRS_PER_TASK).for_each(|chunk| {
             let mut survivors: Vec<(u32, u32)> = Vec::with_capacity(chunk.len());
             let mut rej = 0usize;
-            for (j, pr) in chunk.iter().enumerate() {
-                let pose = pose_of(pr);
+            for &ci in chunk {
+                let pose = pose_of(&pairs[ci as usize]);
                 let bd = if cfg.early_rejection {
                     f32::from_bits(bound.load(Ordering::Relaxed))
                 } else {
                     f32::INFINITY
                 };
                 match residual_sum(&pose, &prep.scene, &prep.model, bd) {
-                    Some(s) => survivors.push((s.to_bits(), (ci * PAIRS_PER_TASK + j) as u32)),
+                    Some(s) => survivors.push((s.to_bits(), ci)),
                     None => rej += 1,
                 }
             }
@@ -388,6 +393,31 @@ pub(crate) fn run_branch(
                 }
             }
         });
+    };
+    let all: Vec<u32> = (0..n_valid as u32).collect();
+    if cfg.early_rejection && k < n_valid {
+        // Warm start for a tight bound: rank all candidates by their residual sum over the
+        // first block of points, score the k most promising fully, then the rest with the
+        // bound. The order only affects speed, never the kept set.
+        let head_s = prep.scene.prefix(BLOCK);
+        let head_m = prep.model.prefix(BLOCK);
+        let mut pre: Vec<(u32, u32)> = all
+            .par_iter()
+            .map(|&ci| {
+                let pose = pose_of(&pairs[ci as usize]);
+                let s = residual_sum(&pose, &head_s, &head_m, f32::INFINITY);
+                (s.unwrap_or(f32::INFINITY).to_bits(), ci)
+            })
+            .collect();
+        pre.select_nth_unstable(k - 1);
+        let (first, rest) = pre.split_at(k);
+        let first: Vec<u32> = first.iter().map(|p| p.1).collect();
+        let rest: Vec<u32> = rest.iter().map(|p| p.1).collect();
+        score_all(&first);
+        score_all(&rest);
+    } else {
+        score_all(&all);
+    }
     let mut best = heap
         .into_inner()
         .unwrap_or_else(|e| e.into_inner())
@@ -474,7 +504,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(12))]
+        #![proptest_config(ProptestConfig::with_cases(32))]
         #[test]
         fn early_rejection_keeps_exactly_the_exhaustive_set(
             seed in 0u64..1000, n in 20usize..150, outl in 0.0f32..0.6, frac in 0.02f32..0.5
