@@ -168,7 +168,7 @@ fn add_primitive(
         Some(ix) => ix.into_u32().collect(),
         None => (0..n as u32).collect(),
     };
-    if indices.len() % 3 != 0 {
+    if !indices.len().is_multiple_of(3) {
         return Err(MeshError::parse(
             path,
             loc,

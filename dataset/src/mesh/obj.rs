@@ -40,6 +40,8 @@ impl BufRead for CountingReader<'_> {
 pub(crate) fn from_obj_bytes(bytes: &[u8], scale: f32, path: &Path) -> Result<Mesh, MeshError> {
     guard_parser(path, "OBJ", || {
         let dir = path.parent().unwrap_or(Path::new("")).to_path_buf();
+        // `..Default::default()` covers fields that tobj's optional features add.
+        #[allow(clippy::needless_update)]
         let opts = tobj::LoadOptions {
             triangulate: true,
             single_index: true,

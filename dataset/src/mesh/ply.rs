@@ -385,6 +385,59 @@ fn read_binary(
         let eof = |rec: usize, prop: &str| {
             MeshError::parse(path, elem_loc(name, rec, prop), "unexpected end of data")
         };
+        if props.iter().all(|p| p.3.is_none()) {
+            // Fixed-size records (every vertex element in practice): check the whole block once,
+            // then decode only the wanted fields, by offset.
+            let stride = min_record;
+            let avail = cur.remaining();
+            match elem.count.checked_mul(stride) {
+                Some(need) if need <= avail => {
+                    if is_vertex {
+                        let mut wanted = Vec::new();
+                        let mut off = 0;
+                        for &(_, role, t, _) in &props {
+                            if let Role::Vertex(s) = role {
+                                wanted.push((off, t, s as usize));
+                            }
+                            off += scalar_size_ty(t);
+                        }
+                        let block = &cur.bytes[cur.pos..cur.pos + need];
+                        for rec in block.chunks_exact(stride) {
+                            let mut v = [0.0f64; N_SLOTS];
+                            for &(off, t, s) in &wanted {
+                                let mut c = Cursor {
+                                    bytes: rec,
+                                    pos: off,
+                                    big_endian,
+                                };
+                                v[s] = c.read(t).unwrap_or(0.0);
+                            }
+                            raw.vertices.push(v);
+                        }
+                    }
+                    cur.pos += need;
+                    continue;
+                }
+                _ => {
+                    // Name the first record and property that the data does not cover.
+                    let rec = avail / stride;
+                    let mut left = avail % stride;
+                    let prop = props
+                        .iter()
+                        .find(|p| {
+                            let sz = scalar_size_ty(p.2);
+                            if left < sz {
+                                true
+                            } else {
+                                left -= sz;
+                                false
+                            }
+                        })
+                        .map_or("?", |p| p.0);
+                    return Err(eof(rec, prop));
+                }
+            }
+        }
         for rec in 0..elem.count {
             let mut v = [0.0f64; N_SLOTS];
             let mut got_indices = false;
