@@ -5,3 +5,7 @@
 //! on `bico-dataset` only, never on the generator.
 
 pub use bico_dataset as dataset;
+
+pub mod loss;
+pub mod net;
+pub mod train_step;

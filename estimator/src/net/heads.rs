@@ -1,0 +1,69 @@
+//! The per-point output heads (estimator-spec §3.5): a 4-layer MLP per output, with C·n_classes
+//! outputs of which the instance's class is selected (channel index obj·C + c).
+//!
+//! Heads only map features to raw outputs; normalisation of quaternions and normals is done by
+//! the caller. This module must never read targets or compute losses.
+
+use burn::module::Module;
+use burn::nn::Linear;
+use burn::tensor::{activation::relu, Device, Int, Tensor};
+
+use super::points::pp;
+
+/// in → h0 (ReLU) → h1 (ReLU) → h2 (ReLU) → C·n_classes (linear), per point.
+#[derive(Module, Debug)]
+pub struct Head {
+    l1: Linear,
+    l2: Linear,
+    l3: Linear,
+    l4: Linear,
+    #[module(skip)]
+    c: usize,
+    #[module(skip)]
+    n_classes: usize,
+}
+
+impl Head {
+    /// A head reading `c_in` channels and predicting `c` values per point and class.
+    pub fn new(
+        c_in: usize,
+        hidden: [usize; 3],
+        c: usize,
+        n_classes: usize,
+        device: &Device,
+    ) -> Self {
+        Self {
+            l1: pp(c_in, hidden[0], device),
+            l2: pp(hidden[0], hidden[1], device),
+            l3: pp(hidden[1], hidden[2], device),
+            l4: pp(hidden[2], c * n_classes, device),
+            c,
+            n_classes,
+        }
+    }
+
+    /// `x` [B, P, c_in], `classes` [B] (0-based class index per instance) → [B, P, C].
+    pub fn forward(&self, x: Tensor<3>, classes: &Tensor<1, Int>) -> Tensor<3> {
+        let y = relu(self.l1.forward(x));
+        let y = relu(self.l2.forward(y));
+        let y = relu(self.l3.forward(y));
+        let y = self.l4.forward(y);
+        if self.n_classes == 1 {
+            return y;
+        }
+        let [b, p, _] = y.dims();
+        let y = y.reshape([b, p, self.n_classes, self.c]);
+        let idx = classes
+            .clone()
+            .reshape([b, 1, 1, 1])
+            .expand([b, p, 1, self.c]);
+        y.gather(2, idx).reshape([b, p, self.c])
+    }
+}
+
+/// Divides each row of [B, P, C] by its L2 norm (floored at 1e-12 so a zero row gives zeros,
+/// not NaN; the reference divides without ε).
+pub fn l2_normalise(x: Tensor<3>) -> Tensor<3> {
+    let n = x.clone().square().sum_dim(2).sqrt().clamp_min(1e-12);
+    x / n
+}

@@ -1,0 +1,170 @@
+//! BiCo-Net in burn: image branch, scene and model encoders, global features and the six
+//! per-point heads (estimator-spec §3), backend-agnostic (the device picks the backend at run
+//! time: `Device::flex()` on the CPU, `.autodiff()` for training).
+//!
+//! Everything here works in the centred camera frame of §2.5 (metres) and the model frame; it
+//! never adds the centroid back, never samples points and never reads files (checkpoints are in
+//! [`checkpoint`]).
+
+pub mod checkpoint;
+pub mod config;
+pub mod heads;
+pub mod image;
+pub mod points;
+
+use burn::module::Module;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+pub use checkpoint::{load_checkpoint, save_checkpoint, Checkpoint, CheckpointError};
+pub use config::{BicoNetConfig, EncoderConfig, ImageConfig};
+use heads::{l2_normalise, Head};
+use image::ImageBranch;
+use points::{spread, GlobalFeat, PointEncoder};
+
+/// What the network predicts for one batch, all per point, in metres.
+#[derive(Debug, Clone)]
+pub struct BicoOutput {
+    /// BCM-S: each scene point's coordinates in the model frame, [B, N, 3].
+    pub bcm_s_coords: Tensor<3>,
+    /// BCM-S: each scene point's unit normal in the model frame, [B, N, 3].
+    pub bcm_s_normals: Tensor<3>,
+    /// BCM-M: each model point's coordinates in the centred camera frame, [B, M, 3].
+    pub bcm_m_coords: Tensor<3>,
+    /// BCM-M: each model point's unit normal in the camera frame, [B, M, 3].
+    pub bcm_m_normals: Tensor<3>,
+    /// PoseReg: one unit quaternion (w, x, y, z) per scene point, [B, N, 4].
+    pub pose_quat: Tensor<3>,
+    /// PoseReg: per-point translation offset Δ_i, [B, N, 3]; the hypothesis is t_i = p_i + Δ_i
+    /// in the centred camera frame (p_i the centred scene point).
+    pub pose_trans: Tensor<3>,
+}
+
+/// The whole network.
+#[derive(Module, Debug)]
+pub struct BicoNet {
+    /// Image branch (public for per-component parameter counts).
+    pub cnn: ImageBranch,
+    /// Scene encoder → F^S.
+    pub feat: PointEncoder,
+    /// Model encoder → F^M.
+    pub modelfeat: PointEncoder,
+    /// g^S.
+    pub global_s: GlobalFeat,
+    /// p^S.
+    pub pose_s: GlobalFeat,
+    /// g^M.
+    pub global_m: GlobalFeat,
+    head_m: Head,
+    head_n: Head,
+    head_r: Head,
+    head_t: Head,
+    head_a: Head,
+    head_b: Head,
+    #[module(skip)]
+    config: BicoNetConfig,
+}
+
+impl BicoNet {
+    /// Builds the network with lazily initialised parameters (drawn from the device's RNG on
+    /// first use: seed it with `device.seed(s)` for reproducible weights).
+    pub fn new(config: &BicoNetConfig, device: &Device) -> Self {
+        let c = config;
+        let (fs, fm) = (c.scene.out, c.model.out);
+        let bcm_s_in = fs + c.global_s[1];
+        let pose_in = fs + c.global_m[1] + c.pose_s[1];
+        let bcm_m_in = fm + c.pose_s[1];
+        let k = c.n_classes;
+        Self {
+            cnn: ImageBranch::new(&c.image, device),
+            feat: PointEncoder::new(&c.scene, 6, c.image.emb_dim, device),
+            modelfeat: PointEncoder::new(&c.model, 6, 3, device),
+            global_s: GlobalFeat::new(fs, c.global_s, device),
+            pose_s: GlobalFeat::new(fs, c.pose_s, device),
+            global_m: GlobalFeat::new(fm, c.global_m, device),
+            head_m: Head::new(bcm_s_in, c.head, 3, k, device),
+            head_n: Head::new(bcm_s_in, c.head, 3, k, device),
+            head_r: Head::new(pose_in, c.head, 4, k, device),
+            head_t: Head::new(pose_in, c.head, 3, k, device),
+            head_a: Head::new(bcm_m_in, c.head, 3, k, device),
+            head_b: Head::new(bcm_m_in, c.head, 3, k, device),
+            config: config.clone(),
+        }
+    }
+
+    /// The configuration this network was built from.
+    pub fn config(&self) -> &BicoNetConfig {
+        &self.config
+    }
+
+    /// Parameters of the six heads together.
+    pub fn head_params(&self) -> usize {
+        self.head_m.num_params()
+            + self.head_n.num_params()
+            + self.head_r.num_params()
+            + self.head_t.num_params()
+            + self.head_a.num_params()
+            + self.head_b.num_params()
+    }
+
+    /// Forward pass for single-class models (class 0 for every instance).
+    ///
+    /// `img` [B, 3, H, W] normalised crop (H, W multiples of 8); `choose` [B, N] row-major pixel
+    /// indices into H·W; `scene_geo` [B, N, 6] centred xyz (m) + normal; `model_geo` [B, M, 6]
+    /// CAD xyz (m) + normal; `model_rgb` [B, M, 3] in [0, 1].
+    pub fn forward(
+        &self,
+        img: Tensor<4>,
+        choose: Tensor<2, Int>,
+        scene_geo: Tensor<3>,
+        model_geo: Tensor<3>,
+        model_rgb: Tensor<3>,
+    ) -> BicoOutput {
+        let b = img.dims()[0];
+        let device = img.device();
+        let classes = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64; b], [b]), &device);
+        self.forward_classes(img, choose, scene_geo, model_geo, model_rgb, classes)
+    }
+
+    /// Forward pass selecting each instance's class in the heads: `classes` [B], 0-based,
+    /// each < `n_classes`. Other inputs as in [`BicoNet::forward`].
+    pub fn forward_classes(
+        &self,
+        img: Tensor<4>,
+        choose: Tensor<2, Int>,
+        scene_geo: Tensor<3>,
+        model_geo: Tensor<3>,
+        model_rgb: Tensor<3>,
+        classes: Tensor<1, Int>,
+    ) -> BicoOutput {
+        let [b, _, h, w] = img.dims();
+        let n = choose.dims()[1];
+        let m = model_geo.dims()[1];
+        let emb = self.cnn.forward(img);
+        let e = emb.dims()[1];
+        let emb = emb.reshape([b, e, h * w]).swap_dims(1, 2);
+        let idx = choose.unsqueeze_dim::<3>(2).expand([b, n, e]);
+        let col = emb.gather(1, idx);
+
+        let f_s = self.feat.forward(scene_geo, col);
+        let f_m = self.modelfeat.forward(model_geo, model_rgb);
+        let g_s = self.global_s.forward(f_s.clone());
+        let p_s = self.pose_s.forward(f_s.clone());
+        let g_m = self.global_m.forward(f_m.clone());
+
+        let x_s = Tensor::cat(vec![f_s.clone(), spread(g_s, n)], 2);
+        let x_r = Tensor::cat(vec![f_s, spread(g_m, n), spread(p_s.clone(), n)], 2);
+        let x_m = Tensor::cat(vec![f_m, spread(p_s, m)], 2);
+
+        BicoOutput {
+            bcm_s_coords: self.head_m.forward(x_s.clone(), &classes),
+            bcm_s_normals: l2_normalise(self.head_n.forward(x_s, &classes)),
+            pose_quat: l2_normalise(self.head_r.forward(x_r.clone(), &classes)),
+            pose_trans: self.head_t.forward(x_r, &classes),
+            bcm_m_coords: self.head_a.forward(x_m.clone(), &classes),
+            bcm_m_normals: l2_normalise(self.head_b.forward(x_m, &classes)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,88 @@
+//! Per-point encoders (DenseFusion `PoseNetFeat` with conv5, BiCo-Net `ModelFeat`) and the pooled
+//! global features g^S, p^S, g^M (estimator-spec §3.2–§3.4).
+//!
+//! Every per-point layer is a `Linear` on [B, P, C] (the same function as a kernel-1 Conv1d, and
+//! 2.3× faster on flex). Global features are returned pooled, [B, 1, C], and broadcast by the
+//! caller. This module must never depend on the image or on point counts fixed at build time.
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::{activation::relu, Device, Tensor};
+
+use super::config::EncoderConfig;
+
+/// A per-point linear layer (kernel-1 convolution with bias).
+pub(crate) fn pp(c_in: usize, c_out: usize, device: &Device) -> Linear {
+    LinearConfig::new(c_in, c_out).init(device)
+}
+
+/// Broadcasts a pooled [B, 1, C] feature to [B, P, C].
+pub(crate) fn spread(g: Tensor<3>, p: usize) -> Tensor<3> {
+    let [b, _, c] = g.dims();
+    g.expand([b, p, c])
+}
+
+/// Dense fusion of a geometry path and a colour path, then a global pooled branch and conv5.
+#[derive(Module, Debug)]
+pub struct PointEncoder {
+    conv1: Linear,
+    conv2: Linear,
+    e_conv1: Linear,
+    e_conv2: Linear,
+    conv3: Linear,
+    conv4: Linear,
+    conv5: Linear,
+}
+
+impl PointEncoder {
+    /// `geo_in` geometry channels (6: xyz + normal), `col_in` colour channels (the 32-d image
+    /// embedding for the scene, 3 raw RGB channels for the model).
+    pub fn new(cfg: &EncoderConfig, geo_in: usize, col_in: usize, device: &Device) -> Self {
+        Self {
+            conv1: pp(geo_in, cfg.c1, device),
+            conv2: pp(cfg.c1, cfg.c2, device),
+            e_conv1: pp(col_in, cfg.c1, device),
+            e_conv2: pp(cfg.c1, cfg.c2, device),
+            conv3: pp(2 * cfg.c2, cfg.g1, device),
+            conv4: pp(cfg.g1, cfg.g2, device),
+            conv5: pp(cfg.fused(), cfg.out, device),
+        }
+    }
+
+    /// `geo` [B, P, geo_in], `col` [B, P, col_in] → per-point feature [B, P, out].
+    pub fn forward(&self, geo: Tensor<3>, col: Tensor<3>) -> Tensor<3> {
+        let p = geo.dims()[1];
+        let x = relu(self.conv1.forward(geo));
+        let e = relu(self.e_conv1.forward(col));
+        let pf1 = Tensor::cat(vec![x.clone(), e.clone()], 2);
+        let x = relu(self.conv2.forward(x));
+        let e = relu(self.e_conv2.forward(e));
+        let pf2 = Tensor::cat(vec![x, e], 2);
+        let g = relu(self.conv3.forward(pf2.clone()));
+        let g = relu(self.conv4.forward(g)).mean_dim(1);
+        let fused = Tensor::cat(vec![pf1, pf2, spread(g, p)], 2);
+        relu(self.conv5.forward(fused))
+    }
+}
+
+/// Two per-point layers with ReLU, then mean pooling over the points: [B, P, C] → [B, 1, C2].
+#[derive(Module, Debug)]
+pub struct GlobalFeat {
+    l1: Linear,
+    l2: Linear,
+}
+
+impl GlobalFeat {
+    /// `c_in` → widths[0] → widths[1].
+    pub fn new(c_in: usize, widths: [usize; 2], device: &Device) -> Self {
+        Self {
+            l1: pp(c_in, widths[0], device),
+            l2: pp(widths[0], widths[1], device),
+        }
+    }
+
+    /// Pooled global feature [B, 1, widths[1]].
+    pub fn forward(&self, f: Tensor<3>) -> Tensor<3> {
+        relu(self.l2.forward(relu(self.l1.forward(f)))).mean_dim(1)
+    }
+}
