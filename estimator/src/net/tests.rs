@@ -230,6 +230,7 @@ fn loss_is_minimal_for_perfect_predictions() {
 }
 
 /// Host ADD / ADD-S of per-point poses, for comparison.
+#[allow(clippy::too_many_arguments)]
 fn host_pose_loss(
     q: &[f32],
     tr: &[f32],
