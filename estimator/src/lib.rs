@@ -15,7 +15,10 @@ pub mod baseline;
 pub mod bench;
 pub mod error;
 pub mod geometry;
+pub mod loss;
+pub mod net;
 pub mod solver;
+pub mod train_step;
 
 pub use error::SolverError;
 pub use solver::{solve_correspondences, OrientedPoint, SolveResult, SolverConfig};
