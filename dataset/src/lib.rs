@@ -11,6 +11,7 @@
 
 pub mod bop;
 pub mod camera;
+pub mod eval;
 pub mod io;
 pub mod mesh;
 pub mod metrics;

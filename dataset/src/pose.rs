@@ -309,10 +309,12 @@ pub fn geodesic_angle(a: &DMat3, b: &DMat3) -> f64 {
     sin.atan2(cos)
 }
 
-/// The BOP toolkit's rotation error `arccos(clamp((tr(R̂ R̄ᵀ) − 1) / 2, −1, 1))`, in radians.
-/// Kept separate from [`geodesic_angle`] so scores match the toolkit to the digit.
+/// The BOP toolkit's rotation error `arccos(clamp((tr(R̂ R̄⁻¹) − 1) / 2, −1, 1))`, in radians.
+/// Kept separate from [`geodesic_angle`] so scores match the toolkit to the digit: like the
+/// toolkit it uses the matrix inverse, not the transpose, which differs for the slightly
+/// non-orthonormal ground truth of LM-O.
 pub fn rotation_error_bop(r_est: &DMat3, r_gt: &DMat3) -> f64 {
-    let m = *r_est * r_gt.transpose();
+    let m = *r_est * r_gt.inverse();
     let tr = m.x_axis.x + m.y_axis.y + m.z_axis.z;
     ((tr - 1.0) * 0.5).clamp(-1.0, 1.0).acos()
 }

@@ -22,7 +22,9 @@ use crate::pose::Pose;
 use super::BopError;
 
 /// Rotations whose `max |R Rᵀ − I|` exceeds this are reported (warned about, never rejected).
-pub const ORTHONORMALITY_TOLERANCE: f64 = 1e-6;
+/// 1e-5: YCB-V files, written with ~7 significant digits, are off by up to 2.2e-6 and are not
+/// worth a warning; LM-O (9.5e-3) is.
+pub const ORTHONORMALITY_TOLERANCE: f64 = 1e-5;
 
 /// A map keyed by im_id.
 pub type FrameMap<T> = BTreeMap<u32, T>;

@@ -7,9 +7,7 @@ use glam::{DVec2, DVec3, Vec3};
 
 use crate::camera::Intrinsics;
 use crate::model::{ObjectModel, BOP_MAX_SYM_DISC_STEP};
-#[cfg(doc)]
-use crate::pose::rotation_error_bop;
-use crate::pose::Pose;
+use crate::pose::{rotation_error_bop, Pose};
 
 /// Which discretised symmetry set 𝒮 the symmetric errors minimise over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -180,16 +178,14 @@ pub fn mspd_scored(
 ///
 /// The toolkit uses the matrix **inverse** of R̄, not its transpose: the two differ for the
 /// slightly non-orthonormal GT rotations of LM-O, and only the inverse gives RE(R̄, R̄) = 0 there.
-/// For rotations in SO(3) this equals [`rotation_error_bop`] (transpose form) to rounding.
+/// The toolkit's inverse form, [`rotation_error_bop`], in degrees.
 /// NaN when R̄ is singular or a matrix is non-finite.
 pub fn rotation_error_deg(est: &Pose, gt: &Pose) -> f64 {
     let det = gt.r.determinant();
     if det == 0.0 || !det.is_finite() || !est.r.is_finite() {
         return f64::NAN;
     }
-    let m = est.r * gt.r.inverse();
-    let cos = (0.5 * (m.x_axis.x + m.y_axis.y + m.z_axis.z - 1.0)).clamp(-1.0, 1.0);
-    180.0 * cos.acos() / std::f64::consts::PI
+    rotation_error_bop(&est.r, &gt.r).to_degrees()
 }
 
 /// Translation error `‖t̂ − t̄‖`, metres (BOP's `te` is the same in mm).
@@ -369,7 +365,15 @@ mod tests {
             gt.t,
         );
         assert!(rotation_error_deg(&bent, &bent) < 1e-5);
-        assert!(crate::pose::rotation_error_bop(&bent.r, &bent.r).to_degrees() > 0.1);
+        // pose::rotation_error_bop is the same inverse form (the transpose form would give > 0.1°).
+        assert!(crate::pose::rotation_error_bop(&bent.r, &bent.r).to_degrees() < 1e-5);
+        let transpose_form = {
+            let m = bent.r * bent.r.transpose();
+            (0.5 * (m.x_axis.x + m.y_axis.y + m.z_axis.z - 1.0))
+                .clamp(-1.0, 1.0)
+                .acos()
+        };
+        assert!(transpose_form.to_degrees() > 0.1);
         let singular = Pose::new(DMat3::ZERO, gt.t);
         assert!(rotation_error_deg(&gt, &singular).is_nan());
         assert!((te - 0.05).abs() < 1e-15);

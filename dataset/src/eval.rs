@@ -1,0 +1,680 @@
+//! Scoring pose estimates against ground truth: matching estimates to GT instances, the
+//! per-instance errors (ADD, ADD-S, ADD(-S), rotation and translation errors) and their summaries
+//! per object and pooled (ADD/ADD-S/ADD(-S) AUC, ADD-S < 2 cm, ADD(-S) < 0.1 d).
+//!
+//! Matching follows BOP19: per (scene, image, object), estimates are taken in order of decreasing
+//! score and each takes the not-yet-matched GT instance with the lowest ADD(-S) error; at most as
+//! many estimates as GT instances are used. A GT instance left without an estimate gets infinite
+//! errors, so it counts as a failure in every summary and stays in the sample count.
+//!
+//! Everything here is in metres and degrees only where a name says so. This module never reads
+//! files: callers hand it records ([`crate::bop`] converts files to records).
+
+use std::collections::BTreeMap;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::metrics::{
+    self, auc_ycb, fraction_below, re_te, AddsDirection, AddsIndex, ADDS_2CM_THRESHOLD_M,
+    YCB_AUC_MAX_M,
+};
+use crate::pose::Pose;
+
+/// One ground-truth instance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GtRecord {
+    /// Scene id.
+    pub scene_id: u32,
+    /// Image id.
+    pub im_id: u32,
+    /// Position of the instance in the image's `scene_gt` list.
+    pub gt_id: u32,
+    /// Object id.
+    pub obj_id: u32,
+    /// Model-to-camera pose, metres.
+    pub pose: Pose,
+    /// Visible fraction from `scene_gt_info`, when known.
+    pub visib_fract: Option<f64>,
+}
+
+/// One estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstRecord {
+    /// Scene id.
+    pub scene_id: u32,
+    /// Image id.
+    pub im_id: u32,
+    /// Object id.
+    pub obj_id: u32,
+    /// Confidence; higher is matched first.
+    pub score: f64,
+    /// Model-to-camera pose, metres.
+    pub pose: Pose,
+}
+
+/// What scoring needs to know about one object.
+#[derive(Debug)]
+pub struct EvalModel {
+    /// Diameter, metres.
+    pub diameter: f64,
+    /// Scored with ADD-S inside ADD(-S).
+    pub symmetric: bool,
+    /// The metric point set with its k-d tree.
+    pub index: AddsIndex,
+}
+
+/// Errors of one GT instance. Infinite when it has no estimate.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct InstanceErrors {
+    /// Scene id.
+    pub scene_id: u32,
+    /// Image id.
+    pub im_id: u32,
+    /// GT index within the image.
+    pub gt_id: u32,
+    /// Object id.
+    pub obj_id: u32,
+    /// Visible fraction, when known.
+    pub visib_fract: Option<f64>,
+    /// Whether an estimate was matched.
+    pub matched: bool,
+    /// ADD, metres.
+    pub add: f64,
+    /// ADD-S (GT → estimate nearest neighbours), metres.
+    pub adds: f64,
+    /// ADD(-S): ADD-S for symmetric objects, ADD otherwise, metres.
+    pub ad: f64,
+    /// Rotation error, degrees.
+    pub re_deg: f64,
+    /// Translation error, metres.
+    pub te_m: f64,
+}
+
+/// Errors of scoring.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EvalError {
+    /// A GT instance's object has no model.
+    #[error("obj_id {0} appears in the ground truth but has no model")]
+    UnknownObject(u32),
+    /// A non-finite GT pose.
+    #[error("ground truth pose of scene {scene_id} image {im_id} gt {gt_id} is not finite")]
+    NonFiniteGt {
+        /// Scene id.
+        scene_id: u32,
+        /// Image id.
+        im_id: u32,
+        /// GT index.
+        gt_id: u32,
+    },
+}
+
+/// Matches estimates to GT and computes every instance's errors.
+///
+/// Estimates with a non-finite pose, or for an object with no model, never match (their GT
+/// counts as a failure). The output is sorted by (scene, image, gt_id).
+pub fn instance_errors(
+    gts: &[GtRecord],
+    ests: &[EstRecord],
+    models: &BTreeMap<u32, EvalModel>,
+) -> Result<Vec<InstanceErrors>, EvalError> {
+    type Key = (u32, u32, u32);
+    let mut groups: BTreeMap<Key, (Vec<&GtRecord>, Vec<&EstRecord>)> = BTreeMap::new();
+    for g in gts {
+        if !models.contains_key(&g.obj_id) {
+            return Err(EvalError::UnknownObject(g.obj_id));
+        }
+        if !g.pose.is_finite() {
+            return Err(EvalError::NonFiniteGt {
+                scene_id: g.scene_id,
+                im_id: g.im_id,
+                gt_id: g.gt_id,
+            });
+        }
+        groups
+            .entry((g.scene_id, g.im_id, g.obj_id))
+            .or_default()
+            .0
+            .push(g);
+    }
+    for e in ests {
+        if let Some(group) = groups.get_mut(&(e.scene_id, e.im_id, e.obj_id)) {
+            if e.pose.is_finite() {
+                group.1.push(e);
+            }
+        }
+    }
+    let groups: Vec<_> = groups.into_iter().collect();
+    let mut out: Vec<InstanceErrors> = groups
+        .par_iter()
+        .flat_map_iter(|(_, (g, e))| match_group(g, e, models))
+        .collect();
+    out.sort_by_key(|r| (r.scene_id, r.im_id, r.gt_id));
+    Ok(out)
+}
+
+fn match_group(
+    gts: &[&GtRecord],
+    ests: &[&EstRecord],
+    models: &BTreeMap<u32, EvalModel>,
+) -> Vec<InstanceErrors> {
+    let model = &models[&gts[0].obj_id];
+    let mut ests: Vec<&EstRecord> = ests.to_vec();
+    // Decreasing score; ties keep file order (stable sort).
+    ests.sort_by(|a, b| b.score.total_cmp(&a.score));
+    ests.truncate(gts.len());
+    let mut result: Vec<Option<InstanceErrors>> = vec![None; gts.len()];
+    for e in ests {
+        let mut best: Option<(usize, f64, f64, f64)> = None;
+        for (i, g) in gts.iter().enumerate() {
+            if result[i].is_some() {
+                continue;
+            }
+            let add = model.index.add(&e.pose, &g.pose);
+            let adds = model.index.adds(&e.pose, &g.pose, AddsDirection::GtToEst);
+            let ad = if model.symmetric { adds } else { add };
+            if best.is_none_or(|b| ad < b.3) {
+                best = Some((i, add, adds, ad));
+            }
+        }
+        if let Some((i, add, adds, ad)) = best {
+            let g = gts[i];
+            let (re, te) = re_te(&e.pose, &g.pose);
+            result[i] = Some(InstanceErrors {
+                scene_id: g.scene_id,
+                im_id: g.im_id,
+                gt_id: g.gt_id,
+                obj_id: g.obj_id,
+                visib_fract: g.visib_fract,
+                matched: true,
+                add,
+                adds,
+                ad,
+                re_deg: re,
+                te_m: te,
+            });
+        }
+    }
+    result
+        .into_iter()
+        .zip(gts)
+        .map(|(r, g)| {
+            r.unwrap_or(InstanceErrors {
+                scene_id: g.scene_id,
+                im_id: g.im_id,
+                gt_id: g.gt_id,
+                obj_id: g.obj_id,
+                visib_fract: g.visib_fract,
+                matched: false,
+                add: f64::INFINITY,
+                adds: f64::INFINITY,
+                ad: f64::INFINITY,
+                re_deg: f64::INFINITY,
+                te_m: f64::INFINITY,
+            })
+        })
+        .collect()
+}
+
+/// Accuracy summary of a set of instances.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Summary {
+    /// Number of GT instances (failures included).
+    pub n: usize,
+    /// Number with a matched estimate.
+    pub n_matched: usize,
+    /// ADD AUC (YCB-Video toolbox, to 0.1 m), percent.
+    pub add_auc: f64,
+    /// ADD-S AUC, percent.
+    pub adds_auc: f64,
+    /// ADD(-S) AUC, percent.
+    pub ad_auc: f64,
+    /// Fraction with ADD-S < 2 cm, percent.
+    pub adds_lt_2cm: f64,
+    /// Fraction with ADD(-S) < 0.1 × diameter, percent.
+    pub ad_lt_01d: f64,
+    /// Median rotation error over matched instances, degrees (NaN when none matched).
+    pub median_re_deg: f64,
+    /// Median translation error over matched instances, metres (NaN when none matched).
+    pub median_te_m: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Summarises instances; `diameter` gives each instance's object diameter in metres.
+pub fn summarize(rows: &[&InstanceErrors], diameter: impl Fn(u32) -> f64) -> Summary {
+    let col = |f: fn(&InstanceErrors) -> f64| rows.iter().map(|r| f(r)).collect::<Vec<f64>>();
+    let adds = col(|r| r.adds);
+    let ad = col(|r| r.ad);
+    let n = rows.len();
+    let ad_ok = rows
+        .iter()
+        .filter(|r| r.ad < 0.1 * diameter(r.obj_id))
+        .count();
+    let matched: Vec<&&InstanceErrors> = rows.iter().filter(|r| r.matched).collect();
+    let pct = |x: f64| 100.0 * x;
+    Summary {
+        n,
+        n_matched: matched.len(),
+        add_auc: auc_ycb(&col(|r| r.add), YCB_AUC_MAX_M),
+        adds_auc: auc_ycb(&adds, YCB_AUC_MAX_M),
+        ad_auc: auc_ycb(&ad, YCB_AUC_MAX_M),
+        adds_lt_2cm: pct(fraction_below(&adds, ADDS_2CM_THRESHOLD_M)),
+        ad_lt_01d: if n == 0 {
+            0.0
+        } else {
+            pct(ad_ok as f64 / n as f64)
+        },
+        median_re_deg: median(matched.iter().map(|r| r.re_deg).collect()),
+        median_te_m: median(matched.iter().map(|r| r.te_m).collect()),
+    }
+}
+
+/// Scores per object and pooled over all instances (PoseCNN's "ALL", not a mean over objects).
+#[derive(Debug, Clone, Serialize)]
+pub struct ScoreReport {
+    /// Per object id.
+    pub per_object: BTreeMap<u32, Summary>,
+    /// Pooled over every instance.
+    pub overall: Summary,
+    /// Per visible-fraction bin `[0.1 k, 0.1 (k + 1))` (the last bin includes 1.0), for instances
+    /// whose visible fraction is known.
+    pub per_visib_bin: Vec<(f64, f64, Summary)>,
+    /// Object ids scored with ADD-S inside ADD(-S).
+    pub symmetric_obj_ids: Vec<u32>,
+    /// Every instance's errors.
+    pub instances: Vec<InstanceErrors>,
+}
+
+/// Matches, computes errors and summarises.
+pub fn score(
+    gts: &[GtRecord],
+    ests: &[EstRecord],
+    models: &BTreeMap<u32, EvalModel>,
+) -> Result<ScoreReport, EvalError> {
+    let instances = instance_errors(gts, ests, models)?;
+    let diam = |id: u32| models.get(&id).map_or(f64::NAN, |m| m.diameter);
+    let mut by_obj: BTreeMap<u32, Vec<&InstanceErrors>> = BTreeMap::new();
+    for r in &instances {
+        by_obj.entry(r.obj_id).or_default().push(r);
+    }
+    let per_object = by_obj
+        .iter()
+        .map(|(id, rows)| (*id, summarize(rows, diam)))
+        .collect();
+    let all: Vec<&InstanceErrors> = instances.iter().collect();
+    let overall = summarize(&all, diam);
+    let mut per_visib_bin = Vec::new();
+    for k in 0..10 {
+        let lo = k as f64 / 10.0;
+        let hi = (k + 1) as f64 / 10.0;
+        let rows: Vec<&InstanceErrors> = instances
+            .iter()
+            .filter(|r| {
+                r.visib_fract
+                    .is_some_and(|v| v >= lo && (v < hi || (k == 9 && v <= 1.0)))
+            })
+            .collect();
+        if !rows.is_empty() {
+            per_visib_bin.push((lo, hi, summarize(&rows, diam)));
+        }
+    }
+    Ok(ScoreReport {
+        per_object,
+        overall,
+        per_visib_bin,
+        symmetric_obj_ids: models
+            .iter()
+            .filter(|(_, m)| m.symmetric)
+            .map(|(id, _)| *id)
+            .collect(),
+        instances,
+    })
+}
+
+impl std::fmt::Display for ScoreReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "{:>7} {:>6} {:>7} {:>8} {:>8} {:>9} {:>9} {:>11} {:>8} {:>8}",
+            "obj_id",
+            "n",
+            "matched",
+            "ADD AUC",
+            "ADD-S AUC",
+            "ADD(-S)AUC",
+            "<2cm %",
+            "<0.1d %",
+            "RE° med",
+            "TE mm"
+        )?;
+        let line = |f: &mut std::fmt::Formatter<'_>, name: String, s: &Summary| {
+            writeln!(
+                f,
+                "{:>7} {:>6} {:>7} {:>8.2} {:>9.2} {:>10.2} {:>9.2} {:>11.2} {:>8.2} {:>8.2}",
+                name,
+                s.n,
+                s.n_matched,
+                s.add_auc,
+                s.adds_auc,
+                s.ad_auc,
+                s.adds_lt_2cm,
+                s.ad_lt_01d,
+                s.median_re_deg,
+                s.median_te_m * 1e3
+            )
+        };
+        for (id, s) in &self.per_object {
+            let sym = if self.symmetric_obj_ids.contains(id) {
+                "*"
+            } else {
+                ""
+            };
+            line(f, format!("{id}{sym}"), s)?;
+        }
+        line(f, "ALL".into(), &self.overall)?;
+        writeln!(
+            f,
+            "(* = symmetric: ADD-S inside ADD(-S); AUC: YCB-Video toolbox to 0.1 m; ALL pools instances)"
+        )
+    }
+}
+
+/// Convenience: the metric point set's index for a model, as scoring needs it.
+pub fn eval_model(
+    points: &[glam::Vec3],
+    diameter: f64,
+    symmetric: bool,
+) -> Result<EvalModel, metrics::MetricsError> {
+    Ok(EvalModel {
+        diameter,
+        symmetric,
+        index: AddsIndex::new(points)?,
+    })
+}
+
+/// Errors of scoring a BOP dataset.
+#[derive(Debug, thiserror::Error)]
+pub enum ScoreError {
+    /// Reading the dataset failed.
+    #[error(transparent)]
+    Bop(#[from] crate::bop::BopError),
+    /// A model could not be loaded.
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// A metric point set is unusable.
+    #[error("{file}: {source}")]
+    Metrics {
+        /// The model or point file.
+        file: String,
+        /// What is wrong.
+        #[source]
+        source: metrics::MetricsError,
+    },
+    /// Matching failed.
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+    /// The split does not exist.
+    #[error("{root}: no split `{split}` (found: {found})")]
+    NoSplit {
+        /// Dataset root.
+        root: String,
+        /// The split asked for.
+        split: String,
+        /// The splits present.
+        found: String,
+    },
+    /// An object of the ground truth is not in models_info.json.
+    #[error("{file}: obj_id {obj_id} appears in the ground truth but not in models_info.json")]
+    UnknownObject {
+        /// models_info.json path.
+        file: String,
+        /// The object.
+        obj_id: u32,
+    },
+}
+
+/// The symmetric-object list used inside ADD(-S) when the caller gives none: the PoseCNN list of
+/// `dataset_info.json` (the YCB-Video convention), else its `symmetric_obj_ids`, else its BOP
+/// list, else every object with a symmetry in `models_info.json`.
+pub fn default_symmetric_ids(ds: &crate::bop::Dataset) -> Vec<u32> {
+    if let Some(info) = ds.dataset_info() {
+        if let Some(ids) = [
+            &info.symmetric_obj_ids_posecnn,
+            &info.symmetric_obj_ids,
+            &info.symmetric_obj_ids_bop,
+        ]
+        .into_iter()
+        .flatten()
+        .next()
+        {
+            return ids.clone();
+        }
+    }
+    ds.models_info()
+        .map(|mi| {
+            mi.iter()
+                .filter(|(_, m)| {
+                    m.symmetries_discrete
+                        .as_ref()
+                        .is_some_and(|v| !v.is_empty())
+                        || m.symmetries_continuous
+                            .as_ref()
+                            .is_some_and(|v| !v.is_empty())
+                })
+                .map(|(id, _)| *id)
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Maximum number of lines of a YCB-Video `points.xyz` used, as the toolbox does.
+pub const YCB_POINTS_XYZ_LINES: usize = 2620;
+
+/// The metric point set of an object: `models/obj_{id:06}_points.xyz` (first 2620 points, the
+/// YCB-Video toolbox set) when present, else the model's vertices (the BOP convention).
+pub fn metric_points(ds: &crate::bop::Dataset, obj_id: u32) -> Result<Vec<glam::Vec3>, ScoreError> {
+    let model = ds.model_path(obj_id);
+    let xyz = model.with_file_name(format!("obj_{obj_id:06}_points.xyz"));
+    if xyz.is_file() {
+        let mut pts =
+            metrics::read_xyz(&xyz, metrics::MM_TO_M).map_err(|e| ScoreError::Metrics {
+                file: xyz.display().to_string(),
+                source: e,
+            })?;
+        pts.truncate(YCB_POINTS_XYZ_LINES);
+        return Ok(pts);
+    }
+    Ok(crate::mesh::Mesh::load(&model, 1e-3)?.positions)
+}
+
+/// Scores BOP19 estimates against the ground truth of `split` of a BOP dataset.
+pub fn score_bop(
+    ds: &crate::bop::Dataset,
+    split: &str,
+    estimates: &[crate::bop::Estimate],
+    symmetric: Option<&[u32]>,
+) -> Result<ScoreReport, ScoreError> {
+    let sp = ds.split(split).ok_or_else(|| ScoreError::NoSplit {
+        root: ds.root().display().to_string(),
+        split: split.to_string(),
+        found: ds
+            .splits()
+            .iter()
+            .map(|s| s.name().to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+    })?;
+    let mut gts = Vec::new();
+    for scene in sp.scenes() {
+        for &im_id in scene.frame_ids()? {
+            let info = scene.gt_info(im_id)?;
+            for (gt_id, g) in scene.gt(im_id)?.iter().enumerate() {
+                gts.push(GtRecord {
+                    scene_id: scene.id(),
+                    im_id,
+                    gt_id: gt_id as u32,
+                    obj_id: g.obj_id,
+                    pose: g.pose,
+                    visib_fract: info.and_then(|i| i.get(gt_id)).map(|i| i.visib_fract),
+                });
+            }
+        }
+    }
+    let sym: Vec<u32> = match symmetric {
+        Some(s) => s.to_vec(),
+        None => default_symmetric_ids(ds),
+    };
+    let obj_ids: std::collections::BTreeSet<u32> = gts.iter().map(|g| g.obj_id).collect();
+    let mut models = BTreeMap::new();
+    for id in obj_ids {
+        let diameter_mm = ds
+            .models_info()
+            .and_then(|mi| mi.get(&id))
+            .map(|m| m.diameter)
+            .ok_or_else(|| ScoreError::UnknownObject {
+                file: ds.models_info_path().display().to_string(),
+                obj_id: id,
+            })?;
+        let pts = metric_points(ds, id)?;
+        let m = eval_model(&pts, diameter_mm * 1e-3, sym.contains(&id)).map_err(|e| {
+            ScoreError::Metrics {
+                file: ds.model_path(id).display().to_string(),
+                source: e,
+            }
+        })?;
+        models.insert(id, m);
+    }
+    let ests: Vec<EstRecord> = estimates
+        .iter()
+        .map(|e| EstRecord {
+            scene_id: e.scene_id,
+            im_id: e.im_id,
+            obj_id: e.obj_id,
+            score: e.score,
+            pose: e.pose,
+        })
+        .collect();
+    Ok(score(&gts, &ests, &models)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::{DVec3, Vec3};
+
+    fn cube_points() -> Vec<Vec3> {
+        let mut v = Vec::new();
+        for i in 0..5 {
+            for j in 0..5 {
+                for k in 0..5 {
+                    v.push(Vec3::new(i as f32, j as f32, k as f32) * 0.01 - 0.02);
+                }
+            }
+        }
+        v
+    }
+
+    fn gt(im: u32, gt_id: u32, obj: u32, x: f64) -> GtRecord {
+        GtRecord {
+            scene_id: 1,
+            im_id: im,
+            gt_id,
+            obj_id: obj,
+            pose: Pose::from_translation(DVec3::new(x, 0.0, 1.0)),
+            visib_fract: Some(0.95),
+        }
+    }
+
+    fn est(im: u32, obj: u32, x: f64, score: f64) -> EstRecord {
+        EstRecord {
+            scene_id: 1,
+            im_id: im,
+            obj_id: obj,
+            score,
+            pose: Pose::from_translation(DVec3::new(x, 0.0, 1.0)),
+        }
+    }
+
+    fn models() -> BTreeMap<u32, EvalModel> {
+        let mut m = BTreeMap::new();
+        m.insert(1, eval_model(&cube_points(), 0.07, false).unwrap());
+        m.insert(2, eval_model(&cube_points(), 0.07, true).unwrap());
+        m
+    }
+
+    #[test]
+    fn matching_and_failures() {
+        let gts = vec![
+            gt(0, 0, 1, 0.0),
+            gt(0, 1, 1, 0.3),
+            gt(0, 2, 2, 0.0),
+            gt(1, 0, 1, 0.0),
+        ];
+        // Two estimates for obj 1 in image 0: the higher-scored one is near GT 1.
+        let ests = vec![
+            est(0, 1, 0.001, 0.5),
+            est(0, 1, 0.301, 0.9),
+            est(0, 1, 0.0, 0.1), // a third estimate: more than GT instances, ignored
+            est(0, 2, 0.005, 1.0),
+            est(9, 1, 0.0, 1.0), // an image with no GT: ignored
+        ];
+        let r = score(&gts, &ests, &models()).unwrap();
+        assert_eq!(r.instances.len(), 4);
+        let i0 = &r.instances[0];
+        assert!(i0.matched && (i0.add - 0.001).abs() < 1e-9);
+        let i1 = &r.instances[1];
+        assert!(i1.matched && (i1.add - 0.001).abs() < 1e-9);
+        assert!((r.instances[2].adds - 0.005).abs() < 1e-6);
+        let missing = &r.instances[3];
+        assert!(!missing.matched && missing.add.is_infinite());
+        assert_eq!(r.overall.n, 4);
+        assert_eq!(r.overall.n_matched, 3);
+        // 3 of 4 below 2 cm; the missing one fails.
+        assert!((r.overall.adds_lt_2cm - 75.0).abs() < 1e-9);
+        assert!((r.overall.ad_lt_01d - 75.0).abs() < 1e-9);
+        assert_eq!(r.per_object[&1].n, 3);
+        assert_eq!(r.symmetric_obj_ids, vec![2]);
+        assert!(r.to_string().contains("ALL"));
+    }
+
+    #[test]
+    fn unknown_object_is_an_error() {
+        let gts = vec![gt(0, 0, 5, 0.0)];
+        assert_eq!(
+            score(&gts, &[], &models()).unwrap_err(),
+            EvalError::UnknownObject(5)
+        );
+    }
+
+    #[test]
+    fn perfect_estimates_score_100() {
+        let gts: Vec<_> = (0..20).map(|i| gt(i, 0, 1, 0.01 * i as f64)).collect();
+        let ests: Vec<_> = (0..20).map(|i| est(i, 1, 0.01 * i as f64, 1.0)).collect();
+        let r = score(&gts, &ests, &models()).unwrap();
+        assert!((r.overall.adds_auc - 100.0).abs() < 1e-9);
+        assert!((r.overall.ad_lt_01d - 100.0).abs() < 1e-9);
+        assert_eq!(r.per_visib_bin.len(), 1);
+    }
+
+    #[test]
+    fn nan_estimate_never_matches() {
+        let gts = vec![gt(0, 0, 1, 0.0)];
+        let mut e = est(0, 1, 0.0, 1.0);
+        e.pose.t.x = f64::NAN;
+        let r = score(&gts, &[e], &models()).unwrap();
+        assert!(!r.instances[0].matched);
+        assert_eq!(r.overall.adds_auc, 0.0);
+    }
+}

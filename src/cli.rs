@@ -1,0 +1,90 @@
+//! The command line as clap sees it: flags only, no logic.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+/// bico: robust 6D object pose estimation from RGB-D images.
+///
+/// Reads and writes BOP datasets, scores pose estimates with the published metrics, and
+/// benchmarks the pose solver. Units are metres inside; BOP files keep their millimetres.
+#[derive(Debug, Parser)]
+#[command(name = "bico", version, about, long_about = None, propagate_version = true)]
+pub struct Cli {
+    /// More log output (-v info, -vv debug). BICO_LOG=<filter> overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Summarise a BOP dataset: splits, scenes, frames, objects, instances, visible fractions.
+    ///
+    /// Example: bico inspect ../shared/data/ycbv
+    Inspect {
+        /// Root folder of the dataset (the one holding models/ and the split folders).
+        dir: PathBuf,
+        /// Print the summary as JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Check a dataset against the BOP format; lists every problem with file and field.
+    ///
+    /// Exit status 0 when there is no error (warnings allowed), 1 when there is any.
+    ///
+    /// Example: bico validate ../shared/data/lmo
+    Validate {
+        /// Root folder of the dataset.
+        dir: PathBuf,
+    },
+    /// Score a BOP19 results CSV against the ground truth.
+    ///
+    /// Per object and overall: ADD, ADD-S and ADD(-S) AUC (YCB-Video toolbox integration to 0.1 m),
+    /// ADD-S < 2 cm, ADD(-S) < 0.1 d, mean rotation and translation errors, with instance counts.
+    /// A ground-truth instance with no estimate counts as a failure.
+    ///
+    /// Example: bico score --dataset ../shared/data/ycbv --results est_ycbv-test.csv --json scores.json
+    Score {
+        /// Root folder of the dataset with the ground truth.
+        #[arg(long)]
+        dataset: PathBuf,
+        /// BOP19 results CSV (scene_id,im_id,obj_id,score,R,t,time).
+        #[arg(long)]
+        results: PathBuf,
+        /// Split to score against.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Object ids scored with ADD-S inside ADD(-S). Default: from dataset_info.json where present
+        /// (PoseCNN list for YCB-V), otherwise the objects with symmetries in models_info.json.
+        #[arg(long, value_delimiter = ',')]
+        symmetric: Option<Vec<u32>>,
+        /// Also write every number as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Speed benchmarks of the hot paths.
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchWhat {
+    /// The point-pair solver: Z = 100, N = M = 1000, both branches, filtering and ensemble.
+    ///
+    /// The last line printed is the median milliseconds of both branches together.
+    ///
+    /// Example: bico bench solver --reps 50
+    Solver {
+        /// Repetitions (the median is reported).
+        #[arg(long, default_value_t = 30)]
+        reps: usize,
+        /// Seed of the synthetic workload.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+    },
+}

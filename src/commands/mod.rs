@@ -1,0 +1,33 @@
+//! One thin function per subcommand: parse arguments into library calls, report, return the
+//! exit status.
+
+mod bench;
+mod dataset;
+
+use std::process::ExitCode;
+
+use crate::cli::{BenchWhat, Command};
+
+/// Runs a parsed command.
+pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
+    match cmd {
+        Command::Inspect { dir, json } => dataset::inspect(&dir, json),
+        Command::Validate { dir } => dataset::validate(&dir),
+        Command::Score {
+            dataset,
+            results,
+            split,
+            symmetric,
+            json,
+        } => dataset::score(
+            &dataset,
+            &results,
+            &split,
+            symmetric.as_deref(),
+            json.as_deref(),
+        ),
+        Command::Bench { what } => match what {
+            BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
+        },
+    }
+}
