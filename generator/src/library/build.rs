@@ -50,21 +50,35 @@ impl Part {
 }
 
 /// The faces of an axis-aligned box with side lengths `size` (metres), centred on the origin,
-/// in the order +X, −X, +Y, −Y, +Z, −Z. Face point for local (s, t):
+/// in the order +X, −X, +Y, −Y, +Z, −Z, each a regular grid of cells at most `cell` metres
+/// wide (the same divisions along an axis on every face, so edges match and the vertices are
+/// as symmetric as the box). Face point for local (s, t):
 /// `(n + a (2s − 1) + b (2t − 1)) ⊙ size / 2` with (n, a, b) as in [`BOX_FACES`].
-pub(crate) fn box_faces(size: DVec3) -> Vec<Part> {
+pub(crate) fn box_faces(size: DVec3, cell: f64) -> Vec<Part> {
     let h = size * 0.5;
+    let divisions = |axis: DVec3| ((axis * size).length() / cell).ceil().max(1.0) as u32;
     BOX_FACES
         .iter()
         .map(|&(n, a, b)| {
+            let (na, nb) = (divisions(a), divisions(b));
             let mut p = Part::default();
-            for (s, t) in [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)] {
-                p.positions
-                    .push(box_face_point(h, (n, a, b), DVec2::new(s, t)));
-                p.normals.push(n);
-                p.uvs.push(DVec2::new(s, t));
+            for j in 0..=nb {
+                for i in 0..=na {
+                    let st = DVec2::new(i as f64 / na as f64, j as f64 / nb as f64);
+                    p.positions.push(box_face_point(h, (n, a, b), st));
+                    p.normals.push(n);
+                    p.uvs.push(st);
+                }
             }
-            p.indices = vec![[0, 1, 2], [0, 2, 3]];
+            let at = |i: u32, j: u32| j * (na + 1) + i;
+            for j in 0..nb {
+                for i in 0..na {
+                    let (v00, v10, v11, v01) =
+                        (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+                    p.indices.push([v00, v10, v11]);
+                    p.indices.push([v00, v11, v01]);
+                }
+            }
             p
         })
         .collect()
@@ -87,10 +101,10 @@ pub(crate) fn box_face_point(h: DVec3, face: (DVec3, DVec3, DVec3), st: DVec2) -
     (n + a * (2.0 * st.x - 1.0) + b * (2.0 * st.y - 1.0)) * h
 }
 
-/// A whole box as one part: every face uses the full local square.
-pub(crate) fn box_part(size: DVec3) -> Part {
+/// A whole box as one part (cells at most `cell` metres): every face uses the full local square.
+pub(crate) fn box_part(size: DVec3, cell: f64) -> Part {
     let mut out = Part::default();
-    for f in box_faces(size) {
+    for f in box_faces(size, cell) {
         out.append(f);
     }
     out

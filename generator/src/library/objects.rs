@@ -30,6 +30,10 @@ use super::texture::{
 /// 2π / this).
 pub(crate) const SEGMENTS: u32 = 48;
 
+/// Largest grid cell on box faces, metres: boxes get vertices every centimetre so that the
+/// metric points (the vertices) cover their surface.
+pub(crate) const BOX_CELL: f64 = 0.01;
+
 /// Stable names, in a fixed order.
 pub(crate) const NAMES: &[&str] = &[
     "cracker_box",
@@ -198,7 +202,11 @@ fn labelled_box(name: &str, size: DVec3, pal: [Rgb; 4]) -> Mesh {
     let stripe_f: f64 = rng.random_range(6.0..14.0);
     let mut img = atlas();
     let mut asm = Assembly::default();
-    for (k, (face, region)) in box_faces(size).into_iter().zip(regions).enumerate() {
+    for (k, (face, region)) in box_faces(size, BOX_CELL)
+        .into_iter()
+        .zip(regions)
+        .enumerate()
+    {
         let (n, a, b) = BOX_FACES[k];
         let aspect = (a * size).length() / (b * size).length();
         let grain = move |st: DVec2| {
@@ -568,7 +576,7 @@ fn clamp() -> Mesh {
     paint_plain(&mut img, pad, hex(0x2d3748), seed ^ 2, 20.0);
     let mut asm = Assembly::default();
     let bx = |s: (f64, f64, f64), c: (f64, f64, f64)| {
-        box_part(DVec3::new(s.0, s.1, s.2)).translated(DVec3::new(c.0, c.1, c.2))
+        box_part(DVec3::new(s.0, s.1, s.2), BOX_CELL).translated(DVec3::new(c.0, c.1, c.2))
     };
     asm.add(bx((0.020, 0.016, 0.130), (-0.050, 0.0, 0.0)), frame);
     asm.add(bx((0.090, 0.016, 0.020), (-0.015, 0.0, 0.055)), frame);
@@ -659,18 +667,20 @@ fn drill() -> Mesh {
         body_region,
     );
     asm.add(
-        box_part(DVec3::new(0.034, 0.028, 0.110)).transformed(
+        box_part(DVec3::new(0.034, 0.028, 0.110), BOX_CELL).transformed(
             DMat3::from_rotation_y(0.25),
             DVec3::new(-0.020, 0.0, -0.070),
         ),
         grip,
     );
     asm.add(
-        box_part(DVec3::new(0.012, 0.012, 0.020)).translated(DVec3::new(0.004, 0.0, -0.040)),
+        box_part(DVec3::new(0.012, 0.012, 0.020), BOX_CELL)
+            .translated(DVec3::new(0.004, 0.0, -0.040)),
         grip,
     );
     asm.add(
-        box_part(DVec3::new(0.075, 0.065, 0.030)).translated(DVec3::new(-0.035, 0.0, -0.135)),
+        box_part(DVec3::new(0.075, 0.065, 0.030), BOX_CELL)
+            .translated(DVec3::new(-0.035, 0.0, -0.135)),
         battery,
     );
     asm.finish(img).0
@@ -719,11 +729,12 @@ fn spatula() -> Mesh {
     });
     let mut asm = Assembly::default();
     asm.add(
-        box_part(DVec3::new(0.095, 0.068, 0.003)).translated(DVec3::new(0.080, 0.0, 0.0)),
+        box_part(DVec3::new(0.095, 0.068, 0.003), BOX_CELL).translated(DVec3::new(0.080, 0.0, 0.0)),
         blade,
     );
     asm.add(
-        box_part(DVec3::new(0.085, 0.014, 0.004)).translated(DVec3::new(-0.0025, 0.0, 0.0)),
+        box_part(DVec3::new(0.085, 0.014, 0.004), BOX_CELL)
+            .translated(DVec3::new(-0.0025, 0.0, 0.0)),
         steel,
     );
     asm.add(
@@ -753,7 +764,7 @@ fn baked_box(size: DVec3, g: impl Fn(DVec3, usize) -> Rgb) -> Mesh {
     let tiles = box_tiles();
     let mut img = atlas();
     let mut asm = Assembly::default();
-    for (k, (face, region)) in box_faces(size).into_iter().zip(tiles).enumerate() {
+    for (k, (face, region)) in box_faces(size, BOX_CELL).into_iter().zip(tiles).enumerate() {
         paint(&mut img, region, |st| {
             g(box_face_point(size * 0.5, BOX_FACES[k], st), k)
         });

@@ -156,7 +156,7 @@ pub(crate) fn glyph_ink(seed: u64, st: DVec2, row: (f64, f64, f64, f64), aspect:
     let gy = ((st.y - t0) / cell).floor() as i64;
     let glyph = gx.div_euclid(4);
     let cx = gx.rem_euclid(4);
-    if cx == 3 || gy >= 5 || gy < 0 {
+    if cx == 3 || !(0..5).contains(&gy) {
         return false;
     }
     let key = (t0 * 1000.0).round() as i64;
