@@ -5,11 +5,11 @@
 //! its symmetries annotated as `bico_dataset::model::Symmetries`.
 //!
 //! Symmetries consider appearance, as BOP annotates them: a transformation is listed only if it
-//! maps the surface onto itself **and** preserves the texture (see the `objects` submodule for how each
-//! symmetric object's texture is built to have exactly its symmetry).
+//! maps the surface onto itself **and** preserves the texture (the `objects` submodule says how
+//! each symmetric object's texture is built to have exactly its symmetry).
 //!
-//! Every object is a pure function of its name: the same bytes on every run, machine and
-//! thread count. This module never reads or writes files and never draws unseeded randomness.
+//! Every object is a pure function of its name: the same bytes on every run and any thread
+//! count (across platforms only as far as their libm `sin`/`cos` agree). This module never reads or writes files and never draws unseeded randomness.
 //! Loading meshes from files by path is not available here yet (it needs `Mesh::load` in
 //! `bico-dataset`); [`load_object`] accepts built-in names only.
 
