@@ -6,6 +6,7 @@
 //! It depends on `bico-dataset` only, never on the estimator.
 
 pub mod render;
+pub mod sensor;
 pub mod shapes;
 pub mod visibility;
 

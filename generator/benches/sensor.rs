@@ -1,0 +1,76 @@
+//! Sensor-noise throughput on a 640×480 frame (a box on a tilted wall, normals and RGB given):
+//! each depth model at its defaults, the full depth chain, and each RGB model and the RGB chain.
+//! Run: `cargo bench -p bico-generator --bench sensor`.
+
+use bico_dataset::{DepthMap, Intrinsics};
+use bico_generator::sensor::{
+    DepthNoise, DepthNoiseModel, NoiseChain, RgbNoise, RgbNoiseChain, RgbNoiseModel, SensorInput,
+};
+use criterion::{criterion_group, criterion_main, Criterion};
+use glam::Vec3;
+use image::RgbImage;
+
+fn frame() -> (Intrinsics, DepthMap, Vec<Vec3>, RgbImage) {
+    let (w, h) = (640u32, 480u32);
+    let k = Intrinsics::new(572.4, 573.6, 325.3, 242.0, w, h).unwrap();
+    let mut d = DepthMap::zeros(w, h);
+    let mut n = vec![Vec3::ZERO; (w * h) as usize];
+    let mut rgb = RgbImage::new(w, h);
+    for v in 0..h {
+        for u in 0..w {
+            let i = (v * w + u) as usize;
+            let (z, normal) = if (200..420).contains(&u) && (150..330).contains(&v) {
+                (0.8, Vec3::new(0.0, 0.0, -1.0))
+            } else {
+                (1.2 + 0.001 * u as f32, Vec3::new(-0.5, 0.0, -0.866))
+            };
+            if v > 470 {
+                continue; // a band with no reading
+            }
+            d.data[i] = z;
+            n[i] = normal;
+            let c = ((u / 16 + v / 16) % 2 * 150 + 50) as u8;
+            rgb.put_pixel(u, v, image::Rgb([c, c / 2 + 10, 255 - c]));
+        }
+    }
+    (k, d, n, rgb)
+}
+
+fn bench(c: &mut Criterion) {
+    let (k, d, n, rgb) = frame();
+    let input = SensorInput::new(&d, &k)
+        .unwrap()
+        .with_normals(&n)
+        .unwrap()
+        .with_rgb(&rgb)
+        .unwrap();
+    let mut g = c.benchmark_group("sensor_640x480");
+    g.sample_size(20);
+    for m in DepthNoiseModel::all_defaults() {
+        g.bench_function(m.name(), |b| {
+            b.iter(|| NoiseChain::new(vec![m.clone()]).apply(&input, 1))
+        });
+    }
+    let chain = NoiseChain::new(DepthNoiseModel::all_defaults());
+    g.bench_function("depth_chain_all", |b| b.iter(|| chain.apply(&input, 1)));
+    let kinect = NoiseChain::new(vec![
+        DepthNoiseModel::KinectV1(Default::default()),
+        DepthNoiseModel::DisparityQuantisation(Default::default()),
+        DepthNoiseModel::ProjectorShadow(Default::default()),
+        DepthNoiseModel::GrazingDropout(Default::default()),
+    ]);
+    g.bench_function("depth_chain_kinect_v1", |b| {
+        b.iter(|| kinect.apply(&input, 1))
+    });
+    for m in RgbNoiseModel::all_defaults() {
+        g.bench_function(format!("rgb_{}", m.name()), |b| {
+            b.iter(|| RgbNoiseChain::new(vec![m.clone()]).apply(&rgb, 1))
+        });
+    }
+    let rgb_chain = RgbNoiseChain::new(RgbNoiseModel::all_defaults());
+    g.bench_function("rgb_chain_all", |b| b.iter(|| rgb_chain.apply(&rgb, 1)));
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,773 @@
+//! Sensor models: turn a clean rendered depth map (and RGB image) into what a real RGB-D camera
+//! would deliver, so that sensor noise becomes an independent variable of a study.
+//!
+//! Every depth model implements [`DepthNoise`] and is one variant of the serde-friendly
+//! [`DepthNoiseModel`] enum (`{"model": "gaussian", "sigma_m": 0.001}` in a recipe); a
+//! [`NoiseChain`] applies several in order. RGB models are the same, with [`RgbNoise`],
+//! [`RgbNoiseModel`] and [`RgbNoiseChain`]. Each model has one `level` knob for sweeps:
+//! `0` = no effect (output bit-identical to the input), `1` = the literature default, `2` =
+//! twice as strong; each model documents what `level` scales. Formulas and constants follow
+//! `docs/dataset-and-generator-spec.md` section (d); each model cites its source.
+//!
+//! Conventions: depth is planar z in metres with `0` meaning "no reading"; normals are
+//! camera-frame unit vectors turned towards the camera (as in [`crate::render::Frame`]); pixel
+//! `(u, v)` has its centre at integer coordinates; θ is the angle between the surface normal and
+//! the viewing ray.
+//!
+//! Guarantees, tested for every model: the clean depth is never modified (models write into a
+//! copy); a pixel without a reading never gets one from additive or multiplicative noise (only
+//! resampling models move existing readings); output depths are finite and `>= 0` (a reading
+//! pushed to `<= 0` by noise is dropped to 0); the result is a pure function of the inputs and
+//! the seed, whatever the number of rayon threads (random numbers come from per-row ChaCha8
+//! streams keyed by `(seed, row)`). This module never renders, never writes files and never
+//! decides which model a study uses.
+
+use bico_dataset::{DepthMap, Intrinsics};
+use glam::Vec3;
+use image::RgbImage;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+mod azure;
+mod distortion;
+mod edge;
+mod gaussian;
+mod grazing;
+mod holes;
+mod kinect_v1;
+mod multiplicative;
+mod quantisation;
+mod rgb;
+mod shadow;
+
+pub use azure::AzureKinect;
+pub use distortion::LowFrequencyDistortion;
+pub use edge::EdgeDropout;
+pub use gaussian::Gaussian;
+pub use grazing::GrazingDropout;
+pub use holes::RandomHoles;
+pub use kinect_v1::KinectV1;
+pub use multiplicative::Multiplicative;
+pub use quantisation::DisparityQuantisation;
+pub use rgb::{
+    ExposureJitter, GaussianBlur, RgbNoise, RgbNoiseChain, RgbNoiseModel, ShotNoise,
+    WhiteBalanceJitter,
+};
+pub use shadow::ProjectorShadow;
+
+/// Errors building a [`SensorInput`]: an image whose size differs from the camera's.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SensorError {
+    /// `what` ("clean_depth", "normals", "rgb") has `got` pixels where the camera has `want`.
+    #[error("sensor input {what}: {got} pixels, camera has {want}")]
+    SizeMismatch {
+        /// Which input.
+        what: &'static str,
+        /// Pixel count found.
+        got: usize,
+        /// Pixel count of the camera (`width × height`).
+        want: usize,
+    },
+}
+
+/// What a sensor model may look at: the clean render, validated to share the camera's size.
+#[derive(Debug, Clone, Copy)]
+pub struct SensorInput<'a> {
+    clean_depth: &'a DepthMap,
+    normals: Option<&'a [Vec3]>,
+    rgb: Option<&'a RgbImage>,
+    camera: &'a Intrinsics,
+}
+
+impl<'a> SensorInput<'a> {
+    /// Clean planar depth (metres, 0 = no reading) seen through `camera`; the depth map must be
+    /// `camera.width × camera.height`.
+    pub fn new(clean_depth: &'a DepthMap, camera: &'a Intrinsics) -> Result<Self, SensorError> {
+        let want = camera.width as usize * camera.height as usize;
+        if clean_depth.width != camera.width
+            || clean_depth.height != camera.height
+            || clean_depth.data.len() != want
+        {
+            return Err(SensorError::SizeMismatch {
+                what: "clean_depth",
+                got: clean_depth.data.len(),
+                want,
+            });
+        }
+        Ok(Self {
+            clean_depth,
+            normals: None,
+            rgb: None,
+            camera,
+        })
+    }
+
+    /// Adds camera-frame unit normals, one per pixel, row-major (zero vector = background), as
+    /// in [`crate::render::Frame::normals`].
+    pub fn with_normals(mut self, normals: &'a [Vec3]) -> Result<Self, SensorError> {
+        let want = self.pixel_count();
+        if normals.len() != want {
+            return Err(SensorError::SizeMismatch {
+                what: "normals",
+                got: normals.len(),
+                want,
+            });
+        }
+        self.normals = Some(normals);
+        Ok(self)
+    }
+
+    /// Adds the rendered 8-bit sRGB image (used by dark-surface dropout).
+    pub fn with_rgb(mut self, rgb: &'a RgbImage) -> Result<Self, SensorError> {
+        let want = self.pixel_count();
+        let got = rgb.width() as usize * rgb.height() as usize;
+        if rgb.width() != self.camera.width || rgb.height() != self.camera.height {
+            return Err(SensorError::SizeMismatch {
+                what: "rgb",
+                got,
+                want,
+            });
+        }
+        self.rgb = Some(rgb);
+        Ok(self)
+    }
+
+    /// The clean depth (planar z, metres, 0 = no reading).
+    pub fn clean_depth(&self) -> &'a DepthMap {
+        self.clean_depth
+    }
+
+    /// Camera-frame unit normals per pixel, if given.
+    pub fn normals(&self) -> Option<&'a [Vec3]> {
+        self.normals
+    }
+
+    /// The clean RGB image, if given.
+    pub fn rgb(&self) -> Option<&'a RgbImage> {
+        self.rgb
+    }
+
+    /// The camera intrinsics.
+    pub fn camera(&self) -> &'a Intrinsics {
+        self.camera
+    }
+
+    /// `width × height`.
+    pub fn pixel_count(&self) -> usize {
+        self.camera.width as usize * self.camera.height as usize
+    }
+
+    /// True when `depth` has this input's size (models leave other sizes untouched).
+    pub fn matches(&self, depth: &DepthMap) -> bool {
+        depth.width == self.camera.width
+            && depth.height == self.camera.height
+            && depth.data.len() == self.pixel_count()
+    }
+
+    /// Angle θ (radians, in `[0, π/2]`) between the clean surface normal at pixel `(u, v)` and
+    /// the viewing ray through the pixel centre. Without normals, or for a zero normal
+    /// (background), θ = 0 (fronto-parallel) is assumed.
+    pub fn incidence_angle(&self, u: u32, v: u32) -> f32 {
+        let Some(normals) = self.normals else {
+            return 0.0;
+        };
+        let n = normals[v as usize * self.camera.width as usize + u as usize];
+        let ray = Vec3::new(
+            ((u as f64 - self.camera.cx) / self.camera.fx) as f32,
+            ((v as f64 - self.camera.cy) / self.camera.fy) as f32,
+            1.0,
+        );
+        let nn = n.length();
+        if !(nn > 1e-12) || !nn.is_finite() {
+            return 0.0;
+        }
+        let c = (n.dot(ray).abs() / (nn * ray.length())).clamp(0.0, 1.0);
+        c.acos()
+    }
+}
+
+/// One depth-sensor effect. Implementations read `input` (the clean render) and the current
+/// state `depth` (the output of earlier models in a chain) and modify `depth` in place; they
+/// never modify the clean depth. The same `(input, depth, seed)` gives the same bytes on any
+/// thread count. A `depth` whose size differs from `input`'s is left unchanged.
+pub trait DepthNoise: Send + Sync {
+    /// Short snake_case name (the serde tag of its [`DepthNoiseModel`] variant).
+    fn name(&self) -> &'static str;
+    /// Applies the effect to `depth` (metres, 0 = no reading), drawing randomness from `seed`.
+    fn apply(&self, input: &SensorInput<'_>, depth: &mut DepthMap, seed: u64);
+}
+
+/// Every depth model, for recipes: `{"model": "kinect_v1", "level": 1.5}` (fields not given
+/// take their defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "model", rename_all = "snake_case")]
+pub enum DepthNoiseModel {
+    /// See [`Gaussian`].
+    Gaussian(Gaussian),
+    /// See [`Multiplicative`].
+    Multiplicative(Multiplicative),
+    /// See [`KinectV1`].
+    KinectV1(KinectV1),
+    /// See [`DisparityQuantisation`].
+    DisparityQuantisation(DisparityQuantisation),
+    /// See [`EdgeDropout`].
+    EdgeDropout(EdgeDropout),
+    /// See [`GrazingDropout`].
+    GrazingDropout(GrazingDropout),
+    /// See [`RandomHoles`].
+    RandomHoles(RandomHoles),
+    /// See [`ProjectorShadow`].
+    ProjectorShadow(ProjectorShadow),
+    /// See [`AzureKinect`].
+    AzureKinect(AzureKinect),
+    /// See [`LowFrequencyDistortion`].
+    LowFrequencyDistortion(LowFrequencyDistortion),
+}
+
+impl DepthNoiseModel {
+    fn inner(&self) -> &dyn DepthNoise {
+        match self {
+            Self::Gaussian(m) => m,
+            Self::Multiplicative(m) => m,
+            Self::KinectV1(m) => m,
+            Self::DisparityQuantisation(m) => m,
+            Self::EdgeDropout(m) => m,
+            Self::GrazingDropout(m) => m,
+            Self::RandomHoles(m) => m,
+            Self::ProjectorShadow(m) => m,
+            Self::AzureKinect(m) => m,
+            Self::LowFrequencyDistortion(m) => m,
+        }
+    }
+
+    /// The model's `level` knob.
+    pub fn level(&self) -> f32 {
+        match self {
+            Self::Gaussian(m) => m.level,
+            Self::Multiplicative(m) => m.level,
+            Self::KinectV1(m) => m.level,
+            Self::DisparityQuantisation(m) => m.level,
+            Self::EdgeDropout(m) => m.level,
+            Self::GrazingDropout(m) => m.level,
+            Self::RandomHoles(m) => m.level,
+            Self::ProjectorShadow(m) => m.level,
+            Self::AzureKinect(m) => m.level,
+            Self::LowFrequencyDistortion(m) => m.level,
+        }
+    }
+
+    /// The same model with its `level` set to `level`.
+    pub fn with_level(self, level: f32) -> Self {
+        match self {
+            Self::Gaussian(m) => Self::Gaussian(m.with_level(level)),
+            Self::Multiplicative(m) => Self::Multiplicative(m.with_level(level)),
+            Self::KinectV1(m) => Self::KinectV1(m.with_level(level)),
+            Self::DisparityQuantisation(m) => Self::DisparityQuantisation(m.with_level(level)),
+            Self::EdgeDropout(m) => Self::EdgeDropout(m.with_level(level)),
+            Self::GrazingDropout(m) => Self::GrazingDropout(m.with_level(level)),
+            Self::RandomHoles(m) => Self::RandomHoles(m.with_level(level)),
+            Self::ProjectorShadow(m) => Self::ProjectorShadow(m.with_level(level)),
+            Self::AzureKinect(m) => Self::AzureKinect(m.with_level(level)),
+            Self::LowFrequencyDistortion(m) => Self::LowFrequencyDistortion(m.with_level(level)),
+        }
+    }
+
+    /// Every model with its literature defaults (level 1), in a fixed order.
+    pub fn all_defaults() -> Vec<Self> {
+        vec![
+            Self::Gaussian(Gaussian::default()),
+            Self::Multiplicative(Multiplicative::default()),
+            Self::KinectV1(KinectV1::default()),
+            Self::DisparityQuantisation(DisparityQuantisation::default()),
+            Self::EdgeDropout(EdgeDropout::default()),
+            Self::GrazingDropout(GrazingDropout::default()),
+            Self::RandomHoles(RandomHoles::default()),
+            Self::ProjectorShadow(ProjectorShadow::default()),
+            Self::AzureKinect(AzureKinect::default()),
+            Self::LowFrequencyDistortion(LowFrequencyDistortion::default()),
+        ]
+    }
+}
+
+impl DepthNoise for DepthNoiseModel {
+    fn name(&self) -> &'static str {
+        self.inner().name()
+    }
+    fn apply(&self, input: &SensorInput<'_>, depth: &mut DepthMap, seed: u64) {
+        self.inner().apply(input, depth, seed)
+    }
+}
+
+/// Depth models applied in order, each to the previous one's output.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NoiseChain {
+    /// The models, first applied first.
+    pub models: Vec<DepthNoiseModel>,
+}
+
+impl NoiseChain {
+    /// A chain of `models`.
+    pub fn new(models: Vec<DepthNoiseModel>) -> Self {
+        Self { models }
+    }
+
+    /// The same chain with every model's `level` set to `level` (for one-knob sweeps).
+    pub fn with_level(self, level: f32) -> Self {
+        Self {
+            models: self
+                .models
+                .into_iter()
+                .map(|m| m.with_level(level))
+                .collect(),
+        }
+    }
+
+    /// The noisy copy of `input`'s clean depth. Non-finite or negative clean values are read as
+    /// "no reading" (0) first. Model `i` draws from a stream derived from `(seed, i)`, so the
+    /// result depends only on the inputs, the chain and `seed`.
+    pub fn apply(&self, input: &SensorInput<'_>, seed: u64) -> DepthMap {
+        let mut depth = input.clean_depth().clone();
+        for z in &mut depth.data {
+            if !(z.is_finite() && *z > 0.0) {
+                *z = 0.0;
+            }
+        }
+        for (i, m) in self.models.iter().enumerate() {
+            m.apply(input, &mut depth, mix_seed(seed, i as u64 + 1));
+        }
+        depth
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Shared helpers.
+
+/// SplitMix64 of `seed` combined with `salt`: decorrelated sub-seeds.
+pub(crate) fn mix_seed(seed: u64, salt: u64) -> u64 {
+    let mut z = seed ^ salt.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The random stream of image row `row` under `seed`: ChaCha8 keyed by `seed`, stream `row`.
+pub(crate) fn row_rng(seed: u64, row: u32) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(row as u64);
+    rng
+}
+
+/// Standard normal samples (Box–Muller in f64, cached pair) and uniforms from one stream.
+pub(crate) struct Normals {
+    rng: ChaCha8Rng,
+    spare: Option<f32>,
+}
+
+impl Normals {
+    pub(crate) fn new(rng: ChaCha8Rng) -> Self {
+        Self { rng, spare: None }
+    }
+
+    pub(crate) fn for_row(seed: u64, row: u32) -> Self {
+        Self::new(row_rng(seed, row))
+    }
+
+    /// Uniform in `[0, 1)`, 53 bits.
+    #[inline]
+    pub(crate) fn uniform(&mut self) -> f64 {
+        (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// One N(0, 1) sample.
+    #[inline]
+    pub(crate) fn normal(&mut self) -> f32 {
+        if let Some(s) = self.spare.take() {
+            return s;
+        }
+        let x = self.rng.next_u64();
+        // Two 32-bit uniforms; u1 in (0, 1] so the logarithm is finite.
+        let u1 = ((x >> 32) as f64 + 1.0) * (1.0 / 4_294_967_296.0);
+        let u2 = (x & 0xFFFF_FFFF) as f64 * (1.0 / 4_294_967_296.0);
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some((r * s) as f32);
+        (r * c) as f32
+    }
+}
+
+/// True for a depth reading (finite and > 0).
+#[inline]
+pub(crate) fn valid(z: f32) -> bool {
+    z.is_finite() && z > 0.0
+}
+
+/// `z` if it is a valid reading, else 0 (noise never produces NaN or negative depth).
+#[inline]
+pub(crate) fn sanitize(z: f32) -> f32 {
+    if valid(z) {
+        z
+    } else {
+        0.0
+    }
+}
+
+/// True when a level knob switches its model off (0, negative or NaN).
+#[inline]
+pub(crate) fn off(level: f32) -> bool {
+    !(level > 0.0 && level.is_finite())
+}
+
+/// Samples `src` at the sub-pixel position `(x, y)`, clamped to the image: bilinear when all
+/// four neighbours hold readings, otherwise the nearest pixel (so resampling never blends a
+/// surface with "no reading" and never invents a reading between holes).
+pub(crate) fn sample_depth(src: &DepthMap, x: f32, y: f32) -> f32 {
+    let (w, h) = (src.width as usize, src.height as usize);
+    let x = x.clamp(0.0, (w - 1) as f32);
+    let y = y.clamp(0.0, (h - 1) as f32);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let d = &src.data;
+    let (a, b, c, e) = (
+        d[y0 * w + x0],
+        d[y0 * w + x1],
+        d[y1 * w + x0],
+        d[y1 * w + x1],
+    );
+    if valid(a) && valid(b) && valid(c) && valid(e) {
+        let top = a + (b - a) * fx;
+        let bot = c + (e - c) * fx;
+        top + (bot - top) * fy
+    } else {
+        let xn = if fx < 0.5 { x0 } else { x1 };
+        let yn = if fy < 0.5 { y0 } else { y1 };
+        d[yn * w + xn]
+    }
+}
+
+/// Per-pixel Gaussian lateral shift: output pixel `(u, v)` takes the value of the current depth
+/// at `(u + σ·n_u, v + σ·n_v)` (see [`sample_depth`]) with `σ = sigma_px(u, v)` pixels and
+/// `n_u, n_v ~ N(0, 1)` from row `v`'s stream of `seed`. Reads a snapshot, so shifts do not
+/// cascade.
+pub(crate) fn lateral_shift<F>(depth: &mut DepthMap, seed: u64, sigma_px: F)
+where
+    F: Fn(u32, u32) -> f32 + Sync,
+{
+    use rayon::prelude::*;
+    let src = depth.clone();
+    let w = depth.width as usize;
+    depth
+        .data
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(v, row)| {
+            let mut n = Normals::for_row(seed, v as u32);
+            for (u, out) in row.iter_mut().enumerate() {
+                let s = sigma_px(u as u32, v as u32);
+                let (du, dv) = (n.normal() * s, n.normal() * s);
+                *out = sanitize(sample_depth(&src, u as f32 + du, v as f32 + dv));
+            }
+        });
+}
+
+/// Applies `f(u, v, z, normals)` to every valid pixel, in parallel over rows, with row `v`'s
+/// normal stream of `seed`; `f` returns the new depth (sanitised: ≤ 0 or NaN becomes 0).
+/// Pixels without a reading are left at 0 and consume no random numbers.
+pub(crate) fn per_pixel<F>(depth: &mut DepthMap, seed: u64, f: F)
+where
+    F: Fn(u32, u32, f32, &mut Normals) -> f32 + Sync,
+{
+    use rayon::prelude::*;
+    let w = depth.width as usize;
+    depth
+        .data
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(v, row)| {
+            let mut n = Normals::for_row(seed, v as u32);
+            for (u, z) in row.iter_mut().enumerate() {
+                if valid(*z) {
+                    *z = sanitize(f(u as u32, v as u32, *z, &mut n));
+                } else {
+                    *z = 0.0;
+                }
+            }
+        });
+}
+
+/// Sets to 0 every valid pixel whose 3×3 neighbourhood (valid readings only, centre included,
+/// clamped at the border) spans more than `threshold_m` metres (max − min), judged on the
+/// depth as it is before any pixel is dropped.
+pub(crate) fn drop_discontinuities(depth: &mut DepthMap, threshold_m: f32) {
+    use rayon::prelude::*;
+    let src = depth.clone();
+    let (w, h) = (depth.width as usize, depth.height as usize);
+    depth
+        .data
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(v, row)| {
+            for (u, z) in row.iter_mut().enumerate() {
+                if !valid(*z) {
+                    continue;
+                }
+                let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                for y in v.saturating_sub(1)..=(v + 1).min(h - 1) {
+                    for x in u.saturating_sub(1)..=(u + 1).min(w - 1) {
+                        let d = src.data[y * w + x];
+                        if valid(d) {
+                            lo = lo.min(d);
+                            hi = hi.max(d);
+                        }
+                    }
+                }
+                if hi - lo > threshold_m {
+                    *z = 0.0;
+                }
+            }
+        });
+}
+
+#[cfg(test)]
+pub(crate) mod test_util {
+    use super::*;
+
+    /// 64×48 camera, fx = fy = 60 (about 56° horizontal FoV).
+    pub fn camera(w: u32, h: u32) -> Intrinsics {
+        Intrinsics::new(
+            60.0 * w as f64 / 64.0,
+            60.0 * w as f64 / 64.0,
+            (w as f64 - 1.0) / 2.0,
+            (h as f64 - 1.0) / 2.0,
+            w,
+            h,
+        )
+        .unwrap()
+    }
+
+    /// A constant-depth fronto-parallel plane.
+    pub fn plane(w: u32, h: u32, z: f32) -> DepthMap {
+        DepthMap {
+            width: w,
+            height: h,
+            data: vec![z; (w * h) as usize],
+        }
+    }
+
+    /// Normals facing the camera (−z) everywhere.
+    pub fn facing(w: u32, h: u32) -> Vec<Vec3> {
+        vec![Vec3::new(0.0, 0.0, -1.0); (w * h) as usize]
+    }
+
+    /// Mean and (population) standard deviation of `xs`.
+    pub fn mean_std(xs: &[f64]) -> (f64, f64) {
+        let n = xs.len() as f64;
+        let m = xs.iter().sum::<f64>() / n;
+        let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+        (m, v.sqrt())
+    }
+
+    /// Residuals `noisy − clean` (f64) over pixels valid in both.
+    pub fn residuals(clean: &DepthMap, noisy: &DepthMap) -> Vec<f64> {
+        clean
+            .data
+            .iter()
+            .zip(&noisy.data)
+            .filter(|(c, n)| valid(**c) && valid(**n))
+            .map(|(c, n)| *n as f64 - *c as f64)
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_util::*;
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A scene with everything the models react to: a wall at 2.03 m, a box at 1.01 m (steps), a
+    /// tilted patch (grazing normals), a hole, dark pixels.
+    fn rich_scene(w: u32, h: u32) -> (DepthMap, Vec<Vec3>, RgbImage) {
+        // Off the 1/8-px disparity lattice of the test camera (f·b = 4.5 m·px).
+        let mut d = plane(w, h, 2.03);
+        let mut n = facing(w, h);
+        let mut rgb = RgbImage::from_pixel(w, h, image::Rgb([128, 128, 128]));
+        for v in 0..h {
+            for u in 0..w {
+                let i = (v * w + u) as usize;
+                if (w / 4..w / 2).contains(&u) && (h / 4..3 * h / 4).contains(&v) {
+                    d.data[i] = 1.01;
+                }
+                if u >= 3 * w / 4 {
+                    // About 84° from the pixel's viewing ray.
+                    let ray = Vec3::new((u as f32 - 31.5) / 60.0, (v as f32 - 23.5) / 60.0, 1.0);
+                    n[i] = (-ray + 10.0 * ray.cross(Vec3::Y)).normalize();
+                }
+                if u < 3 && v < 3 {
+                    d.data[i] = 0.0;
+                    n[i] = Vec3::ZERO;
+                }
+                if v >= h - 2 {
+                    rgb.put_pixel(u, v, image::Rgb([5, 5, 5]));
+                }
+            }
+        }
+        (d, n, rgb)
+    }
+
+    #[test]
+    fn level_zero_is_identity_for_every_model() {
+        let k = camera(64, 48);
+        let (d, n, rgb) = rich_scene(64, 48);
+        let input = SensorInput::new(&d, &k)
+            .unwrap()
+            .with_normals(&n)
+            .unwrap()
+            .with_rgb(&rgb)
+            .unwrap();
+        for m in DepthNoiseModel::all_defaults() {
+            let name = m.name();
+            let chain = NoiseChain::new(vec![m.with_level(0.0)]);
+            assert!(
+                chain.apply(&input, 7).data == d.data,
+                "{name} changed depth at level 0"
+            );
+        }
+        // And every model at level 4 does change something on this scene (at level 1 the
+        // 64×48 frame expects only 1.5 random holes).
+        for m in DepthNoiseModel::all_defaults() {
+            let name = m.name();
+            let chain = NoiseChain::new(vec![m.with_level(4.0)]);
+            assert!(
+                chain.apply(&input, 7).data != d.data,
+                "{name} had no effect"
+            );
+        }
+    }
+
+    #[test]
+    fn full_chain_keeps_clean_depth_and_is_deterministic() {
+        let k = camera(64, 48);
+        let (d, n, rgb) = rich_scene(64, 48);
+        let before = d.clone();
+        let input = SensorInput::new(&d, &k)
+            .unwrap()
+            .with_normals(&n)
+            .unwrap()
+            .with_rgb(&rgb)
+            .unwrap();
+        let chain = NoiseChain::new(DepthNoiseModel::all_defaults());
+        let a = chain.apply(&input, 42);
+        let b = chain.apply(&input, 42);
+        let c = chain.apply(&input, 43);
+        assert_eq!(d, before, "clean depth modified");
+        let bytes = |m: &DepthMap| m.data.iter().map(|z| z.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bytes(&a), bytes(&b));
+        assert_ne!(bytes(&a), bytes(&c));
+        // Same bytes with a single-threaded pool.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let single = pool.install(|| chain.apply(&input, 42));
+        assert_eq!(bytes(&a), bytes(&single));
+    }
+
+    #[test]
+    fn serde_round_trip_with_defaults_filled_in() {
+        let chain = NoiseChain::new(DepthNoiseModel::all_defaults());
+        let s = serde_json::to_string(&chain).unwrap();
+        let back: NoiseChain = serde_json::from_str(&s).unwrap();
+        assert_eq!(back, chain);
+        let partial: DepthNoiseModel =
+            serde_json::from_str(r#"{"model": "kinect_v1", "level": 2.0}"#).unwrap();
+        assert_eq!(
+            partial,
+            DepthNoiseModel::KinectV1(KinectV1::default().with_level(2.0))
+        );
+        assert!(serde_json::from_str::<DepthNoiseModel>(r#"{"model": "nope"}"#).is_err());
+    }
+
+    #[test]
+    fn input_sizes_are_checked() {
+        let k = camera(8, 6);
+        let d = plane(8, 5, 1.0);
+        assert!(matches!(
+            SensorInput::new(&d, &k),
+            Err(SensorError::SizeMismatch {
+                what: "clean_depth",
+                ..
+            })
+        ));
+        let d = plane(8, 6, 1.0);
+        let n = facing(8, 5);
+        assert!(SensorInput::new(&d, &k).unwrap().with_normals(&n).is_err());
+        let rgb = RgbImage::new(6, 8);
+        assert!(SensorInput::new(&d, &k).unwrap().with_rgb(&rgb).is_err());
+    }
+
+    #[test]
+    fn incidence_angle_uses_the_pixel_ray() {
+        let k = camera(64, 48);
+        let d = plane(64, 48, 1.0);
+        // Normal pointing back along the ray of pixel (0, 0): θ = 0 there, not at the centre.
+        let ray = Vec3::new(
+            ((0.0 - k.cx) / k.fx) as f32,
+            ((0.0 - k.cy) / k.fy) as f32,
+            1.0,
+        );
+        let n = vec![-ray.normalize(); 64 * 48];
+        let input = SensorInput::new(&d, &k).unwrap().with_normals(&n).unwrap();
+        assert!(input.incidence_angle(0, 0) < 1e-3);
+        let centre = input.incidence_angle(32, 24);
+        let expect = (ray.normalize().dot(Vec3::Z)).acos();
+        assert!((centre - expect).abs() < 0.02, "{centre} vs {expect}");
+        let without = SensorInput::new(&d, &k).unwrap();
+        assert_eq!(without.incidence_angle(0, 0), 0.0);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Any depth map (holes, NaN, negatives, huge and tiny values): every model and the
+        /// full chain give finite, non-negative depth; additive/multiplicative models never
+        /// create a reading where there was none.
+        #[test]
+        fn never_nan_negative_or_invented(
+            vals in proptest::collection::vec(
+                prop_oneof![
+                    3 => 0.05f32..6.0,
+                    1 => Just(0.0f32),
+                    1 => Just(f32::NAN),
+                    1 => -5.0f32..0.0,
+                    1 => 1e-4f32..1e-2,
+                ],
+                16 * 12,
+            ),
+            level in 0.0f32..4.0,
+            seed in any::<u64>(),
+        ) {
+            let k = camera(16, 12);
+            let d = DepthMap { width: 16, height: 12, data: vals };
+            let n = facing(16, 12);
+            let input = SensorInput::new(&d, &k).unwrap().with_normals(&n).unwrap();
+            let mut models = DepthNoiseModel::all_defaults();
+            let all = NoiseChain::new(models.clone()).with_level(level);
+            let out = all.apply(&input, seed);
+            prop_assert!(out.data.iter().all(|z| z.is_finite() && *z >= 0.0));
+            for m in models.drain(..) {
+                let resamples = matches!(m, DepthNoiseModel::KinectV1(_) | DepthNoiseModel::AzureKinect(_));
+                let name = m.name();
+                let out = NoiseChain::new(vec![m.with_level(level)]).apply(&input, seed);
+                for (c, o) in d.data.iter().zip(&out.data) {
+                    prop_assert!(o.is_finite() && *o >= 0.0, "{}: {}", name, o);
+                    if !resamples && !valid(*c) {
+                        prop_assert_eq!(*o, 0.0, "{} invented a reading", name);
+                    }
+                }
+            }
+        }
+    }
+}
