@@ -11,6 +11,7 @@
 
 use super::{mix_seed, off, per_pixel, DepthNoise, Normals, SensorInput};
 use bico_dataset::DepthMap;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
@@ -82,16 +83,25 @@ impl LowFrequencyDistortion {
                 sv[j * h + v] = t.sin();
             }
         }
+        // f32 tables: the field's amplitude is a few per mille of z, f32 is ample.
+        let (cu, su, cv, sv): (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) = (
+            cu.iter().map(|x| (scale * x) as f32).collect(),
+            su.iter().map(|x| (scale * x) as f32).collect(),
+            cv.iter().map(|x| *x as f32).collect(),
+            sv.iter().map(|x| *x as f32).collect(),
+        );
         let mut out = vec![0.0f32; w * h];
-        for v in 0..h {
-            for u in 0..w {
-                let mut s = 0.0;
-                for j in 0..k {
-                    s += cu[j * w + u] * cv[j * h + v] - su[j * w + u] * sv[j * h + v];
+        out.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(v, row)| {
+                for (u, o) in row.iter_mut().enumerate() {
+                    let mut s = 0.0f32;
+                    for j in 0..k {
+                        s += cu[j * w + u] * cv[j * h + v] - su[j * w + u] * sv[j * h + v];
+                    }
+                    *o = s;
                 }
-                out[v * w + u] = (scale * s) as f32;
-            }
-        }
+            });
         out
     }
 }

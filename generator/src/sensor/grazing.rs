@@ -53,10 +53,8 @@ impl DepthNoise for GrazingDropout {
             return;
         }
         let thr = self.threshold_rad();
-        let w = depth.width;
-        for (i, z) in depth.data.iter_mut().enumerate() {
-            let (u, v) = (i as u32 % w, i as u32 / w);
-            if input.incidence_angle(u, v) > thr {
+        for (z, t) in depth.data.iter_mut().zip(input.incidence_angles()) {
+            if t > thr {
                 *z = 0.0;
             }
         }

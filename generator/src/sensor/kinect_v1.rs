@@ -94,11 +94,13 @@ impl DepthNoise for KinectV1 {
             return;
         }
         let l = self.level;
+        let w = depth.width as usize;
+        let theta = input.incidence_angles();
         lateral_shift(depth, mix_seed(seed, 1), |u, v| {
-            l * self.lateral_sigma_px(input.incidence_angle(u, v))
+            l * self.lateral_sigma_px(theta[v as usize * w + u as usize])
         });
         per_pixel(depth, mix_seed(seed, 2), |u, v, z, n| {
-            z + l * self.axial_sigma_m(z, input.incidence_angle(u, v)) * n.normal()
+            z + l * self.axial_sigma_m(z, theta[v as usize * w + u as usize]) * n.normal()
         });
     }
 }

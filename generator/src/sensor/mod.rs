@@ -173,18 +173,42 @@ impl<'a> SensorInput<'a> {
             return 0.0;
         };
         let n = normals[v as usize * self.camera.width as usize + u as usize];
-        let ray = Vec3::new(
-            ((u as f64 - self.camera.cx) / self.camera.fx) as f32,
-            ((v as f64 - self.camera.cy) / self.camera.fy) as f32,
-            1.0,
-        );
-        let nn = n.length();
-        if !(nn > 1e-12) || !nn.is_finite() {
-            return 0.0;
-        }
-        let c = (n.dot(ray).abs() / (nn * ray.length())).clamp(0.0, 1.0);
-        c.acos()
+        let rx = ((u as f64 - self.camera.cx) / self.camera.fx) as f32;
+        let ry = ((v as f64 - self.camera.cy) / self.camera.fy) as f32;
+        angle_to_ray(n, rx, ry)
     }
+
+    /// [`Self::incidence_angle`] of every pixel, row-major (all 0 without normals).
+    pub fn incidence_angles(&self) -> Vec<f32> {
+        use rayon::prelude::*;
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let mut out = vec![0.0f32; w * h];
+        let Some(normals) = self.normals else {
+            return out;
+        };
+        let rx: Vec<f32> = (0..w)
+            .map(|u| ((u as f64 - self.camera.cx) / self.camera.fx) as f32)
+            .collect();
+        out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
+            let ry = ((v as f64 - self.camera.cy) / self.camera.fy) as f32;
+            for (u, t) in row.iter_mut().enumerate() {
+                *t = angle_to_ray(normals[v * w + u], rx[u], ry);
+            }
+        });
+        out
+    }
+}
+
+/// Angle between `n` and the ray `(rx, ry, 1)`, radians in `[0, π/2]`; 0 for a zero or
+/// non-finite normal.
+#[inline]
+fn angle_to_ray(n: Vec3, rx: f32, ry: f32) -> f32 {
+    let ray = Vec3::new(rx, ry, 1.0);
+    let nn = n.length_squared() * ray.length_squared();
+    if !(nn > 1e-24 && nn.is_finite()) {
+        return 0.0;
+    }
+    (n.dot(ray).abs() / nn.sqrt()).clamp(0.0, 1.0).acos()
 }
 
 /// One depth-sensor effect. Implementations read `input` (the clean render) and the current
@@ -380,20 +404,25 @@ impl Normals {
         (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// One N(0, 1) sample.
+    /// One N(0, 1) sample (Marsaglia's polar method on two 24-bit uniforms, in f32; the pair's
+    /// second value is kept for the next call).
     #[inline]
     pub(crate) fn normal(&mut self) -> f32 {
         if let Some(s) = self.spare.take() {
             return s;
         }
-        let x = self.rng.next_u64();
-        // Two 32-bit uniforms; u1 in (0, 1] so the logarithm is finite.
-        let u1 = ((x >> 32) as f64 + 1.0) * (1.0 / 4_294_967_296.0);
-        let u2 = (x & 0xFFFF_FFFF) as f64 * (1.0 / 4_294_967_296.0);
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some((r * s) as f32);
-        (r * c) as f32
+        const SCALE: f32 = 2.0 / 16_777_216.0;
+        loop {
+            let x = self.rng.next_u64();
+            let a = (x >> 40) as f32 * SCALE - 1.0;
+            let b = ((x >> 8) & 0xFF_FFFF) as f32 * SCALE - 1.0;
+            let s = a * a + b * b;
+            if s < 1.0 && s > 0.0 {
+                let m = (-2.0 * s.ln() / s).sqrt();
+                self.spare = Some(b * m);
+                return a * m;
+            }
+        }
     }
 }
 
@@ -499,31 +528,52 @@ where
 
 /// Sets to 0 every valid pixel whose 3×3 neighbourhood (valid readings only, centre included,
 /// clamped at the border) spans more than `threshold_m` metres (max − min), judged on the
-/// depth as it is before any pixel is dropped.
+/// depth as it is before any pixel is dropped. Separable: a horizontal min/max pass, then a
+/// vertical one.
 pub(crate) fn drop_discontinuities(depth: &mut DepthMap, threshold_m: f32) {
     use rayon::prelude::*;
-    let src = depth.clone();
     let (w, h) = (depth.width as usize, depth.height as usize);
+    if w == 0 || h == 0 {
+        return;
+    }
+    let mut lo = vec![f32::INFINITY; w * h];
+    let mut hi = vec![f32::NEG_INFINITY; w * h];
+    {
+        let src = &depth.data;
+        lo.par_chunks_mut(w)
+            .zip(hi.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(v, (lrow, hrow))| {
+                let row = &src[v * w..(v + 1) * w];
+                for u in 0..w {
+                    let (mut l, mut m) = (f32::INFINITY, f32::NEG_INFINITY);
+                    for &d in &row[u.saturating_sub(1)..(u + 2).min(w)] {
+                        if valid(d) {
+                            l = l.min(d);
+                            m = m.max(d);
+                        }
+                    }
+                    lrow[u] = l;
+                    hrow[u] = m;
+                }
+            });
+    }
     depth
         .data
         .par_chunks_mut(w)
         .enumerate()
         .for_each(|(v, row)| {
+            let (y0, y1) = (v.saturating_sub(1), (v + 1).min(h - 1));
             for (u, z) in row.iter_mut().enumerate() {
                 if !valid(*z) {
                     continue;
                 }
-                let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-                for y in v.saturating_sub(1)..=(v + 1).min(h - 1) {
-                    for x in u.saturating_sub(1)..=(u + 1).min(w - 1) {
-                        let d = src.data[y * w + x];
-                        if valid(d) {
-                            lo = lo.min(d);
-                            hi = hi.max(d);
-                        }
-                    }
+                let (mut l, mut m) = (f32::INFINITY, f32::NEG_INFINITY);
+                for y in y0..=y1 {
+                    l = l.min(lo[y * w + u]);
+                    m = m.max(hi[y * w + u]);
                 }
-                if hi - lo > threshold_m {
+                if m - l > threshold_m {
                     *z = 0.0;
                 }
             }

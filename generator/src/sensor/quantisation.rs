@@ -67,7 +67,10 @@ impl DepthNoise for DisparityQuantisation {
         "disparity_quantisation"
     }
     fn apply(&self, input: &SensorInput<'_>, depth: &mut DepthMap, seed: u64) {
-        if off(self.level) || !input.matches(depth) || !(self.subpixel_px > 0.0) {
+        if off(self.level)
+            || !input.matches(depth)
+            || !(self.subpixel_px > 0.0 && self.subpixel_px.is_finite())
+        {
             return;
         }
         let f = self.focal_px.unwrap_or(input.camera().fx);
@@ -76,13 +79,14 @@ impl DepthNoise for DisparityQuantisation {
             return;
         }
         let step = self.subpixel_px * self.level as f64;
+        let inv_step = 1.0 / step;
         let sigma = self.disparity_sigma_px * self.level as f64;
         per_pixel(depth, seed, |_, _, z, n| {
             let mut d = fb / z as f64;
             if sigma > 0.0 {
                 d += sigma * n.normal() as f64;
             }
-            let dq = (d / step).round() * step;
+            let dq = (d * inv_step).round() * step;
             if dq > 0.0 {
                 (fb / dq) as f32
             } else {

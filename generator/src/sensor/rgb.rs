@@ -130,12 +130,13 @@ impl RgbNoise for ShotNoise {
         }
         let k = self.variance_per_level.max(0.0);
         let l = self.level;
+        // σ per 8-bit value, tabulated.
+        let sigma: Vec<f32> = (0..256).map(|i| l * (k * i as f32).sqrt()).collect();
         let stride = rgb.width() as usize * 3;
         rgb.par_chunks_mut(stride).enumerate().for_each(|(v, row)| {
             let mut n = Normals::for_row(seed, v as u32);
             for c in row.iter_mut() {
-                let i = *c as f32;
-                let x = i + l * (k * i).sqrt() * n.normal();
+                let x = *c as f32 + sigma[*c as usize] * n.normal();
                 *c = x.round().clamp(0.0, 255.0) as u8;
             }
         });
@@ -148,7 +149,7 @@ impl RgbNoise for GaussianBlur {
     }
     fn apply(&self, rgb: &mut RgbImage, _seed: u64) {
         let s = self.level * self.sigma_px;
-        if off(self.level) || !(s > 0.0) || rgb.width() == 0 || rgb.height() == 0 {
+        if off(self.level) || !(s > 0.0 && s.is_finite()) || rgb.width() == 0 || rgb.height() == 0 {
             return;
         }
         let r = (3.0 * s).ceil() as i64;
@@ -158,32 +159,38 @@ impl RgbNoise for GaussianBlur {
         let total: f32 = kernel.iter().sum();
         kernel.iter_mut().for_each(|x| *x /= total);
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
-        let src: Vec<f32> = rgb.as_raw().iter().map(|c| *c as f32).collect();
-        // Horizontal pass.
+        let r = r as usize;
+        let raw = rgb.as_raw();
+        // Horizontal pass on a clamp-padded copy of each row (interleaved RGB, f32).
         let mut tmp = vec![0.0f32; w * h * 3];
-        tmp.par_chunks_mut(w * 3).enumerate().for_each(|(v, row)| {
-            for u in 0..w {
+        tmp.par_chunks_mut(w * 3).enumerate().for_each(|(v, out)| {
+            let src = &raw[v * w * 3..(v + 1) * w * 3];
+            let mut pad = vec![0.0f32; (w + 2 * r) * 3];
+            for (x, p) in pad.chunks_exact_mut(3).enumerate() {
+                let sx = x.saturating_sub(r).min(w - 1);
                 for ch in 0..3 {
-                    let mut acc = 0.0;
-                    for (j, kv) in kernel.iter().enumerate() {
-                        let x = (u as i64 + j as i64 - r).clamp(0, w as i64 - 1) as usize;
-                        acc += kv * src[(v * w + x) * 3 + ch];
-                    }
-                    row[u * 3 + ch] = acc;
+                    p[ch] = src[sx * 3 + ch] as f32;
+                }
+            }
+            for (j, kv) in kernel.iter().enumerate() {
+                let shifted = &pad[j * 3..j * 3 + w * 3];
+                for (o, p) in out.iter_mut().zip(shifted) {
+                    *o += kv * p;
                 }
             }
         });
-        // Vertical pass, into the image.
-        rgb.par_chunks_mut(w * 3).enumerate().for_each(|(v, row)| {
-            for u in 0..w {
-                for ch in 0..3 {
-                    let mut acc = 0.0;
-                    for (j, kv) in kernel.iter().enumerate() {
-                        let y = (v as i64 + j as i64 - r).clamp(0, h as i64 - 1) as usize;
-                        acc += kv * tmp[(y * w + u) * 3 + ch];
-                    }
-                    row[u * 3 + ch] = acc.round().clamp(0.0, 255.0) as u8;
+        // Vertical pass: weighted sum of clamped rows, into the image.
+        rgb.par_chunks_mut(w * 3).enumerate().for_each(|(v, out)| {
+            let mut acc = vec![0.0f32; w * 3];
+            for (j, kv) in kernel.iter().enumerate() {
+                let y = (v + j).saturating_sub(r).min(h - 1);
+                let src = &tmp[y * w * 3..(y + 1) * w * 3];
+                for (a, p) in acc.iter_mut().zip(src) {
+                    *a += kv * p;
                 }
+            }
+            for (o, a) in out.iter_mut().zip(&acc) {
+                *o = a.round().clamp(0.0, 255.0) as u8;
             }
         });
     }
