@@ -46,6 +46,8 @@ fn bench(c: &mut Criterion) {
         .unwrap();
     let mut g = c.benchmark_group("sensor_640x480");
     g.sample_size(20);
+    let empty = NoiseChain::default();
+    g.bench_function("baseline_copy", |b| b.iter(|| empty.apply(&input, 1)));
     for m in DepthNoiseModel::all_defaults() {
         g.bench_function(m.name(), |b| {
             b.iter(|| NoiseChain::new(vec![m.clone()]).apply(&input, 1))

@@ -52,9 +52,15 @@ impl DepthNoise for GrazingDropout {
         if off(self.level) || !input.matches(depth) || input.normals().is_none() {
             return;
         }
+        // θ > thr  ⇔  cos θ < cos thr (θ, thr in [0, π/2]); a threshold ≤ 0 drops every
+        // reading with a normal.
         let thr = self.threshold_rad();
-        for (z, t) in depth.data.iter_mut().zip(input.incidence_angles()) {
-            if t > thr {
+        let Some(cos) = input.cos_incidences() else {
+            return;
+        };
+        let cos_thr = thr.max(0.0).cos();
+        for (z, c) in depth.data.iter_mut().zip(cos) {
+            if c < cos_thr || (thr < 0.0) {
                 *z = 0.0;
             }
         }

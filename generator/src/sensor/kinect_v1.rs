@@ -11,7 +11,7 @@
 //! see [`super::GrazingDropout`]). **Without normals θ = 0 is assumed everywhere**
 //! (fronto-parallel: σ_L = 0.8 px, σ_z from the quadratic term only).
 
-use super::{lateral_shift, mix_seed, off, per_pixel, DepthNoise, SensorInput};
+use super::{fast_acos, lateral_shift, mix_seed, off, per_pixel, DepthNoise, SensorInput};
 use bico_dataset::DepthMap;
 use serde::{Deserialize, Serialize};
 use std::f32::consts::FRAC_PI_2;
@@ -95,7 +95,11 @@ impl DepthNoise for KinectV1 {
         }
         let l = self.level;
         let w = depth.width as usize;
-        let theta = input.incidence_angles();
+        // θ per pixel (fast acos, error < 1e-4 rad); 0 without normals.
+        let theta: Vec<f32> = match input.cos_incidences() {
+            Some(c) => c.into_iter().map(fast_acos).collect(),
+            None => vec![0.0; depth.data.len()],
+        };
         lateral_shift(depth, mix_seed(seed, 1), |u, v| {
             l * self.lateral_sigma_px(theta[v as usize * w + u as usize])
         });

@@ -180,35 +180,58 @@ impl<'a> SensorInput<'a> {
 
     /// [`Self::incidence_angle`] of every pixel, row-major (all 0 without normals).
     pub fn incidence_angles(&self) -> Vec<f32> {
+        match self.cos_incidences() {
+            Some(c) => c.into_iter().map(f32::acos).collect(),
+            None => vec![0.0; self.pixel_count()],
+        }
+    }
+
+    /// cos θ of every pixel (1 for a zero normal), row-major; `None` without normals.
+    pub(crate) fn cos_incidences(&self) -> Option<Vec<f32>> {
         use rayon::prelude::*;
+        let normals = self.normals?;
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let mut out = vec![0.0f32; w * h];
-        let Some(normals) = self.normals else {
-            return out;
-        };
         let rx: Vec<f32> = (0..w)
             .map(|u| ((u as f64 - self.camera.cx) / self.camera.fx) as f32)
             .collect();
-        out.par_chunks_mut(w).enumerate().for_each(|(v, row)| {
-            let ry = ((v as f64 - self.camera.cy) / self.camera.fy) as f32;
-            for (u, t) in row.iter_mut().enumerate() {
-                *t = angle_to_ray(normals[v * w + u], rx[u], ry);
-            }
-        });
-        out
+        out.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(v, row)| {
+                let ry = ((v as f64 - self.camera.cy) / self.camera.fy) as f32;
+                for (u, c) in row.iter_mut().enumerate() {
+                    *c = cos_to_ray(normals[v * w + u], rx[u], ry);
+                }
+            });
+        Some(out)
     }
+}
+
+/// |cos| of the angle between `n` and the ray `(rx, ry, 1)`, in `[0, 1]`; 1 for a zero or
+/// non-finite normal.
+#[inline]
+fn cos_to_ray(n: Vec3, rx: f32, ry: f32) -> f32 {
+    let ray = Vec3::new(rx, ry, 1.0);
+    let nn = n.length_squared() * ray.length_squared();
+    if !(nn > 1e-24 && nn.is_finite()) {
+        return 1.0;
+    }
+    (n.dot(ray).abs() / nn.sqrt()).clamp(0.0, 1.0)
+}
+
+/// acos on `[0, 1]`, Abramowitz & Stegun 4.4.45 (absolute error below 1e-4 rad): for noise
+/// standard deviations, where the exact libm call would dominate the cost.
+#[inline]
+pub(crate) fn fast_acos(x: f32) -> f32 {
+    let x = x.clamp(0.0, 1.0);
+    (1.0 - x).sqrt() * (1.570_728_8 + x * (-0.212_114_4 + x * (0.074_261 - 0.018_729_3 * x)))
 }
 
 /// Angle between `n` and the ray `(rx, ry, 1)`, radians in `[0, π/2]`; 0 for a zero or
 /// non-finite normal.
 #[inline]
 fn angle_to_ray(n: Vec3, rx: f32, ry: f32) -> f32 {
-    let ray = Vec3::new(rx, ry, 1.0);
-    let nn = n.length_squared() * ray.length_squared();
-    if !(nn > 1e-24 && nn.is_finite()) {
-        return 0.0;
-    }
-    (n.dot(ray).abs() / nn.sqrt()).clamp(0.0, 1.0).acos()
+    cos_to_ray(n, rx, ry).acos()
 }
 
 /// One depth-sensor effect. Implementations read `input` (the clean render) and the current
@@ -536,8 +559,10 @@ pub(crate) fn drop_discontinuities(depth: &mut DepthMap, threshold_m: f32) {
     if w == 0 || h == 0 {
         return;
     }
-    let mut lo = vec![f32::INFINITY; w * h];
-    let mut hi = vec![f32::NEG_INFINITY; w * h];
+    // Horizontal pass: per row, min and max of the valid readings among u−1, u, u+1
+    // (±∞ where none), written without branches so it vectorises.
+    let mut lo = vec![0.0f32; w * h];
+    let mut hi = vec![0.0f32; w * h];
     {
         let src = &depth.data;
         lo.par_chunks_mut(w)
@@ -545,16 +570,18 @@ pub(crate) fn drop_discontinuities(depth: &mut DepthMap, threshold_m: f32) {
             .enumerate()
             .for_each(|(v, (lrow, hrow))| {
                 let row = &src[v * w..(v + 1) * w];
+                let a: Vec<f32> = row
+                    .iter()
+                    .map(|z| if valid(*z) { *z } else { f32::INFINITY })
+                    .collect();
+                let b: Vec<f32> = row
+                    .iter()
+                    .map(|z| if valid(*z) { *z } else { f32::NEG_INFINITY })
+                    .collect();
                 for u in 0..w {
-                    let (mut l, mut m) = (f32::INFINITY, f32::NEG_INFINITY);
-                    for &d in &row[u.saturating_sub(1)..(u + 2).min(w)] {
-                        if valid(d) {
-                            l = l.min(d);
-                            m = m.max(d);
-                        }
-                    }
-                    lrow[u] = l;
-                    hrow[u] = m;
+                    let (l, r) = (u.saturating_sub(1), (u + 1).min(w - 1));
+                    lrow[u] = a[l].min(a[u]).min(a[r]);
+                    hrow[u] = b[l].max(b[u]).max(b[r]);
                 }
             });
     }
@@ -564,16 +591,12 @@ pub(crate) fn drop_discontinuities(depth: &mut DepthMap, threshold_m: f32) {
         .enumerate()
         .for_each(|(v, row)| {
             let (y0, y1) = (v.saturating_sub(1), (v + 1).min(h - 1));
+            let (l0, l1, l2) = (&lo[y0 * w..][..w], &lo[v * w..][..w], &lo[y1 * w..][..w]);
+            let (h0, h1, h2) = (&hi[y0 * w..][..w], &hi[v * w..][..w], &hi[y1 * w..][..w]);
             for (u, z) in row.iter_mut().enumerate() {
-                if !valid(*z) {
-                    continue;
-                }
-                let (mut l, mut m) = (f32::INFINITY, f32::NEG_INFINITY);
-                for y in y0..=y1 {
-                    l = l.min(lo[y * w + u]);
-                    m = m.max(hi[y * w + u]);
-                }
-                if m - l > threshold_m {
+                let l = l0[u].min(l1[u]).min(l2[u]);
+                let m = h0[u].max(h1[u]).max(h2[u]);
+                if valid(*z) && m - l > threshold_m {
                     *z = 0.0;
                 }
             }
@@ -776,6 +799,14 @@ mod tests {
         assert!((centre - expect).abs() < 0.02, "{centre} vs {expect}");
         let without = SensorInput::new(&d, &k).unwrap();
         assert_eq!(without.incidence_angle(0, 0), 0.0);
+    }
+
+    #[test]
+    fn fast_acos_is_within_1e_4_rad() {
+        for i in 0..=10_000 {
+            let x = i as f32 / 10_000.0;
+            assert!((fast_acos(x) - x.acos()).abs() < 1e-4, "{x}");
+        }
     }
 
     proptest! {
