@@ -406,15 +406,14 @@ pub(crate) fn row_rng(seed: u64, row: u32) -> ChaCha8Rng {
     rng
 }
 
-/// Standard normal samples (Box–Muller in f64, cached pair) and uniforms from one stream.
+/// Standard normal samples (ziggurat) and uniforms from one ChaCha8 stream.
 pub(crate) struct Normals {
     rng: ChaCha8Rng,
-    spare: Option<f32>,
 }
 
 impl Normals {
     pub(crate) fn new(rng: ChaCha8Rng) -> Self {
-        Self { rng, spare: None }
+        Self { rng }
     }
 
     pub(crate) fn for_row(seed: u64, row: u32) -> Self {
@@ -427,26 +426,80 @@ impl Normals {
         (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// One N(0, 1) sample (Marsaglia's polar method on two 24-bit uniforms, in f32; the pair's
-    /// second value is kept for the next call).
+    /// One N(0, 1) sample: the ziggurat of Marsaglia & Tsang (2000), 128 layers, with the
+    /// layer index and the value taken from disjoint bits of one 64-bit draw (avoiding the
+    /// original's index/value correlation); the tail beyond r = 3.4426 uses Marsaglia's
+    /// exponential rejection.
     #[inline]
     pub(crate) fn normal(&mut self) -> f32 {
-        if let Some(s) = self.spare.take() {
-            return s;
-        }
-        const SCALE: f32 = 2.0 / 16_777_216.0;
+        let t = ziggurat();
+        let mut x = self.rng.next_u64();
         loop {
-            let x = self.rng.next_u64();
-            let a = (x >> 40) as f32 * SCALE - 1.0;
-            let b = ((x >> 8) & 0xFF_FFFF) as f32 * SCALE - 1.0;
-            let s = a * a + b * b;
-            if s < 1.0 && s > 0.0 {
-                let m = (-2.0 * s.ln() / s).sqrt();
-                self.spare = Some(b * m);
-                return a * m;
+            let hz = (x >> 32) as u32 as i32;
+            let iz = (x & 127) as usize;
+            if (hz.unsigned_abs() as u64) < t.k[iz] {
+                return (hz as f64 * t.w[iz]) as f32;
             }
+            let v = hz as f64 * t.w[iz];
+            if iz == 0 {
+                // Tail: x > r with density ∝ exp(−x²/2).
+                loop {
+                    let a = -(1.0 - self.uniform()).ln() / ZIG_R;
+                    let b = -(1.0 - self.uniform()).ln();
+                    if b + b >= a * a {
+                        let s = ZIG_R + a;
+                        return if hz > 0 { s as f32 } else { -s as f32 };
+                    }
+                }
+            }
+            let y = t.f[iz] + self.uniform() * (t.f[iz - 1] - t.f[iz]);
+            if y < (-0.5 * v * v).exp() {
+                return v as f32;
+            }
+            x = self.rng.next_u64();
         }
     }
+}
+
+/// Start of the ziggurat's tail (128 layers).
+const ZIG_R: f64 = 3.442_619_855_899;
+
+/// Ziggurat tables: `k` acceptance bounds on |hz|, `w` scale from hz to x, `f` density at
+/// each layer's edge.
+struct Ziggurat {
+    k: [u64; 128],
+    w: [f64; 128],
+    f: [f64; 128],
+}
+
+fn ziggurat() -> &'static Ziggurat {
+    static T: std::sync::OnceLock<Ziggurat> = std::sync::OnceLock::new();
+    T.get_or_init(|| {
+        let m1 = 2_147_483_648.0f64; // 2^31
+        let vn = 9.912_563_035_262_17e-3; // area of each layer
+        let mut dn = ZIG_R;
+        let mut tn = dn;
+        let q = vn / (-0.5 * dn * dn).exp();
+        let mut t = Ziggurat {
+            k: [0; 128],
+            w: [0.0; 128],
+            f: [0.0; 128],
+        };
+        t.k[0] = ((dn / q) * m1) as u64;
+        t.k[1] = 0;
+        t.w[0] = q / m1;
+        t.w[127] = dn / m1;
+        t.f[0] = 1.0;
+        t.f[127] = (-0.5 * dn * dn).exp();
+        for i in (1..=126).rev() {
+            dn = (-2.0 * (vn / dn + (-0.5 * dn * dn).exp()).ln()).sqrt();
+            t.k[i + 1] = ((dn / tn) * m1) as u64;
+            tn = dn;
+            t.f[i] = (-0.5 * dn * dn).exp();
+            t.w[i] = dn / m1;
+        }
+        t
+    })
 }
 
 /// True for a depth reading (finite and > 0).
@@ -799,6 +852,26 @@ mod tests {
         assert!((centre - expect).abs() < 0.02, "{centre} vs {expect}");
         let without = SensorInput::new(&d, &k).unwrap();
         assert_eq!(without.incidence_angle(0, 0), 0.0);
+    }
+
+    /// 10^6 ziggurat samples: mean 0, variance 1, kurtosis 3, and the two-sided tail
+    /// probabilities at 1, 2 and 3.5 σ (the last exercises the tail branch).
+    #[test]
+    fn normal_sampler_moments_and_tails() {
+        let mut n = Normals::for_row(123, 4);
+        let xs: Vec<f64> = (0..1_000_000).map(|_| n.normal() as f64).collect();
+        let len = xs.len() as f64;
+        let m = xs.iter().sum::<f64>() / len;
+        let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / len;
+        let kurt = xs.iter().map(|x| (x - m).powi(4)).sum::<f64>() / len / (var * var);
+        assert!(m.abs() < 0.005, "mean {m}");
+        assert!((var - 1.0).abs() < 0.006, "var {var}");
+        assert!((kurt - 3.0).abs() < 0.05, "kurtosis {kurt}");
+        for (t, p) in [(1.0, 0.317_310_5), (2.0, 0.045_500_26), (3.5, 4.652_6e-4)] {
+            let got = xs.iter().filter(|x| x.abs() > t).count() as f64 / len;
+            let se = (p * (1.0 - p) / len).sqrt();
+            assert!((got - p).abs() < 5.0 * se, "P(|x| > {t}) = {got}, want {p}");
+        }
     }
 
     #[test]
