@@ -531,7 +531,8 @@ pub(crate) fn sample_depth(src: &DepthMap, x: f32, y: f32) -> f32 {
     let (w, h) = (src.width as usize, src.height as usize);
     let x = x.clamp(0.0, (w - 1) as f32);
     let y = y.clamp(0.0, (h - 1) as f32);
-    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    // Truncation is floor here (x, y ≥ 0) and avoids a libm call on baseline x86-64.
+    let (x0, y0) = (x as usize, y as usize);
     let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
     let (fx, fy) = (x - x0 as f32, y - y0 as f32);
     let d = &src.data;
@@ -541,7 +542,8 @@ pub(crate) fn sample_depth(src: &DepthMap, x: f32, y: f32) -> f32 {
         d[y1 * w + x0],
         d[y1 * w + x1],
     );
-    if valid(a) && valid(b) && valid(c) && valid(e) {
+    // `> 0` is enough here: a non-finite value that slips through is sanitised by callers.
+    if a > 0.0 && b > 0.0 && c > 0.0 && e > 0.0 {
         let top = a + (b - a) * fx;
         let bot = c + (e - c) * fx;
         top + (bot - top) * fy

@@ -86,7 +86,13 @@ impl DepthNoise for DisparityQuantisation {
             if sigma > 0.0 {
                 d += sigma * n.normal() as f64;
             }
-            let dq = (d * inv_step).round() * step;
+            // round() for x ≥ 0 without a libm call; x < 0 gives dq ≤ 0 (no reading) anyway.
+            let x = d * inv_step;
+            let dq = if x > 0.0 {
+                (x + 0.5) as u64 as f64 * step
+            } else {
+                0.0
+            };
             if dq > 0.0 {
                 (fb / dq) as f32
             } else {
