@@ -7,6 +7,7 @@
 
 pub mod library;
 pub mod render;
+pub mod sensor;
 pub mod shapes;
 pub mod visibility;
 
