@@ -114,17 +114,10 @@ fn unknown(spec: &str) -> LibraryError {
     }
 }
 
-/// The exact diameter of a mesh: the largest distance between two vertices, metres, brute
-/// force in f64 (O(n²); built-in meshes have a few thousand vertices at most).
+/// The exact diameter of a mesh: the largest distance between two vertices, metres
+/// ([`Mesh::diameter`], exact, computed in f64).
 pub fn diameter(mesh: &Mesh) -> f64 {
-    let p: Vec<glam::DVec3> = mesh.positions.iter().map(|v| v.as_dvec3()).collect();
-    let mut best = 0.0f64;
-    for (i, a) in p.iter().enumerate() {
-        for b in &p[i + 1..] {
-            best = best.max(a.distance_squared(*b));
-        }
-    }
-    best.sqrt()
+    f64::from(mesh.diameter())
 }
 
 #[cfg(test)]
