@@ -87,4 +87,16 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// Scoring: match and score N synthetic estimates (10 objects of 2620 metric points, one
+    /// estimate per GT instance, a few centimetres off), as `bico score` does after reading files.
+    ///
+    /// Example: bico bench score --estimates 100000
+    Score {
+        /// Number of GT instances, each with one estimate.
+        #[arg(long, default_value_t = 100_000)]
+        estimates: usize,
+        /// Seed of the synthetic workload.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+    },
 }

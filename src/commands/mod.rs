@@ -28,6 +28,7 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
         ),
         Command::Bench { what } => match what {
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
+            BenchWhat::Score { estimates, seed } => bench::score(estimates, seed),
         },
     }
 }
