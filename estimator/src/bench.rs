@@ -67,7 +67,8 @@ pub struct BenchReport {
     pub error_deg_m: (f64, f64),
 }
 
-fn gauss(rng: &mut ChaCha8Rng) -> f32 {
+/// Gaussian sample by Box–Muller (synthetic workloads and tests).
+pub(crate) fn gauss(rng: &mut ChaCha8Rng) -> f32 {
     let u: f32 = rng.random::<f32>().max(1e-7);
     let v: f32 = rng.random();
     (-2.0 * u.ln()).sqrt() * (2.0 * std::f32::consts::PI * v).cos()
@@ -77,7 +78,8 @@ fn gvec(rng: &mut ChaCha8Rng) -> Vec3 {
     Vec3::new(gauss(rng), gauss(rng), gauss(rng))
 }
 
-fn box_points(rng: &mut ChaCha8Rng, n: usize) -> Vec<OrientedPoint> {
+/// Points on a 10 × 8 × 6 cm box surface with their outward normals (model frame).
+pub(crate) fn box_points(rng: &mut ChaCha8Rng, n: usize) -> Vec<OrientedPoint> {
     let h = Vec3::new(0.05, 0.04, 0.03);
     (0..n)
         .map(|_| {

@@ -195,33 +195,7 @@ pub(crate) mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// Gaussian sample by Box–Muller (tests only).
-    pub(crate) fn gauss(rng: &mut ChaCha8Rng) -> f32 {
-        let u: f32 = rng.random::<f32>().max(1e-7);
-        let v: f32 = rng.random();
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f32::consts::PI * v).cos()
-    }
-
-    /// Points on a 10 × 8 × 6 cm box surface with their outward normals (model frame).
-    pub(crate) fn box_surface(rng: &mut ChaCha8Rng, n: usize) -> Vec<OrientedPoint> {
-        let h = Vec3::new(0.05, 0.04, 0.03);
-        (0..n)
-            .map(|_| {
-                let face = rng.random_range(0..6usize);
-                let ax = face % 3;
-                let sign = if face < 3 { 1.0 } else { -1.0 };
-                let mut p = Vec3::new(
-                    rng.random_range(-h.x..h.x),
-                    rng.random_range(-h.y..h.y),
-                    rng.random_range(-h.z..h.z),
-                );
-                p[ax] = sign * h[ax];
-                let mut nrm = Vec3::ZERO;
-                nrm[ax] = sign;
-                OrientedPoint { p, n: nrm }
-            })
-            .collect()
-    }
+    pub(crate) use crate::bench::{box_points as box_surface, gauss};
 
     pub(crate) fn random_pose(rng: &mut ChaCha8Rng) -> Pose32 {
         let ax = Vec3::new(gauss(rng), gauss(rng), gauss(rng)).normalize();
