@@ -65,6 +65,27 @@ pub enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// The robustness study: generate, train, evaluate every variant on the occlusion and noise
+    /// sweeps, then write DIR/results.json and the report DIR/report/ (tables with bootstrap
+    /// intervals, plots, overlay pictures). Finished stages are skipped on a rerun.
+    ///
+    /// Example: bico study --recipe scenes/study-quick.toml --out study-out
+    ///          bico study --report-only study-out
+    ///          bico study --compare study-a study-b --out cmp
+    Study {
+        /// The study recipe (TOML).
+        #[arg(long, required_unless_present_any = ["report_only", "compare"])]
+        recipe: Option<PathBuf>,
+        /// Output folder (for --compare: where compare.md and compare.json go; default: print only).
+        #[arg(long, required_unless_present_any = ["report_only", "compare"])]
+        out: Option<PathBuf>,
+        /// Only rewrite DIR/report/ from DIR/results.json.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["recipe", "compare"])]
+        report_only: Option<PathBuf>,
+        /// Put two studies side by side (each a study folder or its results.json).
+        #[arg(long, num_args = 2, value_names = ["A", "B"], conflicts_with = "recipe")]
+        compare: Option<Vec<PathBuf>>,
+    },
     /// Speed benchmarks of the hot paths.
     Bench {
         #[command(subcommand)]

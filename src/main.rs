@@ -2,6 +2,11 @@
 
 mod cli;
 mod commands;
+// Parts of the study pipeline are used only once its stages are wired in (see study::mod).
+#[allow(dead_code)]
+mod report;
+#[allow(dead_code)]
+mod study;
 
 use std::process::ExitCode;
 

@@ -3,6 +3,7 @@
 
 mod bench;
 mod dataset;
+mod study;
 
 use std::process::ExitCode;
 
@@ -25,6 +26,17 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             &split,
             symmetric.as_deref(),
             json.as_deref(),
+        ),
+        Command::Study {
+            recipe,
+            out,
+            report_only,
+            compare,
+        } => study::run(
+            recipe.as_deref(),
+            out.as_deref(),
+            report_only.as_deref(),
+            compare.as_deref(),
         ),
         Command::Bench { what } => match what {
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),

@@ -1,0 +1,344 @@
+//! The study report folder: `report.md` with every table, the plots (PNG + SVG) and links to
+//! the overlay pictures, built from a [`StudyResults`] alone so it can be regenerated.
+//!
+//! It never runs a stage and never reads a dataset; statistics it shows come from the record,
+//! except the accuracy-threshold curves, which are computed here from the stored instances.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use super::plots::{write_plot, LinePlot, Series};
+use crate::study::results::{Cell, Interval, StudyResults, Sweep};
+use crate::study::stats::{threshold_curve, Metric};
+
+/// `value [lo, hi]` with one decimal, or a dash for an empty sample.
+pub fn fmt_interval(iv: &Interval) -> String {
+    if iv.n == 0 {
+        "–".to_string()
+    } else {
+        format!("{:.1} [{:.1}, {:.1}]", iv.value, iv.lo, iv.hi)
+    }
+}
+
+fn cell_text(c: Option<&Cell>, m: Metric) -> String {
+    match c {
+        None => "–".into(),
+        Some(c) => {
+            let mut s = fmt_interval(m.of(&c.metrics));
+            if c.metrics.n_failed > 0 {
+                let _ = write!(s, " ({} failed)", c.metrics.n_failed);
+            }
+            s
+        }
+    }
+}
+
+fn pooled<'a>(sweep: &'a Sweep, variant: &str) -> Option<&'a Cell> {
+    sweep.pooled.iter().find(|c| c.variant == variant)
+}
+
+/// The file stem of a sweep × metric plot.
+pub fn sweep_plot_stem(sweep: &str, m: Metric) -> String {
+    format!("{sweep}_{}", m.key())
+}
+
+/// The file stem of a sweep's accuracy-threshold curves.
+pub fn curve_plot_stem(sweep: &str) -> String {
+    format!("{sweep}_adds_threshold_curve")
+}
+
+fn sweep_plot(r: &StudyResults, sweep: &Sweep, m: Metric) -> LinePlot {
+    let xs: Vec<f64> = sweep.bins.iter().map(|b| b.x).collect();
+    let x_range = (
+        xs.iter().copied().fold(f64::INFINITY, f64::min),
+        xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+    );
+    let series = r
+        .variants
+        .iter()
+        .map(|v| {
+            let mut points = Vec::new();
+            let mut band = Vec::new();
+            for b in &sweep.bins {
+                if let Some(c) = StudyResults::cell(b, v) {
+                    let iv = m.of(&c.metrics);
+                    if iv.n > 0 {
+                        points.push((b.x, iv.value));
+                        band.push((b.x, iv.lo, iv.hi));
+                    }
+                }
+            }
+            Series {
+                name: v.clone(),
+                points,
+                band,
+            }
+        })
+        .filter(|s| !s.points.is_empty())
+        .collect();
+    LinePlot {
+        title: format!("{} vs {}", m.label(), sweep.axis),
+        x_label: sweep.axis.clone(),
+        y_label: m.label().to_string(),
+        x_range,
+        y_range: (0.0, 100.0),
+        series,
+    }
+}
+
+/// Thresholds of the accuracy-threshold curves: 0 to 10 cm in 2 mm steps, metres.
+pub fn curve_thresholds_m() -> Vec<f64> {
+    (0..=50).map(|k| k as f64 * 0.002).collect()
+}
+
+fn curve_plot(r: &StudyResults, sweep: &Sweep) -> LinePlot {
+    let th = curve_thresholds_m();
+    let series = r
+        .variants
+        .iter()
+        .filter_map(|v| {
+            let rows: Vec<_> = sweep
+                .bins
+                .iter()
+                .filter_map(|b| StudyResults::cell(b, v))
+                .flat_map(|c| c.instances.iter().cloned())
+                .collect();
+            if rows.is_empty() {
+                return None;
+            }
+            let values = Metric::AddsAuc.values(&rows);
+            Some(Series {
+                name: v.clone(),
+                points: threshold_curve(&values, &th)
+                    .into_iter()
+                    .map(|(t, a)| (t * 100.0, a))
+                    .collect(),
+                band: Vec::new(),
+            })
+        })
+        .collect();
+    LinePlot {
+        title: format!("ADD-S accuracy-threshold curve, {} (all bins)", sweep.name),
+        x_label: "ADD-S threshold (cm)".into(),
+        y_label: "instances below (%)".into(),
+        x_range: (0.0, 10.0),
+        y_range: (0.0, 100.0),
+        series,
+    }
+}
+
+/// What [`write_report`] wrote, relative to the report folder.
+#[derive(Debug, Clone, Default)]
+pub struct ReportFiles {
+    /// `report.md`.
+    pub markdown: PathBuf,
+    /// Plot stems (each written as `.png` and `.svg`).
+    pub plots: Vec<String>,
+}
+
+/// The markdown text of the report.
+pub fn render_markdown(r: &StudyResults) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Robustness study: {}\n", r.name);
+    let _ = writeln!(
+        s,
+        "Git revision `{}`. Every figure is a percentage with its 95 % percentile-bootstrap interval \
+         ({} resamples) in brackets; n is the number of ground-truth instances, and an instance \
+         without an estimate counts as a failure (infinite error). Seeds: {}.\n",
+        r.git_rev,
+        r.bootstrap_samples,
+        r.seeds
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+
+    let _ = writeln!(
+        s,
+        "## Stage times\n\n| stage | seconds | note |\n|---|---:|---|"
+    );
+    let mut total = 0.0;
+    for st in &r.stages {
+        total += st.seconds;
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} | {} |",
+            st.stage,
+            st.seconds,
+            if st.skipped {
+                "skipped (already complete)"
+            } else {
+                ""
+            }
+        );
+    }
+    let _ = writeln!(s, "| **total** | **{total:.1}** | |\n");
+
+    // Table 5 of the paper: every variant on the clean bin and pooled over each sweep.
+    let _ = writeln!(s, "## Ablation (Table 5 style)\n");
+    for m in [Metric::AddsAuc, Metric::AdLt01d] {
+        let mut header = format!("| variant ({}) |", m.label());
+        let mut rule = "|---|".to_string();
+        let clean = r
+            .sweeps
+            .first()
+            .and_then(|sw| sw.bins.first().map(|b| (sw, b)));
+        if let Some((sw, b)) = clean {
+            let _ = write!(
+                header,
+                " {} {} (n {}) |",
+                sw.name,
+                b.label,
+                b.cells.first().map_or(0, |c| c.metrics.n)
+            );
+            rule.push_str("---|");
+        }
+        for sw in &r.sweeps {
+            let n = sw.pooled.first().map_or(0, |c| c.metrics.n);
+            let _ = write!(header, " {} all (n {n}) |", sw.name);
+            rule.push_str("---|");
+        }
+        let _ = writeln!(s, "{header}\n{rule}");
+        for v in &r.variants {
+            let mut row = format!("| {v} |");
+            if let Some((_, b)) = clean {
+                let _ = write!(row, " {} |", cell_text(StudyResults::cell(b, v), m));
+            }
+            for sw in &r.sweeps {
+                let _ = write!(row, " {} |", cell_text(pooled(sw, v), m));
+            }
+            let _ = writeln!(s, "{row}");
+        }
+        let _ = writeln!(s);
+    }
+
+    let _ = writeln!(s, "## Paired significance\n");
+    if r.paired.is_empty() {
+        let _ = writeln!(
+            s,
+            "No pair of variants was evaluated on common instances.\n"
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "Paired bootstrap of the difference on the same instances (percentage points).\n\n\
+             | sweep | bin | metric | a − b | difference | 95 % interval | n | significant |\n\
+             |---|---|---|---|---:|---|---:|---|"
+        );
+        for p in &r.paired {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} − {} | {:+.1} | [{:+.1}, {:+.1}] | {} | {} |",
+                p.sweep,
+                p.bin,
+                p.metric,
+                p.a,
+                p.b,
+                p.diff,
+                p.lo,
+                p.hi,
+                p.n,
+                if p.significant { "yes" } else { "no" }
+            );
+        }
+        let _ = writeln!(s);
+    }
+
+    for sw in &r.sweeps {
+        let _ = writeln!(s, "## Sweep `{}`: {}\n", sw.name, sw.axis);
+        for m in Metric::ALL {
+            let _ = writeln!(
+                s,
+                "### {}\n\n![{} vs {}]({}.png) ([SVG]({}.svg))\n",
+                m.label(),
+                m.label(),
+                sw.axis,
+                sweep_plot_stem(&sw.name, m),
+                sweep_plot_stem(&sw.name, m)
+            );
+            let mut header = "| bin | split | n |".to_string();
+            let mut rule = "|---|---|---:|".to_string();
+            for v in &r.variants {
+                let _ = write!(header, " {v} |");
+                rule.push_str("---|");
+            }
+            let _ = writeln!(s, "{header}\n{rule}");
+            for b in &sw.bins {
+                let n = b.cells.first().map_or(0, |c| c.metrics.n);
+                let mut row = format!("| {} | {} | {n} |", b.label, b.split);
+                for v in &r.variants {
+                    let _ = write!(row, " {} |", cell_text(StudyResults::cell(b, v), m));
+                }
+                let _ = writeln!(s, "{row}");
+            }
+            let mut row = format!(
+                "| **all** | | {} |",
+                sw.pooled.first().map_or(0, |c| c.metrics.n)
+            );
+            for v in &r.variants {
+                let _ = write!(row, " {} |", cell_text(pooled(sw, v), m));
+            }
+            let _ = writeln!(s, "{row}\n");
+        }
+        let stem = curve_plot_stem(&sw.name);
+        let _ = writeln!(
+            s,
+            "### Accuracy-threshold curves\n\n![ADD-S threshold curves]({stem}.png) ([SVG]({stem}.svg))\n"
+        );
+        let with_overlays: Vec<_> = sw
+            .bins
+            .iter()
+            .flat_map(|b| b.cells.iter().map(move |c| (b, c)))
+            .filter(|(_, c)| !c.overlays.is_empty())
+            .collect();
+        if !with_overlays.is_empty() {
+            let _ = writeln!(
+                s,
+                "### Overlays\n\nGround truth green (thin axes), estimate magenta (thick axes); \
+                 best, median and worst ADD-S of the bin.\n\n| bin | variant | best | median | worst |\n|---|---|---|---|---|"
+            );
+            for (b, c) in with_overlays {
+                let mut row = format!("| {} | {} |", b.label, c.variant);
+                for case in ["best", "median", "worst"] {
+                    match c.overlays.iter().find(|o| o.case == case) {
+                        Some(o) => {
+                            let err = o
+                                .adds_m
+                                .map_or("failed".to_string(), |e| format!("{:.1} mm", e * 1e3));
+                            let _ = write!(row, " ![{case}]({}) {err} |", o.file);
+                        }
+                        None => row.push_str(" – |"),
+                    }
+                }
+                let _ = writeln!(s, "{row}");
+            }
+            let _ = writeln!(s);
+        }
+    }
+    s
+}
+
+/// Writes `report.md` and every plot into `report_dir` (created if missing).
+pub fn write_report(r: &StudyResults, report_dir: &Path) -> anyhow::Result<ReportFiles> {
+    std::fs::create_dir_all(report_dir)
+        .with_context(|| format!("creating {}", report_dir.display()))?;
+    let mut files = ReportFiles::default();
+    for sw in &r.sweeps {
+        for m in Metric::ALL {
+            let stem = sweep_plot_stem(&sw.name, m);
+            write_plot(&sweep_plot(r, sw, m), report_dir, &stem)?;
+            files.plots.push(stem);
+        }
+        let stem = curve_plot_stem(&sw.name);
+        write_plot(&curve_plot(r, sw), report_dir, &stem)?;
+        files.plots.push(stem);
+    }
+    let md = report_dir.join("report.md");
+    bico_dataset::io::write_atomic(&md, render_markdown(r).as_bytes())
+        .with_context(|| format!("writing {}", md.display()))?;
+    files.markdown = PathBuf::from("report.md");
+    Ok(files)
+}

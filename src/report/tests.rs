@@ -1,0 +1,188 @@
+//! Report, plots and comparison on a synthetic study record (no dataset, no network).
+
+use super::compare::{compare, write_comparison};
+use super::markdown::{curve_plot_stem, sweep_plot_stem, write_report};
+use crate::study::results::*;
+use crate::study::stats::{make_cell, paired_test, pooled_cell, tests::synthetic_rows, Metric};
+
+/// A study with an occlusion sweep of 3 bins and a noise sweep of 2 levels, 3 variants whose
+/// errors grow with the bin, every 9th instance of the worst variant a failure.
+pub fn synthetic_results(seed_salt: u64) -> StudyResults {
+    let variants = ["full", "pose-reg", RANDOM_VARIANT];
+    let mut sweeps = Vec::new();
+    for (name, axis, xs) in [
+        ("occlusion", "occlusion (%)", vec![5.0, 35.0, 65.0]),
+        ("noise_kinect_v1", "noise level", vec![0.0, 2.0]),
+    ] {
+        let bins: Vec<BinResult> = xs
+            .iter()
+            .enumerate()
+            .map(|(k, &x)| BinResult {
+                label: format!("bin {k}"),
+                x,
+                split: format!("test_{name}_{k}"),
+                cells: variants
+                    .iter()
+                    .enumerate()
+                    .map(|(vi, v)| {
+                        let centre = 0.004 * (1.0 + k as f64) * (1.0 + 3.0 * vi as f64);
+                        let fail = if vi == 2 { 9 } else { 0 };
+                        make_cell(
+                            v,
+                            synthetic_rows(24, centre, fail, seed_salt + vi as u64),
+                            100,
+                            7,
+                        )
+                    })
+                    .collect(),
+            })
+            .collect();
+        let pooled = variants
+            .iter()
+            .map(|v| {
+                let cells: Vec<&Cell> = bins
+                    .iter()
+                    .filter_map(|b| StudyResults::cell(b, v))
+                    .collect();
+                pooled_cell(v, &cells, 100, 7)
+            })
+            .collect();
+        sweeps.push(Sweep {
+            name: name.into(),
+            axis: axis.into(),
+            bins,
+            pooled,
+        });
+    }
+    let b0 = &sweeps[0].bins[0];
+    let paired = vec![paired_test(
+        "occlusion",
+        &b0.label,
+        Metric::AddsAuc,
+        "full",
+        &StudyResults::cell(b0, "full").unwrap().instances,
+        "pose-reg",
+        &StudyResults::cell(b0, "pose-reg").unwrap().instances,
+        100,
+        3,
+    )
+    .unwrap()];
+    StudyResults {
+        schema: SCHEMA_VERSION,
+        name: "synthetic".into(),
+        git_rev: "unknown".into(),
+        recipe: serde_json::json!({"study": {"seed": 1, "name": "synthetic"}}),
+        seeds: vec![("study".into(), 1)],
+        stages: vec![StageTime {
+            stage: "train".into(),
+            seconds: 12.5,
+            skipped: false,
+        }],
+        variants: variants.iter().map(|s| s.to_string()).collect(),
+        bootstrap_samples: 100,
+        sweeps,
+        paired,
+    }
+}
+
+#[test]
+fn synthetic_record_is_finite_and_round_trips_through_json() {
+    let r = synthetic_results(0);
+    assert!(
+        r.non_finite_numbers().is_empty(),
+        "{:?}",
+        r.non_finite_numbers()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("results.json");
+    r.save(&p).unwrap();
+    let back = StudyResults::load(&p).unwrap();
+    assert_eq!(back, r);
+    // A failure is stored as null, never as a non-finite number.
+    let text = std::fs::read_to_string(&p).unwrap();
+    assert!(text.contains("\"adds_m\": null"));
+    assert!(!text.contains("inf") && !text.contains("NaN"));
+}
+
+#[test]
+fn non_finite_numbers_are_reported_by_place() {
+    let mut r = synthetic_results(0);
+    r.sweeps[0].bins[1].cells[0].metrics.adds_auc.hi = f64::NAN;
+    r.stages[0].seconds = f64::INFINITY;
+    let bad = r.non_finite_numbers();
+    assert_eq!(bad.len(), 2, "{bad:?}");
+    assert!(bad
+        .iter()
+        .any(|b| b.contains("occlusion.bin 1.full.adds_auc.hi")));
+}
+
+#[test]
+fn report_writes_markdown_and_decodable_plots() {
+    let r = synthetic_results(0);
+    let dir = tempfile::tempdir().unwrap();
+    let files = write_report(&r, dir.path()).unwrap();
+    assert_eq!(files.plots.len(), 2 * (Metric::ALL.len() + 1));
+    for stem in &files.plots {
+        let png = image::open(dir.path().join(format!("{stem}.png"))).unwrap();
+        assert!(png.width() > 100 && png.height() > 100);
+        let svg = std::fs::read_to_string(dir.path().join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.contains("</svg>"));
+    }
+    let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    for needle in [
+        "## Ablation",
+        "## Paired significance",
+        "full − pose-reg",
+        "## Stage times",
+        "| train | 12.5 |",
+        &format!("{}.png", sweep_plot_stem("occlusion", Metric::AddsAuc)),
+        &format!("{}.png", curve_plot_stem("noise_kinect_v1")),
+        "failed)",
+    ] {
+        assert!(md.contains(needle), "missing {needle:?}");
+    }
+    // The clean bin's ADD-S AUC of the full variant appears with its interval.
+    let c = StudyResults::cell(&r.sweeps[0].bins[0], "full").unwrap();
+    let iv = c.metrics.adds_auc;
+    let shown = format!("{:.1} [{:.1}, {:.1}]", iv.value, iv.lo, iv.hi);
+    assert!(md.contains(&shown), "{shown}");
+}
+
+#[test]
+fn comparing_a_study_with_itself_gives_zero_differences() {
+    let r = synthetic_results(0);
+    let c = compare(&r, &r);
+    assert!(c.recipe_differences.is_empty());
+    // 2 sweeps: (3 + 1) and (2 + 1) bins, 3 variants, 3 metrics.
+    assert_eq!(c.rows.len(), (4 + 3) * 3 * 3);
+    assert!(c.rows.iter().all(|row| row.diff == 0.0 && !row.disjoint));
+}
+
+#[test]
+fn comparing_two_different_studies_shows_the_change() {
+    let a = synthetic_results(0);
+    let mut b = synthetic_results(0);
+    b.recipe = serde_json::json!({"study": {"seed": 2, "name": "synthetic"}});
+    for sw in &mut b.sweeps {
+        for bin in &mut sw.bins {
+            for c in &mut bin.cells {
+                c.metrics.adds_auc.value += 10.0;
+                c.metrics.adds_auc.lo += 10.0;
+                c.metrics.adds_auc.hi += 10.0;
+            }
+        }
+    }
+    let c = compare(&a, &b);
+    assert_eq!(c.recipe_differences, vec!["study.seed".to_string()]);
+    let auc: Vec<_> = c
+        .rows
+        .iter()
+        .filter(|r| r.metric == "adds_auc" && r.bin != "all")
+        .collect();
+    assert!(!auc.is_empty());
+    assert!(auc.iter().all(|r| (r.diff - 10.0).abs() < 1e-9));
+    let dir = tempfile::tempdir().unwrap();
+    let md = write_comparison(&c, dir.path()).unwrap();
+    assert!(md.contains("study.seed"));
+    assert!(dir.path().join("compare.json").exists());
+}

@@ -1,0 +1,527 @@
+//! The study recipe (TOML): which objects and generator recipes make the training set, the
+//! occlusion sweep, the noise sweeps, the training settings, the variants to evaluate and the
+//! bootstrap size. Every table rejects unknown keys; [`StudyRecipe::validate`] names the key
+//! of every impossible value. Parsing only: this module never runs a stage.
+//!
+//! Units: visible fractions in [0, 1], noise levels as the sensor models' `level` knob, image
+//! sizes in pixels, seeds as integers.
+
+use std::path::{Path, PathBuf};
+
+use bico_generator::sensor::DepthNoiseModel;
+use serde::{Deserialize, Serialize};
+
+/// Errors of reading or checking a recipe; they name the file and the key.
+#[derive(Debug, thiserror::Error)]
+pub enum RecipeError {
+    /// The file could not be read.
+    #[error("reading study recipe {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax or a field of the wrong type / unknown key.
+    #[error("study recipe {path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message (it names the key and line).
+        message: String,
+    },
+    /// An impossible value.
+    #[error("study recipe {path}: {key}: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// Dotted key path, e.g. `occlusion.bins[2]`.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The whole recipe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyRecipe {
+    /// `[study]`: name, seed, objects, camera, bootstrap.
+    pub study: StudySection,
+    /// `[train_data]`: the training set.
+    pub train_data: TrainData,
+    /// `[occlusion]`: the occlusion sweep.
+    pub occlusion: OcclusionSweep,
+    /// `[noise]`: the noise sweeps.
+    #[serde(default)]
+    pub noise: NoiseSweeps,
+    /// `[train]`: the network training.
+    pub train: TrainSettings,
+    /// `[evaluate]`: variants and report options.
+    pub evaluate: EvaluateSettings,
+}
+
+/// `[study]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudySection {
+    /// Name shown in the report.
+    pub name: String,
+    /// Master seed: every stage's seed is derived from it unless given.
+    pub seed: u64,
+    /// Built-in object names (see `bico_generator::library::builtin_names`).
+    pub objects: Vec<String>,
+    /// Image width and height, pixels.
+    #[serde(default = "default_image")]
+    pub image: [u32; 2],
+    /// Bootstrap resamples per interval.
+    #[serde(default = "default_bootstrap")]
+    pub bootstrap_samples: usize,
+}
+
+fn default_image() -> [u32; 2] {
+    [320, 240]
+}
+fn default_bootstrap() -> usize {
+    1000
+}
+
+/// `[train_data]`: a generator recipe and how many frames of it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainData {
+    /// Generator recipe, relative to the study recipe's folder.
+    pub recipe: PathBuf,
+    /// Frames to generate.
+    pub frames: usize,
+}
+
+/// `[occlusion]`: one split per visible-fraction bin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OcclusionSweep {
+    /// Generator recipe of the test scenes, relative to the study recipe's folder.
+    pub recipe: PathBuf,
+    /// Visible-fraction bins `[lo, hi)`, e.g. `[[0.9, 1.0], [0.7, 0.8]]` (occlusion 0–10 %, 20–30 %).
+    pub bins: Vec<[f64; 2]>,
+    /// Frames per bin (each frame has one target instance in the bin).
+    pub frames_per_bin: usize,
+}
+
+/// `[noise]`: several sweeps, each one depth-noise model at several levels.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseSweeps {
+    /// Generator recipe of the test scenes (no occlusion targeting), relative to the study
+    /// recipe's folder. Required when `sweeps` is not empty.
+    pub recipe: Option<PathBuf>,
+    /// Frames per level (the same frames at every level, so results pair up).
+    #[serde(default)]
+    pub frames: usize,
+    /// The sweeps.
+    #[serde(default)]
+    pub sweeps: Vec<NoiseSweep>,
+}
+
+/// `[[noise.sweeps]]`: one model, several levels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseSweep {
+    /// Short name (file names, tables): `kinect_axial`.
+    pub name: String,
+    /// The model with its parameters (`{ model = "kinect_v1", lateral_base_px = 0.0 }`); its
+    /// `level` is replaced by each of `levels`.
+    pub model: DepthNoiseModel,
+    /// Levels (the model's strength knob; 0 = clean).
+    pub levels: Vec<f32>,
+}
+
+/// `[train]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainSettings {
+    /// Network configuration name (`small` or `paper`).
+    #[serde(default = "default_config")]
+    pub config: String,
+    /// Epochs.
+    pub epochs: usize,
+    /// Square crop size, pixels.
+    #[serde(default = "default_crop")]
+    pub crop: u32,
+    /// Batch size.
+    #[serde(default = "default_batch")]
+    pub batch: usize,
+    /// Training seed; derived from the study seed when absent.
+    pub seed: Option<u64>,
+}
+
+fn default_config() -> String {
+    "small".into()
+}
+fn default_crop() -> u32 {
+    64
+}
+fn default_batch() -> usize {
+    8
+}
+
+/// `[evaluate]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluateSettings {
+    /// Variant names (`pose-reg`, `bcm-s`, `bcm-m`, `bcm`, `full`, `ransac`, `icp`); the
+    /// random-pose baseline is always added.
+    pub variants: Vec<String>,
+    /// The variant whose best/median/worst cases get overlay pictures; default `full`.
+    #[serde(default = "default_overlay_variant")]
+    pub overlay_variant: String,
+    /// Evaluation seed; derived from the study seed when absent.
+    pub seed: Option<u64>,
+}
+
+fn default_overlay_variant() -> String {
+    "full".into()
+}
+
+/// The variants the estimator offers (estimator::infer's names).
+pub const KNOWN_VARIANTS: [&str; 11] = [
+    "pose-reg", "bcm-s", "bcm-s-pr", "bcm-m", "bcm-m-pr", "bcm", "full", "ransac", "ransac-s",
+    "ransac-m", "icp",
+];
+
+/// A stage seed derived from the master seed and a stage name (FNV-1a of the name, mixed).
+pub fn derive_seed(master: u64, stage: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in stage.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    let mut z = master ^ h;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+impl StudyRecipe {
+    /// Parses TOML text; `path` is only used in messages.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, RecipeError> {
+        let r: StudyRecipe = toml::from_str(text).map_err(|e| RecipeError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        r.validate(path)?;
+        Ok(r)
+    }
+
+    /// Reads and validates a recipe file.
+    pub fn load(path: &Path) -> Result<Self, RecipeError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RecipeError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Seed of the training stage.
+    pub fn train_seed(&self) -> u64 {
+        self.train
+            .seed
+            .unwrap_or_else(|| derive_seed(self.study.seed, "train"))
+    }
+
+    /// Seed of the evaluation stage.
+    pub fn eval_seed(&self) -> u64 {
+        self.evaluate
+            .seed
+            .unwrap_or_else(|| derive_seed(self.study.seed, "evaluate"))
+    }
+
+    /// Every seed by stage name, for the record.
+    pub fn seeds(&self) -> Vec<(String, u64)> {
+        vec![
+            ("study".into(), self.study.seed),
+            (
+                "generate_train".into(),
+                derive_seed(self.study.seed, "generate_train"),
+            ),
+            (
+                "generate_occlusion".into(),
+                derive_seed(self.study.seed, "generate_occlusion"),
+            ),
+            (
+                "generate_noise".into(),
+                derive_seed(self.study.seed, "generate_noise"),
+            ),
+            ("train".into(), self.train_seed()),
+            ("evaluate".into(), self.eval_seed()),
+            (
+                "bootstrap".into(),
+                derive_seed(self.study.seed, "bootstrap"),
+            ),
+        ]
+    }
+
+    /// Checks every value; the error names the key.
+    pub fn validate(&self, path: &Path) -> Result<(), RecipeError> {
+        let bad = |key: &str, message: String| {
+            Err(RecipeError::Invalid {
+                path: path.to_path_buf(),
+                key: key.to_string(),
+                message,
+            })
+        };
+        if self.study.name.trim().is_empty() {
+            return bad("study.name", "must not be empty".into());
+        }
+        if self.study.objects.is_empty() {
+            return bad("study.objects", "needs at least one object".into());
+        }
+        let names = bico_generator::library::builtin_names();
+        for (i, o) in self.study.objects.iter().enumerate() {
+            if !names.contains(&o.as_str()) {
+                return bad(
+                    &format!("study.objects[{i}]"),
+                    format!(
+                        "{o:?} is not a built-in object (known: {})",
+                        names.join(", ")
+                    ),
+                );
+            }
+            if self.study.objects[..i].contains(o) {
+                return bad(
+                    &format!("study.objects[{i}]"),
+                    format!("{o:?} is listed twice"),
+                );
+            }
+        }
+        let [w, h] = self.study.image;
+        if !(32..=4096).contains(&w) || !(32..=4096).contains(&h) {
+            return bad("study.image", format!("{w}x{h} is outside 32..4096 pixels"));
+        }
+        if self.study.bootstrap_samples < 10 {
+            return bad(
+                "study.bootstrap_samples",
+                format!(
+                    "{} is too few for a 95 % interval (min 10)",
+                    self.study.bootstrap_samples
+                ),
+            );
+        }
+        if self.train_data.frames == 0 {
+            return bad("train_data.frames", "must be at least 1".into());
+        }
+        if self.occlusion.bins.is_empty() {
+            return bad("occlusion.bins", "needs at least one bin".into());
+        }
+        for (i, [lo, hi]) in self.occlusion.bins.iter().enumerate() {
+            if !(lo.is_finite() && hi.is_finite() && 0.0 <= *lo && lo < hi && *hi <= 1.0) {
+                return bad(
+                    &format!("occlusion.bins[{i}]"),
+                    format!("[{lo}, {hi}] is not a visible-fraction range 0 <= lo < hi <= 1"),
+                );
+            }
+        }
+        if self.occlusion.frames_per_bin == 0 {
+            return bad("occlusion.frames_per_bin", "must be at least 1".into());
+        }
+        if !self.noise.sweeps.is_empty() {
+            if self.noise.recipe.is_none() {
+                return bad(
+                    "noise.recipe",
+                    "required when noise.sweeps is not empty".into(),
+                );
+            }
+            if self.noise.frames == 0 {
+                return bad("noise.frames", "must be at least 1".into());
+            }
+        }
+        for (i, s) in self.noise.sweeps.iter().enumerate() {
+            let k = format!("noise.sweeps[{i}]");
+            if s.name.is_empty()
+                || !s
+                    .name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_')
+            {
+                return bad(
+                    &format!("{k}.name"),
+                    format!("{:?} must be [A-Za-z0-9_]+", s.name),
+                );
+            }
+            if self.noise.sweeps[..i].iter().any(|o| o.name == s.name) {
+                return bad(&format!("{k}.name"), format!("{:?} is used twice", s.name));
+            }
+            if s.levels.is_empty() {
+                return bad(&format!("{k}.levels"), "needs at least one level".into());
+            }
+            if let Some(l) = s.levels.iter().find(|l| !l.is_finite() || **l < 0.0) {
+                return bad(&format!("{k}.levels"), format!("{l} is not a level >= 0"));
+            }
+        }
+        if !matches!(self.train.config.as_str(), "small" | "paper") {
+            return bad(
+                "train.config",
+                format!("{:?} is not small or paper", self.train.config),
+            );
+        }
+        if self.train.epochs == 0 {
+            return bad("train.epochs", "must be at least 1".into());
+        }
+        if !(16..=512).contains(&self.train.crop) {
+            return bad(
+                "train.crop",
+                format!("{} is outside 16..512 pixels", self.train.crop),
+            );
+        }
+        if self.train.batch == 0 {
+            return bad("train.batch", "must be at least 1".into());
+        }
+        if self.evaluate.variants.is_empty() {
+            return bad("evaluate.variants", "needs at least one variant".into());
+        }
+        for (i, v) in self.evaluate.variants.iter().enumerate() {
+            if !KNOWN_VARIANTS.contains(&v.as_str()) {
+                return bad(
+                    &format!("evaluate.variants[{i}]"),
+                    format!("{v:?} is not one of {}", KNOWN_VARIANTS.join(", ")),
+                );
+            }
+            if self.evaluate.variants[..i].contains(v) {
+                return bad(
+                    &format!("evaluate.variants[{i}]"),
+                    format!("{v:?} is listed twice"),
+                );
+            }
+        }
+        if !self
+            .evaluate
+            .variants
+            .contains(&self.evaluate.overlay_variant)
+        {
+            return bad(
+                "evaluate.overlay_variant",
+                format!(
+                    "{:?} is not among evaluate.variants",
+                    self.evaluate.overlay_variant
+                ),
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base() -> String {
+        let objs: Vec<String> = bico_generator::library::builtin_names()
+            .iter()
+            .take(2)
+            .map(|s| format!("{s:?}"))
+            .collect();
+        format!(
+            r#"
+[study]
+name = "t"
+seed = 3
+objects = [{}]
+bootstrap_samples = 50
+
+[train_data]
+recipe = "tabletop.toml"
+frames = 4
+
+[occlusion]
+recipe = "occlusion-sweep.toml"
+bins = [[0.9, 1.0], [0.5, 0.6]]
+frames_per_bin = 2
+
+[noise]
+recipe = "noise-sweep.toml"
+frames = 2
+
+[[noise.sweeps]]
+name = "kinect_axial"
+model = {{ model = "kinect_v1", lateral_base_px = 0.0, lateral_angle_px = 0.0 }}
+levels = [0.0, 2.0]
+
+[train]
+epochs = 1
+
+[evaluate]
+variants = ["pose-reg", "full", "icp"]
+"#,
+            objs.join(", ")
+        )
+    }
+
+    fn parse(text: &str) -> Result<StudyRecipe, RecipeError> {
+        StudyRecipe::from_toml(text, Path::new("t.toml"))
+    }
+
+    #[test]
+    fn base_recipe_parses_with_defaults() {
+        let r = parse(&base()).unwrap();
+        assert_eq!(r.study.image, [320, 240]);
+        assert_eq!(r.train.config, "small");
+        assert_eq!(r.evaluate.overlay_variant, "full");
+        assert_eq!(r.noise.sweeps[0].levels, vec![0.0, 2.0]);
+        match &r.noise.sweeps[0].model {
+            DepthNoiseModel::KinectV1(k) => {
+                assert_eq!(k.lateral_base_px, 0.0);
+                assert!(k.axial_base_m > 0.0);
+            }
+            m => panic!("wrong model {m:?}"),
+        }
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let cases = [
+            ("frames = 4", "frames = 0", "train_data.frames"),
+            ("[0.5, 0.6]", "[0.6, 0.5]", "occlusion.bins[1]"),
+            ("epochs = 1", "epochs = 1\ncrop = 4", "train.crop"),
+            ("\"icp\"]", "\"icp\", \"magic\"]", "evaluate.variants[3]"),
+            (
+                "levels = [0.0, 2.0]",
+                "levels = [-1.0]",
+                "noise.sweeps[0].levels",
+            ),
+            (
+                "bootstrap_samples = 50",
+                "bootstrap_samples = 5",
+                "study.bootstrap_samples",
+            ),
+        ];
+        for (from, to, key) in cases {
+            let text = base().replacen(from, to, 1);
+            let e = parse(&text).unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains("t.toml"), "{key}: {e}");
+        }
+        let e = parse(&base().replacen("objects = [", "objects = [\"no_such_thing\", ", 1))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("study.objects[0]"), "{e}");
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected() {
+        let e = parse(&base().replacen("[train]", "[train]\nlearning_rate = 3", 1))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("learning_rate"), "{e}");
+    }
+
+    #[test]
+    fn derived_seeds_differ_by_stage_and_are_stable() {
+        let r = parse(&base()).unwrap();
+        let s = r.seeds();
+        let mut v: Vec<u64> = s.iter().map(|x| x.1).collect();
+        v.sort();
+        v.dedup();
+        assert_eq!(v.len(), s.len());
+        assert_eq!(derive_seed(3, "train"), r.train_seed());
+        assert_eq!(derive_seed(3, "train"), derive_seed(3, "train"));
+    }
+}

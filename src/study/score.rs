@@ -1,0 +1,254 @@
+//! Scoring one test split for the study: estimates in, per-instance errors of the instances in a
+//! bin out; the random-pose baseline; the overlay pictures of a bin's best, median and worst
+//! case. Reads the dataset (ground truth, models, RGB); never runs the estimator.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::Context;
+use bico_dataset::bop::{Dataset, Estimate};
+use bico_dataset::eval::{self, InstanceErrors};
+use bico_dataset::Pose;
+use glam::{DMat3, DQuat, DVec3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::recipe::derive_seed;
+use super::results::{InstanceResult, Overlay};
+use crate::report::overlay::{draw_overlay, save_png, OverlayInput};
+
+/// Which instances of a split belong to a bin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BinFilter {
+    /// Every GT instance with a visible fraction of at least 0.1 (BOP's target rule).
+    All,
+    /// Instances with visible fraction in `[lo, hi)` (`hi ≥ 1` includes 1).
+    Visib([f64; 2]),
+}
+
+impl BinFilter {
+    /// Whether an instance with visible fraction `v` (None: unknown) is in the bin.
+    pub fn contains(&self, v: Option<f64>) -> bool {
+        match (self, v) {
+            (BinFilter::All, None) => true,
+            (BinFilter::All, Some(v)) => v >= 0.1,
+            (BinFilter::Visib(_), None) => false,
+            (BinFilter::Visib([lo, hi]), Some(v)) => {
+                v >= *lo && (v < *hi || (*hi >= 1.0 && v <= 1.0))
+            }
+        }
+    }
+}
+
+/// Object diameters in metres from `models_info.json`.
+pub fn diameters_m(ds: &Dataset) -> BTreeMap<u32, f64> {
+    ds.models_info()
+        .map(|mi| mi.iter().map(|(id, m)| (*id, m.diameter * 1e-3)).collect())
+        .unwrap_or_default()
+}
+
+/// Scores `ests` on `split` and keeps the instances in `filter`, as study rows.
+pub fn score_rows(
+    ds: &Dataset,
+    split: &str,
+    ests: &[Estimate],
+    filter: BinFilter,
+    diam: &BTreeMap<u32, f64>,
+) -> anyhow::Result<Vec<InstanceResult>> {
+    let report = eval::score_bop(ds, split, ests, None)
+        .with_context(|| format!("scoring split {split} of {}", ds.root().display()))?;
+    Ok(report
+        .instances
+        .iter()
+        .filter(|r| filter.contains(r.visib_fract))
+        .map(|r| to_row(r, diam))
+        .collect())
+}
+
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+fn to_row(r: &InstanceErrors, diam: &BTreeMap<u32, f64>) -> InstanceResult {
+    let ok = r.matched;
+    InstanceResult {
+        scene_id: r.scene_id,
+        im_id: r.im_id,
+        gt_id: r.gt_id,
+        obj_id: r.obj_id,
+        visib_fract: r.visib_fract.and_then(finite),
+        adds_m: if ok { finite(r.adds) } else { None },
+        ad_m: if ok { finite(r.ad) } else { None },
+        diameter_m: diam.get(&r.obj_id).copied().unwrap_or(0.0),
+    }
+}
+
+/// A uniformly random rotation (Shoemake's method) from `rng`.
+pub fn random_rotation(rng: &mut ChaCha8Rng) -> DMat3 {
+    let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    let tau = std::f64::consts::TAU;
+    let q = DQuat::from_xyzw(
+        a * (tau * u2).sin(),
+        a * (tau * u2).cos(),
+        b * (tau * u3).sin(),
+        b * (tau * u3).cos(),
+    )
+    .normalize();
+    DMat3::from_quat(q)
+}
+
+/// The random-pose baseline: for every GT instance of `split`, a uniformly random rotation at
+/// the ground-truth translation (so it is generous: only the rotation is guessed). Each
+/// instance's rotation depends only on `(seed, scene, image, gt id)`.
+pub fn random_estimates(ds: &Dataset, split: &str, seed: u64) -> anyhow::Result<Vec<Estimate>> {
+    let sp = ds
+        .split(split)
+        .with_context(|| format!("{} has no split {split}", ds.root().display()))?;
+    let mut out = Vec::new();
+    for scene in sp.scenes() {
+        for &im in scene.frame_ids()? {
+            for (gt_id, g) in scene.gt(im)?.iter().enumerate() {
+                let key = format!("{}/{}/{}", scene.id(), im, gt_id);
+                let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, &key));
+                out.push(Estimate {
+                    scene_id: scene.id(),
+                    im_id: im,
+                    obj_id: g.obj_id,
+                    score: 1.0,
+                    pose: Pose::new(random_rotation(&mut rng), g.pose.t),
+                    time: -1.0,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The best, median and worst rows by ADD-S (failures are worst), as `(case, row)`.
+pub fn pick_cases(rows: &[InstanceResult]) -> Vec<(&'static str, &InstanceResult)> {
+    if rows.is_empty() {
+        return Vec::new();
+    }
+    let mut sorted: Vec<&InstanceResult> = rows.iter().collect();
+    sorted.sort_by(|a, b| {
+        a.adds_or_inf()
+            .total_cmp(&b.adds_or_inf())
+            .then((a.scene_id, a.im_id, a.gt_id).cmp(&(b.scene_id, b.im_id, b.gt_id)))
+    });
+    let n = sorted.len();
+    vec![
+        ("best", sorted[0]),
+        ("median", sorted[(n - 1) / 2]),
+        ("worst", sorted[n - 1]),
+    ]
+}
+
+/// Draws the overlays of `rows` (one variant on one bin) into `report_dir/overlays/` and
+/// returns their records. `stem` prefixes the file names.
+pub fn write_overlays(
+    ds: &Dataset,
+    split: &str,
+    rows: &[InstanceResult],
+    ests: &[Estimate],
+    report_dir: &Path,
+    stem: &str,
+    variant: &str,
+) -> anyhow::Result<Vec<Overlay>> {
+    let dir = report_dir.join("overlays");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let sp = ds
+        .split(split)
+        .with_context(|| format!("{} has no split {split}", ds.root().display()))?;
+    let mut out = Vec::new();
+    let mut points_cache: BTreeMap<u32, Vec<DVec3>> = BTreeMap::new();
+    for (case, row) in pick_cases(rows) {
+        let scene = sp
+            .scene(row.scene_id)
+            .with_context(|| format!("split {split} has no scene {}", row.scene_id))?;
+        let gt = scene.gt(row.im_id)?[row.gt_id as usize].pose;
+        // The estimate shown: of this image and object, the one nearest the ground truth.
+        let est = row.adds_m.and_then(|_| {
+            ests.iter()
+                .filter(|e| {
+                    e.scene_id == row.scene_id && e.im_id == row.im_id && e.obj_id == row.obj_id
+                })
+                .min_by(|a, b| {
+                    (a.pose.t - gt.t)
+                        .length()
+                        .total_cmp(&(b.pose.t - gt.t).length())
+                })
+                .map(|e| e.pose)
+        });
+        if let std::collections::btree_map::Entry::Vacant(v) = points_cache.entry(row.obj_id) {
+            let pts = eval::metric_points(ds, row.obj_id)?;
+            v.insert(pts.iter().map(|p| p.as_dvec3()).collect());
+        }
+        let rgb = scene.rgb(row.im_id)?;
+        let camera = scene.camera(row.im_id)?;
+        let caption = format!(
+            "{variant} {case}: {}",
+            row.adds_m
+                .map_or("FAILED".to_string(), |e| format!("ADD-S {:.1} MM", e * 1e3))
+        );
+        let img = draw_overlay(&OverlayInput {
+            rgb: &rgb,
+            camera: &camera,
+            model_points: &points_cache[&row.obj_id],
+            diameter_m: row.diameter_m,
+            gt: &gt,
+            est: est.as_ref(),
+            caption: &caption,
+        });
+        let file = format!("overlays/{stem}_{case}.png");
+        save_png(&img, &report_dir.join(&file))?;
+        out.push(Overlay {
+            case: case.to_string(),
+            file,
+            scene_id: row.scene_id,
+            im_id: row.im_id,
+            gt_id: row.gt_id,
+            adds_m: row.adds_m,
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::study::stats::tests::synthetic_rows;
+
+    #[test]
+    fn bin_filter_edges() {
+        let b = BinFilter::Visib([0.8, 0.9]);
+        assert!(b.contains(Some(0.8)) && !b.contains(Some(0.9)) && !b.contains(None));
+        let top = BinFilter::Visib([0.9, 1.0]);
+        assert!(top.contains(Some(1.0)));
+        assert!(BinFilter::All.contains(Some(0.1)) && !BinFilter::All.contains(Some(0.05)));
+    }
+
+    #[test]
+    fn random_rotations_are_orthonormal_and_spread_out() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut mean_trace = 0.0;
+        for _ in 0..2000 {
+            let r = random_rotation(&mut rng);
+            assert!(bico_dataset::pose::orthonormality_error(&r) < 1e-9);
+            assert!((r.determinant() - 1.0).abs() < 1e-9);
+            mean_trace += (r.x_axis.x + r.y_axis.y + r.z_axis.z) / 2000.0;
+        }
+        // Uniform on SO(3): E[R] = 0, so E[trace] = 0 (a fixed rotation would give 3).
+        assert!(mean_trace.abs() < 0.1, "{mean_trace}");
+    }
+
+    #[test]
+    fn cases_are_ordered_and_failures_are_worst() {
+        let rows = synthetic_rows(11, 0.01, 4, 3);
+        let c = pick_cases(&rows);
+        assert_eq!(c.len(), 3);
+        assert!(c[0].1.adds_or_inf() <= c[1].1.adds_or_inf());
+        assert!(c[2].1.adds_m.is_none());
+        assert!(pick_cases(&[]).is_empty());
+    }
+}

@@ -1,0 +1,320 @@
+//! Turning per-instance errors into the study's statistics: the three accuracy figures with
+//! 95 % percentile-bootstrap intervals, and paired bootstrap tests between variants.
+//!
+//! Deterministic for a seed (the bootstrap draws from `ChaCha8Rng` streams, see
+//! `bico_dataset::metrics::bootstrap`). Never reads or writes files.
+
+use bico_dataset::metrics::{
+    auc_ycb, bootstrap_ci, fraction_below, paired_bootstrap_diff, ADDS_2CM_THRESHOLD_M,
+    YCB_AUC_MAX_M,
+};
+
+use super::results::{Cell, CellMetrics, InstanceResult, Interval, PairedTest};
+
+/// A metric over a list of per-instance values (failures as infinity), in percent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Metric {
+    /// ADD-S AUC to 10 cm.
+    AddsAuc,
+    /// ADD-S < 2 cm.
+    AddsLt2cm,
+    /// ADD(-S) < 0.1 diameter.
+    AdLt01d,
+}
+
+impl Metric {
+    /// All three, in report order.
+    pub const ALL: [Metric; 3] = [Metric::AddsAuc, Metric::AddsLt2cm, Metric::AdLt01d];
+
+    /// Key used in results.json and file names.
+    pub fn key(self) -> &'static str {
+        match self {
+            Metric::AddsAuc => "adds_auc",
+            Metric::AddsLt2cm => "adds_lt_2cm",
+            Metric::AdLt01d => "ad_lt_01d",
+        }
+    }
+
+    /// Human label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Metric::AddsAuc => "ADD-S AUC (%)",
+            Metric::AddsLt2cm => "ADD-S < 2 cm (%)",
+            Metric::AdLt01d => "ADD(-S) < 0.1 d (%)",
+        }
+    }
+
+    /// The per-instance values this metric is a statistic of.
+    pub fn values(self, rows: &[InstanceResult]) -> Vec<f64> {
+        match self {
+            Metric::AddsAuc | Metric::AddsLt2cm => rows.iter().map(|r| r.adds_or_inf()).collect(),
+            Metric::AdLt01d => rows.iter().map(|r| r.ad_rel_or_inf()).collect(),
+        }
+    }
+
+    /// The statistic of [`Metric::values`], percent.
+    pub fn stat(self, values: &[f64]) -> f64 {
+        match self {
+            Metric::AddsAuc => auc_ycb(values, YCB_AUC_MAX_M),
+            Metric::AddsLt2cm => 100.0 * fraction_below(values, ADDS_2CM_THRESHOLD_M),
+            Metric::AdLt01d => 100.0 * fraction_below(values, 0.1),
+        }
+    }
+
+    /// The interval of this metric in `m`.
+    pub fn of(self, m: &CellMetrics) -> &Interval {
+        match self {
+            Metric::AddsAuc => &m.adds_auc,
+            Metric::AddsLt2cm => &m.adds_lt_2cm,
+            Metric::AdLt01d => &m.ad_lt_01d,
+        }
+    }
+}
+
+fn interval(metric: Metric, rows: &[InstanceResult], resamples: usize, seed: u64) -> Interval {
+    let values = metric.values(rows);
+    if values.is_empty() {
+        // An empty cell: zeros with n = 0, which the report prints as a dash.
+        return Interval {
+            value: 0.0,
+            lo: 0.0,
+            hi: 0.0,
+            n: 0,
+        };
+    }
+    let value = metric.stat(&values);
+    let (lo, hi) =
+        bootstrap_ci(&values, |v| metric.stat(v), resamples.max(1), seed).unwrap_or((value, value));
+    Interval {
+        value,
+        lo,
+        hi,
+        n: values.len(),
+    }
+}
+
+/// The summary of `rows` (one variant on one bin) with `resamples` bootstrap resamples.
+pub fn cell_metrics(rows: &[InstanceResult], resamples: usize, seed: u64) -> CellMetrics {
+    let mut matched: Vec<f64> = rows.iter().filter_map(|r| r.adds_m).collect();
+    matched.sort_by(f64::total_cmp);
+    let median_adds_m = if matched.is_empty() {
+        None
+    } else {
+        let k = matched.len();
+        Some(if k % 2 == 1 {
+            matched[k / 2]
+        } else {
+            0.5 * (matched[k / 2 - 1] + matched[k / 2])
+        })
+    };
+    CellMetrics {
+        n: rows.len(),
+        n_failed: rows.iter().filter(|r| r.adds_m.is_none()).count(),
+        adds_auc: interval(Metric::AddsAuc, rows, resamples, seed),
+        adds_lt_2cm: interval(Metric::AddsLt2cm, rows, resamples, seed ^ 0x2c),
+        ad_lt_01d: interval(Metric::AdLt01d, rows, resamples, seed ^ 0x01d),
+        median_adds_m,
+    }
+}
+
+/// A cell holding `rows` (sorted by scene, image, gt id so variants pair up).
+pub fn make_cell(
+    variant: &str,
+    mut rows: Vec<InstanceResult>,
+    resamples: usize,
+    seed: u64,
+) -> Cell {
+    rows.sort_by_key(|r| (r.scene_id, r.im_id, r.gt_id));
+    Cell {
+        variant: variant.to_string(),
+        metrics: cell_metrics(&rows, resamples, seed),
+        instances: rows,
+        overlays: Vec::new(),
+    }
+}
+
+/// A cell pooling several cells' instances; the returned cell keeps no instance list.
+pub fn pooled_cell(variant: &str, cells: &[&Cell], resamples: usize, seed: u64) -> Cell {
+    let rows: Vec<InstanceResult> = cells
+        .iter()
+        .flat_map(|c| c.instances.iter().cloned())
+        .collect();
+    let mut c = make_cell(variant, rows, resamples, seed);
+    c.instances.clear();
+    c
+}
+
+/// Identifies the instance a row belongs to, for pairing two variants.
+fn key(r: &InstanceResult) -> (u32, u32, u32) {
+    (r.scene_id, r.im_id, r.gt_id)
+}
+
+/// Paired bootstrap of `metric(a) − metric(b)` over the instances both lists have (matched by
+/// scene, image and gt id). `None` when they share none.
+#[allow(clippy::too_many_arguments)]
+pub fn paired_test(
+    sweep: &str,
+    bin: &str,
+    metric: Metric,
+    a_name: &str,
+    a: &[InstanceResult],
+    b_name: &str,
+    b: &[InstanceResult],
+    resamples: usize,
+    seed: u64,
+) -> Option<PairedTest> {
+    let b_by_key: std::collections::BTreeMap<_, _> = b.iter().map(|r| (key(r), r)).collect();
+    let (ra, rb): (Vec<InstanceResult>, Vec<InstanceResult>) = a
+        .iter()
+        .filter_map(|ra| b_by_key.get(&key(ra)).map(|rb| (ra.clone(), (*rb).clone())))
+        .unzip();
+    if ra.is_empty() {
+        return None;
+    }
+    let va = metric.values(&ra);
+    let vb = metric.values(&rb);
+    let p = paired_bootstrap_diff(&va, &vb, |v| metric.stat(v), resamples.max(1), seed).ok()?;
+    Some(PairedTest {
+        sweep: sweep.to_string(),
+        bin: bin.to_string(),
+        metric: metric.key().to_string(),
+        a: a_name.to_string(),
+        b: b_name.to_string(),
+        n: ra.len(),
+        diff: p.diff,
+        lo: p.lo,
+        hi: p.hi,
+        significant: p.significant,
+    })
+}
+
+/// The accuracy-threshold curve: for each threshold (metres), the percentage of `values`
+/// (failures infinite) below it.
+pub fn threshold_curve(values: &[f64], thresholds_m: &[f64]) -> Vec<(f64, f64)> {
+    thresholds_m
+        .iter()
+        .map(|&t| (t, 100.0 * fraction_below(values, t)))
+        .collect()
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// Synthetic instances: ADD-S drawn around `centre_m` with a spread, every `fail_every`-th a failure.
+    pub fn synthetic_rows(
+        n: usize,
+        centre_m: f64,
+        fail_every: usize,
+        salt: u64,
+    ) -> Vec<InstanceResult> {
+        (0..n)
+            .map(|i| {
+                // A cheap deterministic pseudo-random spread (no RNG needed for fixtures).
+                let h = ((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ salt) >> 40;
+                let jitter = (h as f64 / (1u64 << 24) as f64) * 2.0 - 1.0;
+                let e = (centre_m * (1.0 + 0.8 * jitter)).max(1e-4);
+                let failed = fail_every > 0 && i % fail_every == fail_every - 1;
+                InstanceResult {
+                    scene_id: 0,
+                    im_id: i as u32,
+                    gt_id: 0,
+                    obj_id: 1 + (i % 3) as u32,
+                    visib_fract: Some(0.5),
+                    adds_m: (!failed).then_some(e),
+                    ad_m: (!failed).then_some(e * 1.5),
+                    diameter_m: 0.1,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn cell_metrics_are_finite_and_bracket_the_value() {
+        let rows = synthetic_rows(40, 0.015, 7, 1);
+        let m = cell_metrics(&rows, 200, 3);
+        assert_eq!(m.n, 40);
+        assert_eq!(m.n_failed, 5);
+        for iv in [m.adds_auc, m.adds_lt_2cm, m.ad_lt_01d] {
+            assert!(iv.value.is_finite() && iv.lo.is_finite() && iv.hi.is_finite());
+            assert!(
+                iv.lo <= iv.value + 1e-9 && iv.value <= iv.hi + 1e-9,
+                "{iv:?}"
+            );
+            assert!((0.0..=100.0).contains(&iv.value));
+            assert_eq!(iv.n, 40);
+        }
+        // 5 of 40 failed: at most 87.5 % can be below any threshold.
+        assert!(m.adds_lt_2cm.value <= 87.5 + 1e-9);
+        assert!(m.median_adds_m.unwrap() > 0.0);
+    }
+
+    #[test]
+    fn empty_cell_has_zero_count_and_no_median() {
+        let m = cell_metrics(&[], 100, 1);
+        assert_eq!(m.n, 0);
+        assert_eq!(m.adds_auc.n, 0);
+        assert!(m.median_adds_m.is_none());
+    }
+
+    #[test]
+    fn paired_test_detects_a_clear_difference_and_not_a_self_difference() {
+        let good = synthetic_rows(60, 0.005, 0, 1);
+        let bad = synthetic_rows(60, 0.05, 0, 2);
+        let p = paired_test(
+            "s",
+            "all",
+            Metric::AddsAuc,
+            "good",
+            &good,
+            "bad",
+            &bad,
+            300,
+            5,
+        )
+        .unwrap();
+        assert_eq!(p.n, 60);
+        assert!(p.diff > 20.0, "{p:?}");
+        assert!(p.significant && p.lo > 0.0);
+        let same =
+            paired_test("s", "all", Metric::AddsAuc, "a", &good, "b", &good, 300, 5).unwrap();
+        assert_eq!(same.diff, 0.0);
+        assert!(!same.significant);
+    }
+
+    #[test]
+    fn paired_test_pairs_by_instance_not_by_position() {
+        let a = synthetic_rows(10, 0.01, 0, 1);
+        let mut b = a.clone();
+        b.reverse();
+        let p = paired_test("s", "all", Metric::AddsLt2cm, "a", &a, "b", &b, 50, 1).unwrap();
+        assert_eq!(p.diff, 0.0);
+        assert_eq!(p.lo, 0.0);
+        assert_eq!(p.hi, 0.0);
+        let disjoint: Vec<InstanceResult> = a
+            .iter()
+            .map(|r| InstanceResult {
+                scene_id: 9,
+                ..r.clone()
+            })
+            .collect();
+        assert!(paired_test("s", "all", Metric::AddsAuc, "a", &a, "b", &disjoint, 50, 1).is_none());
+    }
+
+    #[test]
+    fn threshold_curve_is_monotone_and_ends_at_the_success_rate() {
+        let rows = synthetic_rows(30, 0.02, 10, 4);
+        let v = Metric::AddsAuc.values(&rows);
+        let th: Vec<f64> = (0..=20).map(|k| k as f64 * 0.005).collect();
+        let c = threshold_curve(&v, &th);
+        assert!(c.windows(2).all(|w| w[0].1 <= w[1].1));
+        assert_eq!(c[0].1, 0.0);
+        assert!((c.last().unwrap().1 - 90.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn same_seed_same_intervals() {
+        let rows = synthetic_rows(25, 0.01, 5, 9);
+        assert_eq!(cell_metrics(&rows, 100, 42), cell_metrics(&rows, 100, 42));
+    }
+}
