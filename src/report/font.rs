@@ -78,9 +78,14 @@ pub fn has_glyph(c: char) -> bool {
     c == '?' || glyph(c) != glyph('\u{1}')
 }
 
-/// Integer pixel scale of the glyphs for a font size in points.
+/// Integer pixel scale of the glyphs for a font size in points: 1 (7 px capitals) below 16,
+/// then one more per 10 points.
 fn scale_for(size: f64) -> i32 {
-    ((size / 8.0).round() as i32).max(1)
+    if size < 16.0 {
+        1
+    } else {
+        (1 + ((size - 6.0) / 10.0).floor() as i32).max(1)
+    }
 }
 
 /// Width and height in pixels of `text` at `size`.

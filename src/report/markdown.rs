@@ -85,6 +85,7 @@ fn sweep_plot(r: &StudyResults, sweep: &Sweep, m: Metric) -> LinePlot {
         x_range,
         y_range: (0.0, 100.0),
         series,
+        legend_right: false,
     }
 }
 
@@ -126,6 +127,7 @@ fn curve_plot(r: &StudyResults, sweep: &Sweep) -> LinePlot {
         x_range: (0.0, 10.0),
         y_range: (0.0, 100.0),
         series,
+        legend_right: true,
     }
 }
 

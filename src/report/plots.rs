@@ -39,6 +39,19 @@ pub struct LinePlot {
     pub y_range: (f64, f64),
     /// The lines.
     pub series: Vec<Series>,
+    /// Legend in the lower right corner instead of the lower left.
+    pub legend_right: bool,
+}
+
+/// A tick label: at most two decimals, trailing zeros dropped.
+fn tick(v: &f64) -> String {
+    let s = format!("{v:.2}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
 }
 
 fn colour(i: usize) -> RGBColor {
@@ -90,7 +103,9 @@ where
         .x_desc(plot.x_label.as_str())
         .y_desc(plot.y_label.as_str())
         .label_style(("sans-serif", 12))
-        .axis_desc_style(("sans-serif", 14))
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .axis_desc_style(("sans-serif", 16))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(e)?;
@@ -129,7 +144,11 @@ where
             .background_style(WHITE.mix(0.85))
             .border_style(RGBColor(180, 180, 180))
             .label_font(("sans-serif", 12))
-            .position(SeriesLabelPosition::LowerLeft)
+            .position(if plot.legend_right {
+                SeriesLabelPosition::LowerRight
+            } else {
+                SeriesLabelPosition::LowerLeft
+            })
             .draw()
             .map_err(e)?;
     }
@@ -195,7 +214,16 @@ mod tests {
                         .collect(),
                 })
                 .collect(),
+            legend_right: false,
         }
+    }
+
+    #[test]
+    fn tick_labels_are_short() {
+        assert_eq!(tick(&100.0), "100");
+        assert_eq!(tick(&0.5), "0.5");
+        assert_eq!(tick(&-0.0001), "0");
+        assert_eq!(tick(&2.25), "2.25");
     }
 
     #[test]
@@ -231,6 +259,7 @@ mod tests {
                 points: vec![(1.0, 50.0)],
                 band: vec![(1.0, 40.0, 60.0)],
             }],
+            legend_right: true,
         };
         let dir = tempfile::tempdir().unwrap();
         write_plot(&plot, dir.path(), "p").unwrap();

@@ -514,6 +514,19 @@ variants = ["pose-reg", "full", "icp"]
     }
 
     #[test]
+    fn shipped_study_recipes_are_valid() {
+        let scenes = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+        for name in ["study-quick.toml", "study-full.toml"] {
+            let r = StudyRecipe::load(&scenes.join(name)).unwrap_or_else(|e| panic!("{e}"));
+            assert!(r.evaluate.variants.iter().any(|v| v == "full"));
+            assert!(
+                r.noise.sweeps.len() >= 3,
+                "{name}: Kinect axial, lateral, quantisation"
+            );
+        }
+    }
+
+    #[test]
     fn derived_seeds_differ_by_stage_and_are_stable() {
         let r = parse(&base()).unwrap();
         let s = r.seeds();
