@@ -98,9 +98,33 @@ pub fn random_rotation(rng: &mut ChaCha8Rng) -> DMat3 {
     DMat3::from_quat(q)
 }
 
-/// The random-pose baseline: for every GT instance of `split`, a uniformly random rotation at
-/// the ground-truth translation (so it is generous: only the rotation is guessed). Each
-/// instance's rotation depends only on `(seed, scene, image, gt id)`.
+/// The centroid (camera frame, metres) of the observed depth points inside an instance's
+/// visible mask: what a segmentation alone tells about where the object is.
+fn observed_centroid(
+    depth: &bico_dataset::DepthMap,
+    mask: &image::GrayImage,
+    camera: &bico_dataset::Intrinsics,
+) -> Option<DVec3> {
+    let mut sum = DVec3::ZERO;
+    let mut n = 0usize;
+    for (u, v, p) in mask.enumerate_pixels() {
+        if p.0[0] == 0 || u >= depth.width || v >= depth.height {
+            continue;
+        }
+        let z = depth.get(u, v) as f64;
+        if z > 0.0 && z.is_finite() {
+            sum += camera.back_project(u as f64, v as f64, z);
+            n += 1;
+        }
+    }
+    (n > 0).then(|| sum / n as f64)
+}
+
+/// The random-pose baseline: for every GT instance of `split`, a uniformly random rotation
+/// placed at the centroid of the instance's observed depth points (its visible mask), or at
+/// the ground-truth translation when it has no valid depth. It knows where the object is (as a
+/// segmentation does) but guesses the orientation. Each instance's rotation depends only on
+/// `(seed, scene, image, gt id)`.
 pub fn random_estimates(ds: &Dataset, split: &str, seed: u64) -> anyhow::Result<Vec<Estimate>> {
     let sp = ds
         .split(split)
@@ -108,15 +132,22 @@ pub fn random_estimates(ds: &Dataset, split: &str, seed: u64) -> anyhow::Result<
     let mut out = Vec::new();
     for scene in sp.scenes() {
         for &im in scene.frame_ids()? {
+            let depth = scene.depth(im)?;
+            let camera = scene.camera(im)?;
             for (gt_id, g) in scene.gt(im)?.iter().enumerate() {
                 let key = format!("{}/{}/{}", scene.id(), im, gt_id);
                 let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, &key));
+                let t = match (&depth, scene.mask_visib(im, gt_id as u32)?) {
+                    (Some(d), Some(m)) => observed_centroid(d, &m, &camera),
+                    _ => None,
+                }
+                .unwrap_or(g.pose.t);
                 out.push(Estimate {
                     scene_id: scene.id(),
                     im_id: im,
                     obj_id: g.obj_id,
                     score: 1.0,
-                    pose: Pose::new(random_rotation(&mut rng), g.pose.t),
+                    pose: Pose::new(random_rotation(&mut rng), t),
                     time: -1.0,
                 });
             }

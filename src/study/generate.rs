@@ -1,0 +1,194 @@
+//! The generate stage: the study's training set and test sweeps as generator recipes, run
+//! in-process with `generator::job`. The study's objects, image size and derived seeds replace
+//! those of the referenced generator recipes; nothing else of them is changed.
+//!
+//! This module never places objects or renders itself: the job and its composer do.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use bico_generator::job::{self, JobOptions};
+use bico_generator::recipe::{ObjectSpec, Recipe, SweepTarget};
+
+use super::recipe::{derive_seed, StudyRecipe};
+use super::score::BinFilter;
+
+/// One generator run of the study.
+#[derive(Debug, Clone)]
+pub struct GenTarget {
+    /// Stage name (`train`, `occlusion`, `noise_kinect_axial`).
+    pub name: String,
+    /// The generator recipe, with the study's overrides applied.
+    pub recipe: Recipe,
+    /// The file it came from (named in errors).
+    pub file: PathBuf,
+    /// Dataset folder.
+    pub dir: PathBuf,
+}
+
+/// One evaluated bin: a split of a generated dataset and which of its instances count.
+#[derive(Debug, Clone)]
+pub struct TestBin {
+    /// Sweep name.
+    pub sweep: String,
+    /// Bin label.
+    pub label: String,
+    /// Axis position.
+    pub x: f64,
+    /// Dataset folder.
+    pub dir: PathBuf,
+    /// Split name.
+    pub split: String,
+    /// Instances of the split in this bin.
+    pub filter: BinFilter,
+}
+
+fn load_base(study_file: &Path, rel: &Path, key: &str) -> anyhow::Result<(Recipe, PathBuf)> {
+    let file = study_file.parent().unwrap_or(Path::new(".")).join(rel);
+    let r = Recipe::load(&file)
+        .with_context(|| format!("{}: {key} = {}", study_file.display(), rel.display()))?;
+    Ok((r, file))
+}
+
+fn apply_study(r: &mut Recipe, s: &StudyRecipe, seed_stage: &str, frames: usize, split: &str) {
+    r.objects = s
+        .study
+        .objects
+        .iter()
+        .enumerate()
+        .map(|(i, name)| ObjectSpec {
+            object: name.clone(),
+            obj_id: Some(i as u32 + 1),
+            scale: 1.0,
+            symmetries: None,
+        })
+        .collect();
+    let [w, h] = s.study.image;
+    let sx = w as f64 / r.camera.width as f64;
+    let sy = h as f64 / r.camera.height as f64;
+    let k = &mut r.camera.cam_k;
+    k[0] *= sx;
+    k[2] *= sx;
+    k[4] *= sy;
+    k[5] *= sy;
+    r.camera.width = w;
+    r.camera.height = h;
+    r.frames = frames as u32;
+    r.seed = derive_seed(s.study.seed, seed_stage);
+    r.split = split.to_string();
+    r.name = format!("{}-{seed_stage}", s.study.name);
+}
+
+/// The generator runs of a study, in order: training set, occlusion sweep, noise sweeps.
+pub fn targets(
+    s: &StudyRecipe,
+    study_file: &Path,
+    data_dir: &Path,
+) -> anyhow::Result<Vec<GenTarget>> {
+    let mut out = Vec::new();
+    let (mut r, file) = load_base(study_file, &s.train_data.recipe, "train_data.recipe")?;
+    apply_study(
+        &mut r,
+        s,
+        "generate_train",
+        s.train_data.frames,
+        "train_pbr",
+    );
+    r.sensor.noise_levels.clear();
+    out.push(GenTarget {
+        name: "train".into(),
+        recipe: r,
+        file,
+        dir: data_dir.join("train"),
+    });
+
+    let (mut r, file) = load_base(study_file, &s.occlusion.recipe, "occlusion.recipe")?;
+    let n_bins = s.occlusion.bins.len();
+    apply_study(
+        &mut r,
+        s,
+        "generate_occlusion",
+        n_bins * s.occlusion.frames_per_bin,
+        "test",
+    );
+    r.sensor.noise_levels.clear();
+    match r.compose.occlusion.as_mut() {
+        Some(o) => o.bins = s.occlusion.bins.clone(),
+        None => bail!(
+            "{}: occlusion.recipe {} has no [compose.occlusion] table",
+            study_file.display(),
+            file.display()
+        ),
+    }
+    out.push(GenTarget {
+        name: "occlusion".into(),
+        recipe: r,
+        file,
+        dir: data_dir.join("occlusion"),
+    });
+
+    if let Some(rel) = &s.noise.recipe {
+        for sw in &s.noise.sweeps {
+            let (mut r, file) = load_base(study_file, rel, "noise.recipe")?;
+            // The same seed for every noise sweep: the same scenes under each model.
+            apply_study(&mut r, s, "generate_noise", s.noise.frames, "test");
+            r.compose.occlusion = None;
+            r.sensor.depth = vec![sw.model.clone()];
+            r.sensor.noise_levels = sw.levels.iter().map(|&l| l as f64).collect();
+            r.sensor.sweep = SweepTarget::Depth;
+            out.push(GenTarget {
+                name: format!("noise_{}", sw.name),
+                recipe: r,
+                file,
+                dir: data_dir.join(format!("noise_{}", sw.name)),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// The evaluated bins of a study, in report order.
+pub fn test_bins(s: &StudyRecipe, data_dir: &Path) -> Vec<TestBin> {
+    let mut out = Vec::new();
+    for &[lo, hi] in &s.occlusion.bins {
+        out.push(TestBin {
+            sweep: "occlusion".into(),
+            label: format!("{:.0}-{:.0} %", 100.0 * (1.0 - hi), 100.0 * (1.0 - lo)),
+            x: 100.0 * (1.0 - 0.5 * (lo + hi)),
+            dir: data_dir.join("occlusion"),
+            split: "test".into(),
+            filter: BinFilter::Visib([lo, hi]),
+        });
+    }
+    for sw in &s.noise.sweeps {
+        for (k, &l) in sw.levels.iter().enumerate() {
+            out.push(TestBin {
+                sweep: format!("noise_{}", sw.name),
+                label: format!("level {l}"),
+                x: l as f64,
+                dir: data_dir.join(format!("noise_{}", sw.name)),
+                split: format!("test_noise{k}"),
+                filter: BinFilter::All,
+            });
+        }
+    }
+    out
+}
+
+/// Axis label of a sweep.
+pub fn sweep_axis(sweep: &str) -> String {
+    if sweep == "occlusion" {
+        "occlusion (1 - visib_fract), %".into()
+    } else {
+        format!("{} level", sweep.trim_start_matches("noise_"))
+    }
+}
+
+/// Runs one generator target (resumable: the job skips frames already on disk).
+pub fn run_target(t: &GenTarget, jobs: usize) -> anyhow::Result<job::JobSummary> {
+    let mut opts = JobOptions::new(&t.dir);
+    opts.jobs = jobs.max(1);
+    let summary = job::run(&t.recipe, &t.file, &opts, &|_| {})
+        .with_context(|| format!("generating {} into {}", t.name, t.dir.display()))?;
+    Ok(summary)
+}

@@ -1,0 +1,359 @@
+//! Running a study: generate → train → evaluate → score → report, each finished stage skipped
+//! on a rerun into the same folder.
+//!
+//! Layout of the output folder `OUT`:
+//! - `study_recipe.json`: the parsed recipe; a rerun with a different recipe is refused;
+//! - `data/<name>/`: the generated BOP datasets (train, occlusion, noise_<sweep>);
+//! - `run/`: the training run (estimator::run layout);
+//! - `estimates/<dataset>/<split>/<variant>.csv`: BOP19 results of every variant;
+//! - `stages/<stage>.json`: written when a stage completed (its wall time); its presence skips it;
+//! - `results.json` and `report/`.
+//!
+//! Everything random is seeded from the recipe, so two runs give the same numbers (timings
+//! aside). This module orchestrates; it never computes a metric or draws a plot itself.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use bico_dataset::bop::{self, Dataset};
+use serde::{Deserialize, Serialize};
+
+use super::estimate;
+use super::generate::{self, TestBin};
+use super::recipe::{derive_seed, StudyRecipe};
+use super::results::*;
+use super::score::{random_estimates, score_rows, write_overlays};
+use super::stats::{make_cell, paired_test, pooled_cell, Metric};
+
+/// The folders of a study run.
+#[derive(Debug, Clone)]
+pub struct StudyPaths {
+    /// `OUT`.
+    pub root: PathBuf,
+    /// `OUT/data`.
+    pub data: PathBuf,
+    /// `OUT/run`.
+    pub run: PathBuf,
+    /// `OUT/report`.
+    pub report: PathBuf,
+}
+
+impl StudyPaths {
+    /// The layout under `root`.
+    pub fn new(root: &Path) -> Self {
+        Self {
+            root: root.to_path_buf(),
+            data: root.join("data"),
+            run: root.join("run"),
+            report: root.join("report"),
+        }
+    }
+
+    /// Folder of the estimates of `split` of dataset `dir`.
+    pub fn estimates(&self, dir: &Path, split: &str) -> PathBuf {
+        let name = dir
+            .file_name()
+            .map_or("data".into(), |n| n.to_string_lossy().into_owned());
+        self.root.join("estimates").join(name).join(split)
+    }
+
+    fn marker(&self, stage: &str) -> PathBuf {
+        self.root.join("stages").join(format!("{stage}.json"))
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct Marker {
+    seconds: f64,
+}
+
+/// Runs `f` unless the stage's marker exists; records its time either way.
+fn stage(
+    paths: &StudyPaths,
+    name: &str,
+    times: &mut Vec<StageTime>,
+    f: impl FnOnce() -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let marker = paths.marker(name);
+    if let Ok(text) = std::fs::read_to_string(&marker) {
+        if let Ok(m) = serde_json::from_str::<Marker>(&text) {
+            eprintln!("study: {name}: already complete, skipped");
+            times.push(StageTime {
+                stage: name.to_string(),
+                seconds: m.seconds,
+                skipped: true,
+            });
+            return Ok(());
+        }
+    }
+    eprintln!("study: {name} ...");
+    let t0 = Instant::now();
+    f().with_context(|| format!("study stage {name}"))?;
+    let seconds = t0.elapsed().as_secs_f64();
+    eprintln!("study: {name}: {seconds:.1} s");
+    if let Some(dir) = marker.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    bico_dataset::io::write_atomic(
+        &marker,
+        serde_json::to_string(&Marker { seconds })?.as_bytes(),
+    )
+    .with_context(|| format!("writing {}", marker.display()))?;
+    times.push(StageTime {
+        stage: name.to_string(),
+        seconds,
+        skipped: false,
+    });
+    Ok(())
+}
+
+/// `git rev-parse HEAD` in the current folder, or "unknown".
+pub fn git_revision() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+fn guard_recipe(paths: &StudyPaths, s: &StudyRecipe) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&paths.root)
+        .with_context(|| format!("creating {}", paths.root.display()))?;
+    let file = paths.root.join("study_recipe.json");
+    let text = serde_json::to_string_pretty(s)?;
+    if let Ok(old) = std::fs::read_to_string(&file) {
+        if old != text {
+            bail!(
+                "{} holds a study with another recipe; use a new --out folder (or delete it)",
+                paths.root.display()
+            );
+        }
+        return Ok(());
+    }
+    bico_dataset::io::write_atomic(&file, text.as_bytes())
+        .with_context(|| format!("writing {}", file.display()))
+}
+
+/// Runs (or resumes) the whole study and writes `OUT/results.json` and `OUT/report/`.
+pub fn run_study(recipe_file: &Path, out: &Path) -> anyhow::Result<StudyResults> {
+    let s = StudyRecipe::load(recipe_file)?;
+    let paths = StudyPaths::new(out);
+    guard_recipe(&paths, &s)?;
+    let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut times = Vec::new();
+
+    for t in generate::targets(&s, recipe_file, &paths.data)? {
+        stage(&paths, &format!("generate_{}", t.name), &mut times, || {
+            generate::run_target(&t, jobs).map(|_| ())
+        })?;
+    }
+    stage(&paths, "train", &mut times, || {
+        estimate::train(&s, &paths.data.join("train"), &paths.run)
+    })?;
+    let bins = generate::test_bins(&s, &paths.data);
+    let mut splits: Vec<(PathBuf, String)> = bins
+        .iter()
+        .map(|b| (b.dir.clone(), b.split.clone()))
+        .collect();
+    splits.dedup();
+    for (dir, split) in &splits {
+        let name = format!(
+            "evaluate_{}_{split}",
+            dir.file_name()
+                .map_or("data".into(), |n| n.to_string_lossy())
+        );
+        let est_dir = paths.estimates(dir, split);
+        stage(&paths, &name, &mut times, || {
+            estimate::estimate(&s, dir, split, &paths.run, &est_dir)
+        })?;
+    }
+    let t0 = Instant::now();
+    let mut results = collect(&s, &bins, &paths)?;
+    times.push(StageTime {
+        stage: "score".into(),
+        seconds: t0.elapsed().as_secs_f64(),
+        skipped: false,
+    });
+    results.stages = times;
+    let t0 = Instant::now();
+    crate::report::markdown::write_report(&results, &paths.report)?;
+    results.stages.push(StageTime {
+        stage: "report".into(),
+        seconds: t0.elapsed().as_secs_f64(),
+        skipped: false,
+    });
+    // The report's stage table then includes its own time.
+    crate::report::markdown::write_report(&results, &paths.report)?;
+    let bad = results.non_finite_numbers();
+    if !bad.is_empty() {
+        bail!("the study produced non-finite numbers: {}", bad.join("; "));
+    }
+    results.save(&paths.root.join("results.json"))?;
+    Ok(results)
+}
+
+/// Scores every variant on every bin, adds the random baseline, pools, tests and draws overlays.
+pub fn collect(
+    s: &StudyRecipe,
+    bins: &[TestBin],
+    paths: &StudyPaths,
+) -> anyhow::Result<StudyResults> {
+    let b_n = s.study.bootstrap_samples;
+    let seeds = s.seeds();
+    let seed_of = |k: &str| seeds.iter().find(|x| x.0 == k).map_or(0, |x| x.1);
+    let boot = seed_of("bootstrap");
+    let random_seed = derive_seed(s.eval_seed(), "random");
+    let mut variants = s.evaluate.variants.clone();
+    variants.push(RANDOM_VARIANT.to_string());
+
+    let mut datasets: BTreeMap<PathBuf, Dataset> = BTreeMap::new();
+    let mut sweeps: Vec<Sweep> = Vec::new();
+    for tb in bins {
+        if !datasets.contains_key(&tb.dir) {
+            let ds =
+                Dataset::open(&tb.dir).with_context(|| format!("opening {}", tb.dir.display()))?;
+            datasets.insert(tb.dir.clone(), ds);
+        }
+        let ds = &datasets[&tb.dir];
+        let diam = super::score::diameters_m(ds);
+        let bin_seed = derive_seed(boot, &format!("{}/{}", tb.sweep, tb.label));
+        let mut cells = Vec::new();
+        for v in &variants {
+            let ests = if v == RANDOM_VARIANT {
+                random_estimates(ds, &tb.split, random_seed)?
+            } else {
+                let f = paths.estimates(&tb.dir, &tb.split).join(format!("{v}.csv"));
+                bop::read_results(&f).with_context(|| format!("reading {}", f.display()))?
+            };
+            let rows = score_rows(ds, &tb.split, &ests, tb.filter, &diam)?;
+            let mut cell = make_cell(v, rows, b_n, bin_seed);
+            if *v == s.evaluate.overlay_variant {
+                let stem = format!(
+                    "{}_{}_{v}",
+                    tb.sweep,
+                    tb.label.replace(|c: char| !c.is_ascii_alphanumeric(), "")
+                );
+                cell.overlays = write_overlays(
+                    ds,
+                    &tb.split,
+                    &cell.instances,
+                    &ests,
+                    &paths.report,
+                    &stem,
+                    v,
+                )?;
+            }
+            cells.push(cell);
+        }
+        let bin = BinResult {
+            label: tb.label.clone(),
+            x: tb.x,
+            split: tb.split.clone(),
+            cells,
+        };
+        match sweeps.iter_mut().find(|sw| sw.name == tb.sweep) {
+            Some(sw) => sw.bins.push(bin),
+            None => sweeps.push(Sweep {
+                name: tb.sweep.clone(),
+                axis: generate::sweep_axis(&tb.sweep),
+                bins: vec![bin],
+                pooled: Vec::new(),
+            }),
+        }
+    }
+    let mut paired = Vec::new();
+    for sw in &mut sweeps {
+        let pool_seed = derive_seed(boot, &format!("{}/all", sw.name));
+        sw.pooled = variants
+            .iter()
+            .map(|v| {
+                let cells: Vec<&Cell> = sw
+                    .bins
+                    .iter()
+                    .filter_map(|b| StudyResults::cell(b, v))
+                    .collect();
+                pooled_cell(v, &cells, b_n, pool_seed)
+            })
+            .collect();
+        for (a, b) in comparison_pairs(&variants) {
+            let rows_of = |v: &str, bin: Option<&BinResult>| -> Vec<InstanceResult> {
+                match bin {
+                    Some(bin) => StudyResults::cell(bin, v)
+                        .map(|c| c.instances.clone())
+                        .unwrap_or_default(),
+                    None => sw
+                        .bins
+                        .iter()
+                        .filter_map(|bin| StudyResults::cell(bin, v))
+                        .flat_map(|c| c.instances.iter().cloned())
+                        .collect(),
+                }
+            };
+            let bins: Vec<Option<&BinResult>> = sw
+                .bins
+                .iter()
+                .map(Some)
+                .chain(std::iter::once(None))
+                .collect();
+            for bin in bins {
+                let label = bin.map_or("all".to_string(), |b| b.label.clone());
+                for m in [Metric::AddsAuc, Metric::AddsLt2cm] {
+                    let seed = derive_seed(
+                        boot,
+                        &format!("paired/{}/{label}/{a}/{b}/{}", sw.name, m.key()),
+                    );
+                    if let Some(t) = paired_test(
+                        &sw.name,
+                        &label,
+                        m,
+                        &a,
+                        &rows_of(&a, bin),
+                        &b,
+                        &rows_of(&b, bin),
+                        b_n,
+                        seed,
+                    ) {
+                        paired.push(t);
+                    }
+                }
+            }
+        }
+    }
+    Ok(StudyResults {
+        schema: SCHEMA_VERSION,
+        name: s.study.name.clone(),
+        git_rev: git_revision(),
+        recipe: serde_json::to_value(s)?,
+        seeds,
+        stages: Vec::new(),
+        variants,
+        bootstrap_samples: b_n,
+        sweeps,
+        paired,
+    })
+}
+
+/// The paired tests the report shows: the ensemble against PoseReg alone, point pairs against
+/// RANSAC on the same correspondences, and the ensemble against the classical ICP baseline,
+/// for the variants that were evaluated.
+pub fn comparison_pairs(variants: &[String]) -> Vec<(String, String)> {
+    let has = |v: &str| variants.iter().any(|x| x == v);
+    let pp = ["bcm", "bcm-s", "bcm-m"].into_iter().find(|v| has(v));
+    let mut out = Vec::new();
+    if has("full") && has("pose-reg") {
+        out.push(("full".to_string(), "pose-reg".to_string()));
+    }
+    if let (Some(p), true) = (pp, has("ransac")) {
+        out.push((p.to_string(), "ransac".to_string()));
+    }
+    if has("full") && has("icp") {
+        out.push(("full".to_string(), "icp".to_string()));
+    }
+    out
+}

@@ -1,0 +1,196 @@
+//! End-to-end test of `bico study` on a tiny recipe: generate → train → evaluate → score →
+//! report, run as the binary does. Checks that the report, plots and results.json exist, every
+//! number is finite, the ensemble beats the random-pose baseline on the clean bin, a rerun skips
+//! every finished stage with identical numbers, a second independent run gives the same
+//! numbers, `--report-only` and `--compare` work.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bico() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bico"))
+}
+
+fn scenes() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes")
+}
+
+/// Two objects, 128x96 images, 16 training frames, 2 occlusion bins and one noise sweep of two
+/// levels, 4 frames each; two epochs of the small network.
+fn tiny_recipe(dir: &Path) -> PathBuf {
+    let s = scenes();
+    let text = format!(
+        r#"
+[study]
+name = "tiny"
+seed = 5
+objects = ["cracker_box", "soup_can"]
+image = [128, 96]
+bootstrap_samples = 100
+
+[train_data]
+recipe = "{}"
+frames = 16
+
+[occlusion]
+recipe = "{}"
+bins = [[0.9, 1.0], [0.5, 0.6]]
+frames_per_bin = 4
+
+[noise]
+recipe = "{}"
+frames = 4
+
+[[noise.sweeps]]
+name = "kinect_axial"
+model = {{ model = "kinect_v1", lateral_base_px = 0.0, lateral_angle_px = 0.0 }}
+levels = [0.0, 3.0]
+
+[train]
+epochs = 2
+crop = 32
+batch = 4
+
+[evaluate]
+variants = ["pose-reg", "full", "ransac", "icp"]
+"#,
+        s.join("tabletop.toml").display(),
+        s.join("occlusion-sweep.toml").display(),
+        s.join("noise-sweep.toml").display()
+    );
+    let p = dir.join("tiny.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn read_json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+fn numbers(v: &serde_json::Value, out: &mut Vec<f64>) {
+    match v {
+        serde_json::Value::Number(n) => out.push(n.as_f64().unwrap()),
+        serde_json::Value::Array(a) => a.iter().for_each(|x| numbers(x, out)),
+        serde_json::Value::Object(o) => o.values().for_each(|x| numbers(x, out)),
+        _ => {}
+    }
+}
+
+fn strip_times(mut v: serde_json::Value) -> serde_json::Value {
+    if let Some(stages) = v.get_mut("stages").and_then(|s| s.as_array_mut()) {
+        for s in stages {
+            s["seconds"] = 0.into();
+            s["skipped"] = false.into();
+        }
+    }
+    v
+}
+
+fn clean_cell<'a>(r: &'a serde_json::Value, variant: &str) -> &'a serde_json::Value {
+    let bin = &r["sweeps"][0]["bins"][0];
+    bin["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["variant"] == variant)
+        .unwrap_or_else(|| panic!("no {variant} cell in the clean bin"))
+}
+
+#[test]
+#[ignore = "enable once study::run is wired in (needs generator::job and estimator::{train, infer} in main)"]
+fn tiny_study_end_to_end() {
+    let tmp = tempfile::tempdir().unwrap();
+    let recipe = tiny_recipe(tmp.path());
+    let out = tmp.path().join("out");
+    let st = bico()
+        .args(["study", "--recipe"])
+        .arg(&recipe)
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(st.success(), "bico study failed");
+
+    let report = out.join("report");
+    assert!(report.join("report.md").is_file());
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    assert!(md.contains("## Ablation") && md.contains("full − pose-reg"));
+    for sweep in ["occlusion", "noise_kinect_axial"] {
+        for stem in [
+            "adds_auc",
+            "adds_lt_2cm",
+            "ad_lt_01d",
+            "adds_threshold_curve",
+        ] {
+            let png = report.join(format!("{sweep}_{stem}.png"));
+            let img = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+            assert!(img.width() > 100);
+            assert!(report.join(format!("{sweep}_{stem}.svg")).is_file());
+        }
+    }
+    let overlays: Vec<_> = std::fs::read_dir(report.join("overlays"))
+        .unwrap()
+        .collect();
+    assert!(!overlays.is_empty());
+
+    let r = read_json(&out.join("results.json"));
+    let mut all = Vec::new();
+    numbers(&r, &mut all);
+    assert!(all.len() > 100 && all.iter().all(|x| x.is_finite()));
+    assert_eq!(r["variants"].as_array().unwrap().last().unwrap(), "random");
+
+    // The ensemble beats the random-pose baseline on the clean (unoccluded) bin.
+    let full = clean_cell(&r, "full")["metrics"]["adds_auc"]["value"]
+        .as_f64()
+        .unwrap();
+    let random = clean_cell(&r, "random")["metrics"]["adds_auc"]["value"]
+        .as_f64()
+        .unwrap();
+    let n = clean_cell(&r, "full")["metrics"]["n"].as_u64().unwrap();
+    assert!(n > 0);
+    eprintln!("clean bin ADD-S AUC: full {full:.1}, random {random:.1} (n {n})");
+    assert!(full > random + 10.0, "full {full:.1} vs random {random:.1}");
+
+    // Rerun: every stage is skipped and the numbers are identical.
+    let first = strip_times(r);
+    let st = bico()
+        .args(["study", "--recipe"])
+        .arg(&recipe)
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let again = read_json(&out.join("results.json"));
+    assert!(again["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["stage"].as_str().unwrap().starts_with("generate") || s["stage"] == "train")
+        .all(|s| s["skipped"] == true));
+    assert_eq!(strip_times(again), first);
+
+    // --report-only rewrites the report; --compare with itself shows no difference.
+    std::fs::remove_file(report.join("report.md")).unwrap();
+    assert!(bico()
+        .arg("study")
+        .arg("--report-only")
+        .arg(&out)
+        .status()
+        .unwrap()
+        .success());
+    assert!(report.join("report.md").is_file());
+    let cmp = tmp.path().join("cmp");
+    let o = bico()
+        .args(["study", "--compare"])
+        .arg(&out)
+        .arg(&out)
+        .arg("--out")
+        .arg(&cmp)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert!(text.contains("The recipes are identical"));
+    assert!(cmp.join("compare.md").is_file() && cmp.join("compare.json").is_file());
+}
