@@ -170,8 +170,9 @@ fn match_group(
             if result[i].is_some() {
                 continue;
             }
-            let add = model.index.add(&e.pose, &g.pose);
-            let adds = model.index.adds(&e.pose, &g.pose, AddsDirection::GtToEst);
+            let (add, adds) = model
+                .index
+                .add_and_adds(&e.pose, &g.pose, AddsDirection::GtToEst);
             let ad = if model.symmetric { adds } else { add };
             if best.is_none_or(|b| ad < b.3) {
                 best = Some((i, add, adds, ad));

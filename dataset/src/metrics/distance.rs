@@ -1,12 +1,16 @@
-//! Average point-distance errors: ADD, ADD-S (k-d tree), ADD(-S), and the BOP `ad` error.
+//! Average point-distance errors: ADD, ADD-S (exact nearest neighbours), ADD(-S), and the BOP
+//! `ad` error.
 //!
 //! ADD-S is computed in a **model frame**: `min_y ‖(R̄x + t̄) − (R̂y + t̂)‖ = min_y ‖x' − y‖` with
 //! `x' = R̂ᵀ(R̄x + t̄ − t̂)`, which holds exactly when R̂ is orthonormal. So one k-d tree over the
 //! untransformed model points ([`AddsIndex`]) serves every estimate of that model.
+//!
+//! This module must never approximate a nearest neighbour: every ADD-S equals the exhaustive f64
+//! computation ([`adds_brute_force`]) up to the rounding of a sum.
 
 use glam::{DMat3, DVec3, Vec3};
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
+use super::nn::{spatial_order, NnIndex};
 use super::MetricsError;
 use crate::pose::{orthonormality_error, Pose};
 
@@ -103,122 +107,135 @@ pub fn adds_brute_force(points: &[Vec3], est: &Pose, gt: &Pose, dir: AddsDirecti
     sum / points.len() as f64
 }
 
-type Tree = ImmutableKdTree<f32, 3>;
-
-fn build_tree(points: &[DVec3]) -> Result<Tree, MetricsError> {
-    let coords: Vec<[f32; 3]> = points.iter().map(|p| p.as_vec3().to_array()).collect();
-    Tree::new_from_slice(&coords).map_err(|e| MetricsError::Tree(e.to_string()))
-}
-
-/// Nearest neighbour in `tree` (built over `targets`), distance recomputed exactly in f64.
-#[inline]
-fn nearest_distance(tree: &Tree, targets: &[DVec3], q: DVec3) -> f64 {
-    let nn = tree
-        .query(&q.as_vec3().to_array())
-        .nearest_one::<SquaredEuclidean<f32>>()
-        .execute();
-    (q - targets[nn.item as usize]).length()
-}
-
-/// A k-d tree over one model's untransformed points, built once and reused for every estimate of
-/// that model (what scoring many estimates uses). `Send + Sync`: share it across threads.
+/// An exact nearest-neighbour index over one model's untransformed points, built once and reused
+/// for every estimate of that model (what scoring many estimates uses). `Send + Sync`: share it
+/// across threads.
 ///
-/// The tree stores f32 coordinates; the distance to the neighbour it returns is recomputed in
-/// f64, so results equal the exhaustive f64 ADD-S up to near-ties closer than f32 rounding
-/// (≈ 1e-8 m at object scale).
+/// Queries are answered from a uniform grid of precomputed candidate lists (one short f64 scan
+/// per query), or, outside the grid, by a k-d tree whose f32 answer is re-examined in f64. Both
+/// give the exhaustive f64 nearest distance, so ADD-S equals [`adds_brute_force`] up to the
+/// rounding of the sum (the model-frame mapping and the summation order differ).
+///
+/// The points are stored in a spatial (Morton) order, not the input order: means over them are
+/// unaffected, and consecutive queries then touch neighbouring cells.
 #[derive(Debug)]
 pub struct AddsIndex {
-    points: Vec<DVec3>,
-    tree: Tree,
+    nn: NnIndex,
+}
+
+fn check_points(points: &[Vec3]) -> Result<(), MetricsError> {
+    if points.is_empty() {
+        return Err(MetricsError::EmptyPoints { what: "points" });
+    }
+    if let Some(index) = points.iter().position(|p| !p.is_finite()) {
+        return Err(MetricsError::NonFinitePoint {
+            what: "points",
+            index,
+        });
+    }
+    Ok(())
 }
 
 impl AddsIndex {
-    /// Builds the tree over model-frame points (metres). Fails on an empty set or a non-finite
-    /// coordinate.
+    /// Builds the index over model-frame points (metres): a k-d tree and a candidate grid (about
+    /// a few tens of bytes per grid cell; a few megabytes for 2,620 points). Fails on an empty
+    /// set or a non-finite coordinate.
     pub fn new(points: &[Vec3]) -> Result<Self, MetricsError> {
-        if points.is_empty() {
-            return Err(MetricsError::EmptyPoints { what: "points" });
-        }
-        if let Some(index) = points.iter().position(|p| !p.is_finite()) {
-            return Err(MetricsError::NonFinitePoint {
-                what: "points",
-                index,
-            });
-        }
-        let points: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
-        let tree = build_tree(&points)?;
-        Ok(Self { points, tree })
+        check_points(points)?;
+        let dpoints: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
+        let order = spatial_order(&dpoints);
+        let sorted = order.iter().map(|&i| dpoints[i]).collect();
+        Ok(Self {
+            nn: NnIndex::new(sorted, true)?,
+        })
+    }
+
+    /// The tree alone, for a single query (the grid would cost more than it saves).
+    fn new_tree_only(points: &[Vec3]) -> Result<Self, MetricsError> {
+        check_points(points)?;
+        Ok(Self {
+            nn: NnIndex::new(points.iter().map(|p| p.as_dvec3()).collect(), false)?,
+        })
     }
 
     /// Number of model points.
     pub fn len(&self) -> usize {
-        self.points.len()
+        self.nn.points().len()
     }
 
     /// Always false (construction rejects an empty set); present for API symmetry with `len`.
     pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
+        self.nn.points().is_empty()
     }
 
-    /// The model points, metres, f64.
+    /// The model points, metres, f64, in the index's spatial order (not the input order).
     pub fn points(&self) -> &[DVec3] {
-        &self.points
+        self.nn.points()
     }
 
     /// ADD over the indexed points, metres (see [`add`]).
     pub fn add(&self, est: &Pose, gt: &Pose) -> f64 {
-        let sum: f64 = self
-            .points
+        let points = self.points();
+        let sum: f64 = points
             .iter()
             .map(|x| (est.apply(*x) - gt.apply(*x)).length())
             .sum();
-        sum / self.points.len() as f64
+        sum / points.len() as f64
     }
 
     /// ADD-S, metres: the mean over the source-posed points of the distance to the nearest
     /// target-posed point; `GtToEst` takes the GT as the source (YCB-Video toolbox).
     ///
     /// Frames: the source points are mapped into the *target's* model frame,
-    /// `x' = R_tᵀ(R_s x + t_s − t_t)`, and queried against the prebuilt tree. This is exact only
-    /// if the target rotation R_t is orthonormal: when its [`orthonormality_error`] exceeds
-    /// [`ORTHONORMALITY_TOLERANCE`] (e.g. LM-O ground truth with det ≈ 1.014), the exact
-    /// camera-frame path is taken (a tree over the target-posed points, built for this call), so
-    /// raw non-orthonormal matrices give the same number as DenseFusion's camera-frame code.
-    /// Returns NaN if a pose is non-finite.
+    /// `x' = R_tᵀ(R_s x + t_s − t_t)`, and queried against the prebuilt index. This is exact only
+    /// if the target rotation R_t is orthonormal (the source rotation may be anything): when its
+    /// [`orthonormality_error`] exceeds [`ORTHONORMALITY_TOLERANCE`] (e.g. LM-O ground truth with
+    /// det ≈ 1.014 as the target of `EstToGt`), the exact camera-frame path is taken (a tree over
+    /// the target-posed points, built for this call), so raw non-orthonormal matrices give the
+    /// same number as DenseFusion's camera-frame code. Returns NaN if a pose is non-finite.
     pub fn adds(&self, est: &Pose, gt: &Pose, dir: AddsDirection) -> f64 {
+        self.add_and_adds(est, gt, dir).1
+    }
+
+    /// ADD and ADD-S (direction `dir`) in one pass over the points, metres: `(add, adds)`, equal
+    /// to [`AddsIndex::add`] and [`AddsIndex::adds`]. Both NaN if a pose is non-finite.
+    pub fn add_and_adds(&self, est: &Pose, gt: &Pose, dir: AddsDirection) -> (f64, f64) {
         if !est.is_finite() || !gt.is_finite() {
-            return f64::NAN;
+            return (f64::NAN, f64::NAN);
         }
         let (source, target) = match dir {
             AddsDirection::GtToEst => (gt, est),
             AddsDirection::EstToGt => (est, gt),
         };
-        let n = self.points.len() as f64;
+        let points = self.points();
+        let n = points.len() as f64;
         if orthonormality_error(&target.r) > ORTHONORMALITY_TOLERANCE {
-            return self.adds_camera_frame(source, target);
+            return (self.add(est, gt), self.adds_camera_frame(source, target));
         }
         let rt: DMat3 = target.r.transpose();
         let a = rt * source.r;
         let b = rt * (source.t - target.t);
-        let sum: f64 = self
-            .points
-            .iter()
-            .map(|x| nearest_distance(&self.tree, &self.points, a * *x + b))
-            .sum();
-        sum / n
+        let dr = est.r - gt.r;
+        let dt = est.t - gt.t;
+        let (mut sum_add, mut sum_adds) = (0.0f64, 0.0f64);
+        for x in points {
+            sum_add += (dr * *x + dt).length();
+            sum_adds += self.nn.nearest_sq(a * *x + b).sqrt();
+        }
+        (sum_add / n, sum_adds / n)
     }
 
     fn adds_camera_frame(&self, source: &Pose, target: &Pose) -> f64 {
-        let posed: Vec<DVec3> = self.points.iter().map(|x| target.apply(*x)).collect();
-        let Ok(tree) = build_tree(&posed) else {
+        let points = self.points();
+        let posed: Vec<DVec3> = points.iter().map(|x| target.apply(*x)).collect();
+        let Ok(nn) = NnIndex::new(posed, false) else {
             return f64::NAN;
         };
-        let sum: f64 = self
-            .points
+        let sum: f64 = points
             .iter()
-            .map(|x| nearest_distance(&tree, &posed, source.apply(*x)))
+            .map(|x| nn.nearest_sq_tree(source.apply(*x)).sqrt())
             .sum();
-        sum / self.points.len() as f64
+        sum / points.len() as f64
     }
 
     /// ADD(-S): ADD-S in direction `dir` when `symmetric`, ADD otherwise, metres.
@@ -235,7 +252,7 @@ impl AddsIndex {
 /// the non-orthonormal fallback). For many estimates of one model build an [`AddsIndex`] once.
 /// NaN for an empty point set or a non-finite point.
 pub fn adds(points: &[Vec3], est: &Pose, gt: &Pose, dir: AddsDirection) -> f64 {
-    match AddsIndex::new(points) {
+    match AddsIndex::new_tree_only(points) {
         Ok(index) => index.adds(est, gt, dir),
         Err(_) => f64::NAN,
     }
@@ -284,6 +301,18 @@ pub(crate) mod tests {
                     rng.random_range(-scale..scale),
                     rng.random_range(-scale..scale),
                 )
+            })
+            .collect()
+    }
+
+    /// `n` points on a can-like cylinder surface (r = 5 cm, h = 14 cm), metres.
+    pub(crate) fn can_cloud(n: usize, seed: u64) -> Vec<Vec3> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                let a: f32 = rng.random_range(0.0..std::f32::consts::TAU);
+                let z: f32 = rng.random_range(-0.07..0.07);
+                Vec3::new(0.05 * a.cos(), 0.05 * a.sin(), z)
             })
             .collect()
     }
@@ -342,16 +371,54 @@ pub(crate) mod tests {
         }
 
         #[test]
-        fn kiddo_matches_brute_force(gt in pose_strategy(), est in pose_strategy(),
+        fn index_matches_brute_force(gt in pose_strategy(), est in pose_strategy(),
                                      seed in 0u64..1000, n in 1usize..400) {
             let pts = random_cloud(n, seed, 0.1);
             let index = AddsIndex::new(&pts).unwrap();
             for dir in [AddsDirection::GtToEst, AddsDirection::EstToGt] {
                 let fast = index.adds(&est, &gt, dir);
                 let slow = adds_brute_force(&pts, &est, &gt, dir);
-                prop_assert!((fast - slow).abs() < 1e-6, "{:?}: {} vs {}", dir, fast, slow);
+                // Exact up to rounding: only the frame of the subtraction and the sum order differ.
+                prop_assert!((fast - slow).abs() < 1e-12, "{:?}: {} vs {}", dir, fast, slow);
+                prop_assert!((adds(&pts, &est, &gt, dir) - slow).abs() < 1e-12);
+                let (a, s) = index.add_and_adds(&est, &gt, dir);
+                prop_assert!((s - fast).abs() < 1e-15 && (a - index.add(&est, &gt)).abs() < 1e-15);
             }
             prop_assert!((index.add(&est, &gt) - add(&pts, &est, &gt)).abs() < 1e-12);
+        }
+
+        /// Near-correct estimates (the common case in scoring: queries land in the grid) on a
+        /// surface sample like a YCB-Video `points.xyz` (1,000 points to keep the O(n²)
+        /// reference fast).
+        #[test]
+        fn index_matches_brute_force_near_gt(gt in pose_strategy(), seed in 0u64..1000,
+                                             angle in 0.0f64..0.3,
+                                             off in proptest::array::uniform3(-0.03f64..0.03)) {
+            let pts = can_cloud(1000, seed);
+            let delta = Pose::from_axis_angle(DVec3::new(0.3, -0.5, 0.8), angle);
+            let mut est = gt.compose(&delta);
+            est.t += DVec3::from_array(off);
+            let index = AddsIndex::new(&pts).unwrap();
+            for dir in [AddsDirection::GtToEst, AddsDirection::EstToGt] {
+                let fast = index.adds(&est, &gt, dir);
+                let slow = adds_brute_force(&pts, &est, &gt, dir);
+                prop_assert!((fast - slow).abs() < 1e-12, "{:?}: {} vs {}", dir, fast, slow);
+            }
+        }
+
+        /// A non-orthonormal *source* rotation keeps the fast model-frame path (only the target
+        /// is inverted) and still equals brute force on the raw matrices.
+        #[test]
+        fn non_orthonormal_source_stays_exact(gt in pose_strategy(), est in pose_strategy(),
+                                              seed in 0u64..1000,
+                                              e in proptest::array::uniform9(-0.02f64..0.02)) {
+            let pts = random_cloud(150, seed, 0.1);
+            let mut bent_gt = gt;
+            bent_gt.r = gt.r * 1.014 + crate::pose::mat3_from_row_major(&e);
+            let index = AddsIndex::new(&pts).unwrap();
+            let fast = index.adds(&est, &bent_gt, AddsDirection::GtToEst);
+            let slow = adds_brute_force(&pts, &est, &bent_gt, AddsDirection::GtToEst);
+            prop_assert!((fast - slow).abs() < 1e-12, "{} vs {}", fast, slow);
         }
 
         #[test]
@@ -369,7 +436,9 @@ pub(crate) mod tests {
             for dir in [AddsDirection::GtToEst, AddsDirection::EstToGt] {
                 let fast = index.adds(&bent_est, &bent_gt, dir);
                 let slow = adds_brute_force(&pts, &bent_est, &bent_gt, dir);
-                prop_assert!((fast - slow).abs() < 1e-6, "{:?}: {} vs {}", dir, fast, slow);
+                prop_assert!((fast - slow).abs() < 1e-12, "{:?}: {} vs {}", dir, fast, slow);
+                let (a, s) = index.add_and_adds(&bent_est, &bent_gt, dir);
+                prop_assert!(s == fast && (a - add(&pts, &bent_est, &bent_gt)).abs() < 1e-12);
             }
         }
 

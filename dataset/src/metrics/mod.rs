@@ -17,6 +17,7 @@
 mod auc;
 mod bootstrap;
 mod distance;
+mod nn;
 mod symmetric;
 mod xyz;
 

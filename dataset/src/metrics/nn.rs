@@ -1,0 +1,424 @@
+//! Exact nearest-neighbour distances for ADD-S: a uniform cell grid with precomputed candidate
+//! lists over a fixed point set, backed by a k-d tree for queries the grid does not cover.
+//!
+//! For every cell of a padded grid around the points, the candidate list holds every point that
+//! can be the nearest point of *some* query inside that cell (a conservative superset, proved
+//! with the cell's corners, with a rounding margin). A query then scans one short list in f64 and
+//! returns exactly the minimum that an exhaustive f64 scan would find. Queries outside the grid,
+//! or in a cell whose list would be too long (far from every point), go to the k-d tree: an f32
+//! nearest-neighbour search whose winner's neighbourhood is re-examined in f64, so that path is
+//! exact too.
+//!
+//! This module must never approximate (every path returns the exhaustive f64 minimum up to the
+//! rounding of one distance), never allocate per query on the grid path, and never panic on
+//! finite input. Non-finite queries are the caller's business (they return NaN or garbage, never
+//! a panic).
+
+use glam::DVec3;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+
+use super::MetricsError;
+
+type Tree = ImmutableKdTree<f32, 3>;
+
+/// Longest candidate list stored; a cell that would need more is left to the tree.
+const MAX_CANDIDATES: usize = 96;
+/// Grid cell edge as a fraction of the mean point spacing of the bounding box.
+const CELL_FACTOR: f64 = 0.6;
+/// Padding of the grid on every side, as a fraction of the bounding-box diagonal.
+const PAD_FRACTION: f64 = 0.25;
+/// Upper bound on the number of grid cells (memory: ~4 bytes per cell plus the lists).
+const MAX_CELLS: usize = 1 << 21;
+/// At most this many grid cells per point.
+const CELLS_PER_POINT: usize = 48;
+
+/// A point set with an exact nearest-neighbour query. `Send + Sync`.
+#[derive(Debug)]
+pub(crate) struct NnIndex {
+    points: Vec<DVec3>,
+    tree: Tree,
+    /// Largest |coordinate| of any point: scales the f32 error margin of the tree path.
+    max_abs: f64,
+    grid: Option<CellGrid>,
+}
+
+#[derive(Debug)]
+struct CellGrid {
+    origin: DVec3,
+    h: f64,
+    inv_h: f64,
+    dims: [usize; 3],
+    /// Per cell (x fastest): `[start, end)` into `cand`; empty means "ask the tree".
+    cells: Vec<[u32; 2]>,
+    cand: Vec<u32>,
+}
+
+impl NnIndex {
+    /// Builds the tree, and the candidate grid when `with_grid`. `points` must be non-empty and
+    /// finite (the caller checks and reports which one is not).
+    pub(crate) fn new(points: Vec<DVec3>, with_grid: bool) -> Result<Self, MetricsError> {
+        let coords: Vec<[f32; 3]> = points.iter().map(|p| p.as_vec3().to_array()).collect();
+        let tree = Tree::new_from_slice(&coords).map_err(|e| MetricsError::Tree(e.to_string()))?;
+        let max_abs = points
+            .iter()
+            .map(|p| p.abs().max_element())
+            .fold(0.0f64, f64::max);
+        let mut index = Self {
+            points,
+            tree,
+            max_abs,
+            grid: None,
+        };
+        if with_grid {
+            index.grid = index.build_grid();
+        }
+        Ok(index)
+    }
+
+    pub(crate) fn points(&self) -> &[DVec3] {
+        &self.points
+    }
+
+    /// Squared distance from `q` to the nearest point, exactly as an exhaustive f64 scan of
+    /// `min ‖q − y‖²` finds it.
+    #[inline]
+    pub(crate) fn nearest_sq(&self, q: DVec3) -> f64 {
+        if let Some(g) = &self.grid {
+            let f = (q - g.origin) * g.inv_h;
+            // Written so that NaN fails the test and goes to the tree.
+            if f.x >= 0.0
+                && f.y >= 0.0
+                && f.z >= 0.0
+                && f.x < g.dims[0] as f64
+                && f.y < g.dims[1] as f64
+                && f.z < g.dims[2] as f64
+            {
+                let c = f.x as usize + g.dims[0] * (f.y as usize + g.dims[1] * f.z as usize);
+                let [s, e] = g.cells[c];
+                if s < e {
+                    let mut best = f64::INFINITY;
+                    for &i in &g.cand[s as usize..e as usize] {
+                        best = best.min((self.points[i as usize] - q).length_squared());
+                    }
+                    return best;
+                }
+            }
+        }
+        self.nearest_sq_tree(q)
+    }
+
+    /// The tree path: f32 nearest neighbour, then an f64 re-examination of every point the f32
+    /// rounding could have hidden behind it.
+    pub(crate) fn nearest_sq_tree(&self, q: DVec3) -> f64 {
+        let q32 = q.as_vec3().to_array();
+        let nn = self
+            .tree
+            .query(&q32)
+            .nearest_one::<SquaredEuclidean<f32>>()
+            .execute();
+        let d0_sq = (q - self.points[nn.item as usize]).length_squared();
+        let d0 = d0_sq.sqrt();
+        // |f32 distance − f64 distance| ≤ rounding of q, of the points and of the f32 sum:
+        // far below 1e-6 of the coordinate scale.
+        let margin = 1e-6 * (1.0 + q.abs().max_element() + self.max_abs + d0);
+        let r = (d0 + 2.0 * margin) as f32;
+        let mut best = d0_sq;
+        for n in self
+            .tree
+            .query(&q32)
+            .within::<SquaredEuclidean<f32>>(r * r)
+            .unsorted()
+            .execute()
+        {
+            best = best.min((q - self.points[n.item as usize]).length_squared());
+        }
+        best
+    }
+
+    /// All points within `radius` (f64, inclusive, plus a rounding margin) of `c`.
+    fn within(&self, c: DVec3, radius: f64, out: &mut Vec<u32>) {
+        let margin = 1e-6 * (1.0 + c.abs().max_element() + self.max_abs + radius);
+        let r = (radius + 2.0 * margin) as f32;
+        out.clear();
+        for n in self
+            .tree
+            .query(&c.as_vec3().to_array())
+            .within::<SquaredEuclidean<f32>>(r * r)
+            .unsorted()
+            .execute()
+        {
+            out.push(n.item as u32);
+        }
+    }
+
+    fn build_grid(&self) -> Option<CellGrid> {
+        let n = self.points.len();
+        if n > u32::MAX as usize / 2 {
+            return None;
+        }
+        let lo = self.points.iter().fold(DVec3::INFINITY, |a, p| a.min(*p));
+        let hi = self.points.iter().fold(DVec3::NEG_INFINITY, |a, p| a.max(*p));
+        let ext = hi - lo;
+        let diag = ext.length();
+        if !(diag > 0.0) || !diag.is_finite() {
+            return None; // a single point (or all equal): the tree is as fast.
+        }
+        let pad = PAD_FRACTION * diag;
+        // Flat sets: give each axis at least 1 % of the diagonal for the spacing estimate.
+        let e = ext.max(DVec3::splat(0.01 * diag));
+        let spacing = (e.x * e.y * e.z / n as f64).cbrt();
+        let full = ext + DVec3::splat(2.0 * pad);
+        let budget = MAX_CELLS.min(CELLS_PER_POINT * n).max(1);
+        let mut h = CELL_FACTOR * spacing;
+        let count = |h: f64| (full / h).ceil().max(DVec3::ONE);
+        while {
+            let c = count(h);
+            c.x * c.y * c.z > budget as f64
+        } {
+            h *= 1.25;
+        }
+        let c = count(h);
+        let dims = [c.x as usize, c.y as usize, c.z as usize];
+        let origin = lo - DVec3::splat(pad);
+        let ncells = dims[0] * dims[1] * dims[2];
+        let lists: Vec<Option<Vec<u32>>> = (0..ncells)
+            .into_par_iter()
+            .map_init(
+                || (Vec::new(), Vec::new()),
+                |(scratch, keep), c| {
+                    let (i, j, k) = (c % dims[0], (c / dims[0]) % dims[1], c / (dims[0] * dims[1]));
+                    let cell_lo = origin + DVec3::new(i as f64, j as f64, k as f64) * h;
+                    self.cell_candidates(cell_lo, h, scratch, keep)
+                },
+            )
+            .collect();
+        let mut cells = Vec::with_capacity(ncells);
+        let mut cand = Vec::new();
+        for l in lists {
+            let s = cand.len() as u32;
+            if let Some(l) = l {
+                cand.extend_from_slice(&l);
+            }
+            cells.push([s, cand.len() as u32]);
+        }
+        Some(CellGrid {
+            origin,
+            h,
+            inv_h: 1.0 / h,
+            dims,
+            cells,
+            cand,
+        })
+    }
+
+    /// Every point that is the nearest point of some query in the box `[lo, lo + h]³`, or `None`
+    /// when there are more than [`MAX_CANDIDATES`].
+    fn cell_candidates(
+        &self,
+        lo: DVec3,
+        h: f64,
+        scratch: &mut Vec<u32>,
+        keep: &mut Vec<(u32, f64)>,
+    ) -> Option<Vec<u32>> {
+        let hi = lo + DVec3::splat(h);
+        let centre = lo + DVec3::splat(0.5 * h);
+        let half_diag = 0.5 * h * 3f64.sqrt();
+        let mindist_sq = |y: DVec3| (lo - y).max(y - hi).max(DVec3::ZERO).length_squared();
+        let maxdist_sq = |y: DVec3| (y - lo).abs().max((y - hi).abs()).length_squared();
+        // Any point bounds the nearest distance of every query in the box by its farthest corner.
+        let z0 = self
+            .tree
+            .query(&centre.as_vec3().to_array())
+            .nearest_one::<SquaredEuclidean<f32>>()
+            .execute()
+            .item as usize;
+        let u0 = maxdist_sq(self.points[z0]).sqrt();
+        // A point that is nearest for some query in the box lies within u0 of the box, hence
+        // within u0 + half_diag of its centre.
+        self.within(centre, u0 + half_diag, scratch);
+        let tol = 1e-9 * (1.0 + h + centre.abs().max_element() + u0);
+        keep.clear();
+        let mut u_sq = u0 * u0;
+        for &i in scratch.iter() {
+            let y = self.points[i as usize];
+            let m = mindist_sq(y);
+            if m.sqrt() <= u0 + tol {
+                keep.push((i, m));
+                u_sq = u_sq.min(maxdist_sq(y));
+            }
+        }
+        let u = u_sq.sqrt() + tol;
+        keep.retain(|&(_, m)| m.sqrt() <= u);
+        // Drop points that a few close competitors beat at every corner (then everywhere in the
+        // box: the difference of squared distances is affine in the query).
+        let mut best: Vec<(f64, u32)> = keep
+            .iter()
+            .map(|&(i, _)| ((self.points[i as usize] - centre).length_squared(), i))
+            .collect();
+        best.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let champions: Vec<DVec3> = best
+            .iter()
+            .take(4)
+            .map(|&(_, i)| self.points[i as usize])
+            .collect();
+        let corners: [DVec3; 8] = std::array::from_fn(|c| {
+            DVec3::new(
+                if c & 1 == 0 { lo.x } else { hi.x },
+                if c & 2 == 0 { lo.y } else { hi.y },
+                if c & 4 == 0 { lo.z } else { hi.z },
+            )
+        });
+        let tol_sq = tol * (2.0 * u + tol);
+        let mut out: Vec<u32> = Vec::with_capacity(best.len());
+        for &(_, i) in &best {
+            let y = self.points[i as usize];
+            let beaten = champions.iter().any(|z| {
+                *z != y
+                    && corners
+                        .iter()
+                        .all(|c| (*c - *z).length_squared() + tol_sq < (*c - y).length_squared())
+            });
+            if !beaten {
+                out.push(i);
+            }
+        }
+        if out.len() > MAX_CANDIDATES {
+            return None;
+        }
+        out.sort_unstable();
+        Some(out)
+    }
+
+    /// Number of grid cells and stored candidates (for tests and benches).
+    #[cfg(test)]
+    pub(crate) fn grid_stats(&self) -> Option<(usize, usize, usize)> {
+        self.grid.as_ref().map(|g| {
+            let empty = g.cells.iter().filter(|c| c[0] == c[1]).count();
+            (g.cells.len(), empty, g.cand.len())
+        })
+    }
+}
+
+/// The order in which to store points so that consecutive queries (the posed points themselves)
+/// hit nearby cells: Morton order of a 2¹⁰-per-axis quantisation of the bounding box.
+pub(crate) fn spatial_order(points: &[DVec3]) -> Vec<usize> {
+    let lo = points.iter().fold(DVec3::INFINITY, |a, p| a.min(*p));
+    let hi = points.iter().fold(DVec3::NEG_INFINITY, |a, p| a.max(*p));
+    let scale = (hi - lo).max_element();
+    let inv = if scale > 0.0 { 1023.0 / scale } else { 0.0 };
+    let spread = |v: u64| {
+        let mut x = v & 0x3ff;
+        x = (x | (x << 16)) & 0x0300_00ff;
+        x = (x | (x << 8)) & 0x0300_f00f;
+        x = (x | (x << 4)) & 0x030c_30c3;
+        (x | (x << 2)) & 0x0924_9249
+    };
+    let key = |p: &DVec3| {
+        let f = (*p - lo) * inv;
+        spread(f.x as u64) | (spread(f.y as u64) << 1) | (spread(f.z as u64) << 2)
+    };
+    let mut order: Vec<usize> = (0..points.len()).collect();
+    order.sort_by_key(|&i| (key(&points[i]), i));
+    order
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn brute(points: &[DVec3], q: DVec3) -> f64 {
+        points
+            .iter()
+            .map(|y| (q - *y).length_squared())
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn cloud(n: usize, seed: u64, surface: bool) -> Vec<DVec3> {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                let p = DVec3::new(
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(-0.07..0.07),
+                );
+                if surface {
+                    // A can: points on a cylinder of radius 5 cm.
+                    let a = p.x.atan2(p.y);
+                    DVec3::new(0.05 * a.cos(), 0.05 * a.sin(), p.z)
+                } else {
+                    p
+                }
+                .as_vec3()
+                .as_dvec3()
+            })
+            .collect()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Grid and tree answers equal the exhaustive minimum bit for bit, for queries inside
+        /// the cloud, in the padding and far outside the grid.
+        #[test]
+        fn grid_and_tree_equal_brute_force(seed in 0u64..10_000, n in 1usize..600,
+                                           surface in any::<bool>(), spread in 0.01f64..0.6) {
+            let pts = cloud(n, seed, surface);
+            let index = NnIndex::new(pts.clone(), true).unwrap();
+            let queries = cloud(300, seed ^ 0x5eed, false);
+            for (k, q) in queries.iter().enumerate() {
+                let q = *q * (spread / 0.05) * (1.0 + k as f64 / 100.0);
+                let want = brute(&pts, q);
+                prop_assert_eq!(index.nearest_sq(q), want, "grid, query {:?}", q);
+                prop_assert_eq!(index.nearest_sq_tree(q), want, "tree, query {:?}", q);
+            }
+        }
+    }
+
+    #[test]
+    fn queries_on_points_and_cell_boundaries() {
+        let pts = cloud(500, 7, true);
+        let index = NnIndex::new(pts.clone(), true).unwrap();
+        let g = index.grid.as_ref().expect("a 3-D cloud gets a grid");
+        // Exactly on points, and on the grid's cell corners (the rounding edge of cell lookup).
+        for p in &pts {
+            assert_eq!(index.nearest_sq(*p), 0.0);
+        }
+        for k in 0..g.dims[2] {
+            for i in (0..g.dims[0]).step_by(3) {
+                let q = g.origin + DVec3::new(i as f64, (i + k) as f64 % g.dims[1] as f64, k as f64) * g.h;
+                assert_eq!(index.nearest_sq(q), brute(&pts, q), "{q:?}");
+            }
+        }
+        let (cells, empty, cand) = index.grid_stats().unwrap();
+        assert!(empty < cells, "some cells must have lists");
+        assert!(cand >= cells - empty, "every non-empty list has a point");
+    }
+
+    #[test]
+    fn degenerate_sets() {
+        // One point, and collinear points: flat bounding boxes must not break the grid.
+        let one = vec![DVec3::new(0.01, 0.02, 0.03)];
+        let index = NnIndex::new(one.clone(), true).unwrap();
+        let q = DVec3::new(0.3, -0.2, 0.9);
+        assert_eq!(index.nearest_sq(q), brute(&one, q));
+        let line: Vec<DVec3> = (0..50).map(|i| DVec3::new(i as f64 * 1e-3, 0.0, 0.0)).collect();
+        let index = NnIndex::new(line.clone(), true).unwrap();
+        for k in 0..40 {
+            let q = DVec3::new(k as f64 * 1.7e-3 - 0.01, 0.001 * (k % 5) as f64, -0.002);
+            assert_eq!(index.nearest_sq(q), brute(&line, q));
+        }
+    }
+
+    #[test]
+    fn spatial_order_is_a_permutation() {
+        let pts = cloud(300, 3, false);
+        let mut o = spatial_order(&pts);
+        o.sort_unstable();
+        assert_eq!(o, (0..300).collect::<Vec<_>>());
+        assert_eq!(spatial_order(&[DVec3::ONE]), vec![0]);
+    }
+}
