@@ -158,7 +158,10 @@ impl NnIndex {
             return None;
         }
         let lo = self.points.iter().fold(DVec3::INFINITY, |a, p| a.min(*p));
-        let hi = self.points.iter().fold(DVec3::NEG_INFINITY, |a, p| a.max(*p));
+        let hi = self
+            .points
+            .iter()
+            .fold(DVec3::NEG_INFINITY, |a, p| a.max(*p));
         let ext = hi - lo;
         let diag = ext.length();
         if !(diag > 0.0) || !diag.is_finite() {
@@ -187,7 +190,11 @@ impl NnIndex {
             .map_init(
                 || (Vec::new(), Vec::new()),
                 |(scratch, keep), c| {
-                    let (i, j, k) = (c % dims[0], (c / dims[0]) % dims[1], c / (dims[0] * dims[1]));
+                    let (i, j, k) = (
+                        c % dims[0],
+                        (c / dims[0]) % dims[1],
+                        c / (dims[0] * dims[1]),
+                    );
                     let cell_lo = origin + DVec3::new(i as f64, j as f64, k as f64) * h;
                     self.cell_candidates(cell_lo, h, scratch, keep)
                 },
@@ -389,7 +396,8 @@ mod tests {
         }
         for k in 0..g.dims[2] {
             for i in (0..g.dims[0]).step_by(3) {
-                let q = g.origin + DVec3::new(i as f64, (i + k) as f64 % g.dims[1] as f64, k as f64) * g.h;
+                let q = g.origin
+                    + DVec3::new(i as f64, (i + k) as f64 % g.dims[1] as f64, k as f64) * g.h;
                 assert_eq!(index.nearest_sq(q), brute(&pts, q), "{q:?}");
             }
         }
@@ -405,7 +413,9 @@ mod tests {
         let index = NnIndex::new(one.clone(), true).unwrap();
         let q = DVec3::new(0.3, -0.2, 0.9);
         assert_eq!(index.nearest_sq(q), brute(&one, q));
-        let line: Vec<DVec3> = (0..50).map(|i| DVec3::new(i as f64 * 1e-3, 0.0, 0.0)).collect();
+        let line: Vec<DVec3> = (0..50)
+            .map(|i| DVec3::new(i as f64 * 1e-3, 0.0, 0.0))
+            .collect();
         let index = NnIndex::new(line.clone(), true).unwrap();
         for k in 0..40 {
             let q = DVec3::new(k as f64 * 1.7e-3 - 0.01, 0.001 * (k % 5) as f64, -0.002);
