@@ -1,5 +1,5 @@
 //! Criterion benches of the pose metrics at YCB-Video sizes: ADD-S over 2,620 points (with and
-//! without a prebuilt tree), ADD, MSSD with a continuous symmetry (314 rotations) and the AUC
+//! without a prebuilt index, near and far from the GT), ADD, MSSD with a continuous symmetry (314 rotations) and the AUC
 //! over 100k errors. Synthetic, seeded point clouds: no data files are read.
 
 use std::hint::black_box;
@@ -47,6 +47,15 @@ fn bench(c: &mut Criterion) {
     let index = AddsIndex::new(&pts).unwrap();
     c.bench_function("adds_2620_prebuilt_index", |b| {
         b.iter(|| black_box(&index).adds(&est, &gt, AddsDirection::GtToEst))
+    });
+    c.bench_function("add_and_adds_2620_prebuilt_index", |b| {
+        b.iter(|| black_box(&index).add_and_adds(&est, &gt, AddsDirection::GtToEst))
+    });
+    // An estimate 30 cm off: every query falls outside the grid (the k-d tree path).
+    let mut far = est;
+    far.t.x += 0.3;
+    c.bench_function("adds_2620_prebuilt_index_far_estimate", |b| {
+        b.iter(|| black_box(&index).adds(&far, &gt, AddsDirection::GtToEst))
     });
     c.bench_function("add_2620", |b| b.iter(|| add(black_box(&pts), &est, &gt)));
 

@@ -46,6 +46,7 @@ pub(crate) struct NnIndex {
 #[derive(Debug)]
 struct CellGrid {
     origin: DVec3,
+    #[cfg_attr(not(test), allow(dead_code))] // read by the tests
     h: f64,
     inv_h: f64,
     dims: [usize; 3],
@@ -148,7 +149,7 @@ impl NnIndex {
             .unsorted()
             .execute()
         {
-            out.push(n.item as u32);
+            out.push(n.item);
         }
     }
 
@@ -164,7 +165,7 @@ impl NnIndex {
             .fold(DVec3::NEG_INFINITY, |a, p| a.max(*p));
         let ext = hi - lo;
         let diag = ext.length();
-        if !(diag > 0.0) || !diag.is_finite() {
+        if !diag.is_finite() || diag <= 0.0 {
             return None; // a single point (or all equal): the tree is as fast.
         }
         let pad = PAD_FRACTION * diag;
