@@ -5,6 +5,7 @@
 //! BOP `scene_gt_info` values; [`shapes`] holds built-in meshes.
 //! It depends on `bico-dataset` only, never on the estimator.
 
+pub mod compose;
 pub mod library;
 pub mod render;
 pub mod sensor;
