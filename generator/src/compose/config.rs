@@ -194,7 +194,9 @@ pub struct OcclusionSpec {
 impl Default for OcclusionSpec {
     fn default() -> Self {
         Self {
-            bins: (0..10).map(|i| [i as f64 / 10.0, (i + 1) as f64 / 10.0]).collect(),
+            bins: (0..10)
+                .map(|i| [i as f64 / 10.0, (i + 1) as f64 / 10.0])
+                .collect(),
             max_renders: 10,
             occluders: [1, 2],
         }
@@ -296,8 +298,18 @@ impl CameraShell {
                 format!("min {} must be > 0", self.distance_m[0]),
             ));
         }
-        range_f("compose.camera.elevation_deg", self.elevation_deg, -90.0, 90.0)?;
-        range_f("compose.camera.azimuth_deg", self.azimuth_deg, -720.0, 720.0)?;
+        range_f(
+            "compose.camera.elevation_deg",
+            self.elevation_deg,
+            -90.0,
+            90.0,
+        )?;
+        range_f(
+            "compose.camera.azimuth_deg",
+            self.azimuth_deg,
+            -720.0,
+            720.0,
+        )?;
         range_f("compose.camera.roll_deg", self.roll_deg, -360.0, 360.0)?;
         if !(self.look_at_jitter_m.is_finite() && self.look_at_jitter_m >= 0.0) {
             return Err(err(
@@ -312,9 +324,18 @@ impl CameraShell {
 impl LightingRanges {
     /// Checks the ranges; errors name `compose.lighting.<key>`.
     pub fn validate(&self) -> Result<(), ComposeError> {
-        range_u("compose.lighting.lights", self.lights, crate::render::MAX_LIGHTS)?;
+        range_u(
+            "compose.lighting.lights",
+            self.lights,
+            crate::render::MAX_LIGHTS,
+        )?;
         range_f("compose.lighting.distance_m", self.distance_m, 1e-3, 1e3)?;
-        range_f("compose.lighting.elevation_deg", self.elevation_deg, -90.0, 90.0)?;
+        range_f(
+            "compose.lighting.elevation_deg",
+            self.elevation_deg,
+            -90.0,
+            90.0,
+        )?;
         range_f("compose.lighting.intensity", self.intensity, 0.0, 1e3)?;
         range_f(
             "compose.lighting.colour_jitter",

@@ -69,9 +69,7 @@ pub enum ComposeError {
     #[error("a visible-fraction range needs a renderer holding Composer::meshes()")]
     NeedRenderer,
     /// The visible-fraction range was not reached within the render budget.
-    #[error(
-        "target visib_fract range {range:?} not reached in {renders} renders (last {last:?})"
-    )]
+    #[error("target visib_fract range {range:?} not reached in {renders} renders (last {last:?})")]
     TargetNotReached {
         /// The range asked.
         range: [f64; 2],
@@ -184,7 +182,10 @@ impl ComposedScene {
 
     /// Number of annotated instances (they come first in `placed`).
     pub fn annotated_count(&self) -> usize {
-        self.placed.iter().take_while(|p| p.obj_id.is_some()).count()
+        self.placed
+            .iter()
+            .take_while(|p| p.obj_id.is_some())
+            .count()
     }
 }
 
@@ -584,9 +585,7 @@ impl Composer {
         for (i, b) in background.iter_mut().enumerate() {
             *b = rng.random_range(bg.colour[0][i]..=bg.colour[1][i]);
         }
-        let to_cam = |q: DQuat, t: DVec3| {
-            cam_w2c.compose(&Pose::new(DMat3::from_quat(q), t))
-        };
+        let to_cam = |q: DQuat, t: DVec3| cam_w2c.compose(&Pose::new(DMat3::from_quat(q), t));
         let mut placed: Vec<Placed> = world
             .iter()
             .map(|&(mesh_index, q, t, role, obj_id)| Placed {

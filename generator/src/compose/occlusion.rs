@@ -227,12 +227,12 @@ impl<'a> Targeting<'a, '_> {
     ) {
         let pts = self.target_points(base, target);
         let z_min = pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
-        let tbox = pts
-            .iter()
-            .filter_map(|p| self.camera.project(*p))
-            .fold(None, |acc: Option<(DVec2, DVec2)>, p| {
+        let tbox = pts.iter().filter_map(|p| self.camera.project(*p)).fold(
+            None,
+            |acc: Option<(DVec2, DVec2)>, p| {
                 Some(acc.map_or((p, p), |(a, b)| (a.min(p), b.max(p))))
-            });
+            },
+        );
         let Some((tmin, tmax)) = tbox else { return };
         let (tmin, tmax) = (tmin - 2.0, tmax + 2.0);
         let small = super::meshes::OCCLUDER_SIZES.min(4);
@@ -294,12 +294,7 @@ impl<'a> Targeting<'a, '_> {
     }
 
     /// Draws a slide geometry for the target (camera-frame hull points `pts`, visible pixels).
-    fn geometry(
-        &self,
-        pts: &[DVec3],
-        visible: &[DVec2],
-        rng: &mut ChaCha8Rng,
-    ) -> Option<Geometry> {
+    fn geometry(&self, pts: &[DVec3], visible: &[DVec2], rng: &mut ChaCha8Rng) -> Option<Geometry> {
         let c = visible.iter().copied().sum::<DVec2>() / visible.len().max(1) as f64;
         let r = visible.iter().map(|p| p.distance(c)).fold(0.0, f64::max) + 1.5;
         let needed_px = 2.0 * r + 2.0;
@@ -501,8 +496,7 @@ impl<'a> Targeting<'a, '_> {
                 let actual = n_visible - v[0].gt_info.px_count_visib as i64;
                 want += desired - actual;
                 let (p2, pred2) = self.bisect(&g, &visible, want);
-                if p2 == pose || pred2 == pred || self.collides(g.kind, &p2, &cam_w2c, &occ_obst)
-                {
+                if p2 == pose || pred2 == pred || self.collides(g.kind, &p2, &cam_w2c, &occ_obst) {
                     break;
                 }
                 pose = p2;

@@ -89,7 +89,10 @@ fn assert_resting(pose: &Pose, hull: &HullInfo) {
     let com = pose.apply(hull.com).truncate();
     let n = poly.len();
     let inside = (0..n).all(|i| (poly[(i + 1) % n] - poly[i]).perp_dot(com - poly[i]) >= -1e-6);
-    assert!(inside, "centre of mass {com:?} outside the support polygon {poly:?}");
+    assert!(
+        inside,
+        "centre of mass {com:?} outside the support polygon {poly:?}"
+    );
 }
 
 fn occlusion_hull(p: Vec<glam::DVec2>) -> Vec<glam::DVec2> {
@@ -126,7 +129,8 @@ fn default_config_validates_and_round_trips() {
     let json = serde_json::to_string(&cfg).unwrap();
     let back: ComposeConfig = serde_json::from_str(&json).unwrap();
     assert_eq!(back, cfg);
-    let bin: Placement = serde_json::from_str(r#"{"mode":"bin","inner_m":[0.3,0.2],"wall_height_m":0.1}"#).unwrap();
+    let bin: Placement =
+        serde_json::from_str(r#"{"mode":"bin","inner_m":[0.3,0.2],"wall_height_m":0.1}"#).unwrap();
     assert_eq!(
         bin,
         Placement::Bin {
@@ -175,13 +179,22 @@ fn validate_names_the_key() {
 #[test]
 fn composer_rejects_bad_input() {
     let cfg = ComposeConfig::default();
-    assert!(matches!(Composer::new(&cfg, &[]), Err(ComposeError::NoObjects)));
+    assert!(matches!(
+        Composer::new(&cfg, &[]),
+        Err(ComposeError::NoObjects)
+    ));
     let flat = Mesh {
         positions: vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::X + Vec3::Y],
         indices: vec![[0, 1, 2], [1, 3, 2]],
         ..Mesh::default()
     };
-    let r = Composer::new(&cfg, &[ComposeObject { mesh: &flat, obj_id: 7 }]);
+    let r = Composer::new(
+        &cfg,
+        &[ComposeObject {
+            mesh: &flat,
+            obj_id: 7,
+        }],
+    );
     assert!(matches!(
         r,
         Err(ComposeError::BadObject {
@@ -209,7 +222,9 @@ fn meshes_are_listed_in_the_documented_order() {
     assert!(s.placed.iter().all(|p| p.mesh_index < all.len()));
     let n = s.annotated_count();
     assert!(n >= 3 && n <= 6);
-    assert!(s.placed[..n].iter().all(|p| p.role == Role::Target && p.obj_id.is_some()));
+    assert!(s.placed[..n]
+        .iter()
+        .all(|p| p.role == Role::Target && p.obj_id.is_some()));
     assert!(s.placed[n..].iter().all(|p| p.obj_id.is_none()));
     assert_eq!(s.placed.last().unwrap().role, Role::Support);
 }
@@ -335,7 +350,10 @@ fn occlusion_targeting_reaches_every_bin() {
     let mut r = CpuRenderer::new();
     r.set_meshes(&c.meshes()).unwrap();
     let mut reached = 0;
-    for (i, bin) in [[0.0, 0.1], [0.3, 0.4], [0.6, 0.7], [0.9, 1.0]].into_iter().enumerate() {
+    for (i, bin) in [[0.0, 0.1], [0.3, 0.4], [0.6, 0.7], [0.9, 1.0]]
+        .into_iter()
+        .enumerate()
+    {
         // Up to three seeds per bin, as the job retries with derived seeds.
         for attempt in 0..3u64 {
             match c.compose(&k, 100 * i as u64 + attempt, Some(bin), Some(&mut r)) {
@@ -375,7 +393,9 @@ fn render_budget_is_respected() {
     let mut r = CpuRenderer::new();
     r.set_meshes(&c.meshes()).unwrap();
     // A lone cube in view is fully visible: half-hiding it needs a second render.
-    let e = c.compose(&k, 5, Some([0.4, 0.6]), Some(&mut r)).unwrap_err();
+    let e = c
+        .compose(&k, 5, Some([0.4, 0.6]), Some(&mut r))
+        .unwrap_err();
     match e {
         ComposeError::TargetNotReached { renders, last, .. } => {
             assert_eq!(renders, 1);
