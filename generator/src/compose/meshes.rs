@@ -12,7 +12,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Seed of the per-run support-plane variants (fixed: meshes do not depend on frame seeds).
-const VARIANT_SEED: u64 = 0x5eed_0f_7ab1e;
+const VARIANT_SEED: u64 = 0x05ee_d0f7_ab1e;
 
 /// Thickness of bin walls, metres.
 pub const WALL_THICKNESS_M: f64 = 0.01;

@@ -222,8 +222,7 @@ impl<'a> Targeting<'a, '_> {
         target: usize,
         cam_w2c: &Pose,
         rng: &mut ChaCha8Rng,
-        occ: &mut Vec<Placed>,
-        occ_obst: &mut Vec<Obstacle<'a>>,
+        (occ, occ_obst): (&mut Vec<Placed>, &mut Vec<Obstacle<'a>>),
     ) {
         let pts = self.target_points(base, target);
         let z_min = pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
@@ -392,8 +391,7 @@ impl<'a> Targeting<'a, '_> {
             seeded,
             &cam_w2c,
             rng,
-            &mut occ,
-            &mut occ_obst,
+            (&mut occ, &mut occ_obst),
         );
         let assemble = |scene: &mut ComposedScene, extra: Option<&Placed>| {
             scene.placed = base.clone();

@@ -149,8 +149,10 @@ fn validate_names_the_key() {
     let mut c = ComposeConfig::default();
     c.camera.distance_m = [0.9, 0.5];
     assert_eq!(key_of(c), "compose.camera.distance_m: min 0.9 > max 0.5");
-    let mut c = ComposeConfig::default();
-    c.instances = [4, 2];
+    let c = ComposeConfig {
+        instances: [4, 2],
+        ..ComposeConfig::default()
+    };
     assert!(key_of(c).starts_with("compose.instances:"));
     let mut c = ComposeConfig::default();
     c.lighting.lights = [1, 20];
@@ -158,10 +160,12 @@ fn validate_names_the_key() {
     let mut c = ComposeConfig::default();
     c.background.variants = 0;
     assert!(key_of(c).starts_with("compose.background.variants:"));
-    let mut c = ComposeConfig::default();
-    c.placement = Placement::Bin {
-        inner_m: [0.3, 0.3],
-        wall_height_m: -1.0,
+    let c = ComposeConfig {
+        placement: Placement::Bin {
+            inner_m: [0.3, 0.3],
+            wall_height_m: -1.0,
+        },
+        ..ComposeConfig::default()
     };
     assert!(key_of(c).starts_with("compose.placement.wall_height_m:"));
     let c = ComposeConfig {
@@ -221,7 +225,7 @@ fn meshes_are_listed_in_the_documented_order() {
     let s = c.compose(&small_camera(), 3, None, None).unwrap();
     assert!(s.placed.iter().all(|p| p.mesh_index < all.len()));
     let n = s.annotated_count();
-    assert!(n >= 3 && n <= 6);
+    assert!((3..=6).contains(&n));
     assert!(s.placed[..n]
         .iter()
         .all(|p| p.role == Role::Target && p.obj_id.is_some()));
@@ -275,7 +279,7 @@ proptest! {
         for (pose, hull, _) in bodies(&c, &s) {
             assert_resting(&pose, hull);
         }
-        prop_assert!(s.lights.len() >= 1 && s.lights.len() <= 3);
+        prop_assert!((1..=3).contains(&s.lights.len()));
     }
 
     #[test]
