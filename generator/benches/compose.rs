@@ -58,6 +58,15 @@ fn bench(c: &mut Criterion) {
         ..ComposeConfig::default()
     };
     let comp = composer(&meshes, &table);
+    let ok: Vec<usize> = (1..=20u64)
+        .filter_map(|s| comp.compose(&k, s, None, None).ok())
+        .map(|s| s.placed.len() - 1)
+        .collect();
+    eprintln!(
+        "tabletop: {}/20 seeds composed; {:.1} placed objects on average (12 annotated + up to 3 distractors)",
+        ok.len(),
+        ok.iter().sum::<usize>() as f64 / ok.len().max(1) as f64
+    );
     let mut g = c.benchmark_group("compose");
     let mut seed = 0u64;
     g.bench_function("tabletop_15", |b| {
