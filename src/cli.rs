@@ -65,6 +65,40 @@ pub enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Generate a synthetic BOP dataset from a recipe (scenes/*.toml).
+    ///
+    /// Deterministic: the same recipe and seed give the same bytes for any --jobs and --shard.
+    /// Resumable: rerun the same command after an interruption and it finishes the missing
+    /// frames. Prints which renderer backend ran.
+    ///
+    /// Example: bico generate --recipe scenes/tabletop.toml --out out/tabletop --frames 50 --preview
+    Generate {
+        /// The recipe (TOML).
+        #[arg(long)]
+        recipe: PathBuf,
+        /// Output dataset folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override the recipe's frame count.
+        #[arg(long)]
+        frames: Option<u32>,
+        /// Override the recipe's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Render only shard I of N (0-based): a contiguous range of scene ids. Merge shards by
+        /// copying their folders into one.
+        #[arg(long, default_value = "0/1")]
+        shard: String,
+        /// Renderer: wgpu, cpu, or auto (wgpu when an adapter exists).
+        #[arg(long, default_value = "auto")]
+        backend: String,
+        /// Threads: one renders, the others add noise, encode and write.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Also write a contact sheet of the first frames to OUT/preview.png.
+        #[arg(long)]
+        preview: bool,
+    },
     /// Speed benchmarks of the hot paths.
     Bench {
         #[command(subcommand)]
@@ -74,6 +108,25 @@ pub enum Command {
 
 #[derive(Debug, Subcommand)]
 pub enum BenchWhat {
+    /// The generator's frame path: 640x480 RGB + depth + masks of a 10-object scene of real models
+    /// (LM-O / YCB-V from BICO_REAL_DATA or --models; built-in objects otherwise), render-only and
+    /// written-to-disk frames/s for each backend (wgpu and cpu).
+    ///
+    /// Example: BICO_REAL_DATA=../shared/data bico bench render --frames 50
+    Render {
+        /// Folder with obj_*.ply models in mm (default: $BICO_REAL_DATA/{lmo,ycbv}/models).
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// Frames per mode and backend.
+        #[arg(long, default_value_t = 30)]
+        frames: usize,
+        /// Threads for the to-disk mode.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Backends: wgpu, cpu (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "wgpu,cpu")]
+        backends: Vec<String>,
+    },
     /// The point-pair solver: Z = 100, N = M = 1000, both branches, filtering and ensemble.
     ///
     /// The last line printed is the median milliseconds of both branches together.

@@ -76,3 +76,27 @@ pub fn score(n: usize, seed: u64) -> anyhow::Result<ExitCode> {
     println!("score seconds: {secs:.3}");
     Ok(ExitCode::SUCCESS)
 }
+
+/// `bico bench render`: render-only and to-disk frames/s of the generator per backend.
+pub fn render(
+    models: Option<&std::path::Path>,
+    frames: usize,
+    jobs: usize,
+    backends: &[String],
+) -> anyhow::Result<ExitCode> {
+    use bico_generator::job::bench;
+    anyhow::ensure!(frames > 0, "--frames must be at least 1");
+    let backends = backends
+        .iter()
+        .map(|b| super::generate::parse_backend(b))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let (_, from) = bench::bench_models(models)?;
+    if from.starts_with("built-in") {
+        eprintln!("note: no real models found; falling back to {from}");
+    }
+    let tmp = std::env::temp_dir().join(format!("bico-bench-render-{}", std::process::id()));
+    let report = bench::bench_render(models, bench::bench_camera(), frames, jobs, &tmp, &backends);
+    let _ = std::fs::remove_dir_all(&tmp);
+    print!("{}", report?);
+    Ok(ExitCode::SUCCESS)
+}

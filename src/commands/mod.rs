@@ -3,6 +3,7 @@
 
 mod bench;
 mod dataset;
+mod generate;
 
 use std::process::ExitCode;
 
@@ -26,7 +27,32 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             symmetric.as_deref(),
             json.as_deref(),
         ),
+        Command::Generate {
+            recipe,
+            out,
+            frames,
+            seed,
+            shard,
+            backend,
+            jobs,
+            preview,
+        } => generate::generate(&generate::GenerateArgs {
+            recipe,
+            out,
+            frames,
+            seed,
+            shard,
+            backend,
+            jobs,
+            preview,
+        }),
         Command::Bench { what } => match what {
+            BenchWhat::Render {
+                models,
+                frames,
+                jobs,
+                backends,
+            } => bench::render(models.as_deref(), frames, jobs, &backends),
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
             BenchWhat::Score { estimates, seed } => bench::score(estimates, seed),
         },

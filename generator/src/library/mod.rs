@@ -9,9 +9,10 @@
 //! each symmetric object's texture is built to have exactly its symmetry).
 //!
 //! Every object is a pure function of its name: the same bytes on every run and any thread
-//! count (across platforms only as far as their libm `sin`/`cos` agree). This module never reads or writes files and never draws unseeded randomness.
-//! Loading meshes from files by path is not available here yet (it needs `Mesh::load` in
-//! `bico-dataset`); [`load_object`] accepts built-in names only.
+//! count (across platforms only as far as their libm `sin`/`cos` agree). Apart from those two
+//! functions this module never reads or writes files, and it never draws unseeded randomness.
+//! [`load_object`] also accepts a mesh file path (read with `Mesh::load`, the only file access
+//! here), and [`write_models`] writes a BOP `models/` folder (PLY in mm and `models_info.json`).
 
 mod build;
 mod objects;
@@ -22,7 +23,7 @@ use bico_dataset::{Mesh, ObjectModel, Symmetries};
 /// A built-in object: its stable name, mesh (metres, model frame) and symmetries.
 #[derive(Debug, Clone)]
 pub struct BuiltinObject {
-    /// Stable snake_case name (as in [`builtin_names`]).
+    /// Stable snake_case name (as in [`builtin_names`]); `"file"` for a mesh loaded from a path.
     pub name: &'static str,
     /// Closed, outward-oriented triangle mesh with unit vertex normals, uvs and a texture.
     pub mesh: Mesh,
@@ -33,9 +34,9 @@ pub struct BuiltinObject {
 /// Errors of the object library.
 #[derive(Debug, thiserror::Error)]
 pub enum LibraryError {
-    /// The spec is not a built-in name (and file loading is not available).
+    /// The spec is neither a built-in name nor a path with a mesh extension.
     #[error(
-        "object `{spec}` is not a built-in object (known: {known}); loading mesh files by path is not available yet"
+        "object `{spec}` is not a built-in object (known: {known}) nor a mesh file (.ply, .obj, .gltf, .glb, .stl)"
     )]
     UnknownObject {
         /// The spec as given.
@@ -51,6 +52,18 @@ pub enum LibraryError {
         /// The scale as given.
         scale: f64,
     },
+    /// A mesh file could not be loaded (the error names the file).
+    #[error("object `{spec}`: {source}")]
+    Mesh {
+        /// The spec as given.
+        spec: String,
+        /// The loader's error.
+        #[source]
+        source: bico_dataset::mesh::MeshError,
+    },
+    /// Writing the models folder failed (the error names the file).
+    #[error("{0}")]
+    Write(String),
 }
 
 /// The names of all built-in objects, in a fixed order.
@@ -82,8 +95,11 @@ pub fn object_model(obj: BuiltinObject, obj_id: u32) -> ObjectModel {
     ObjectModel::from_mesh(obj_id, obj.mesh, d, obj.symmetries)
 }
 
-/// An object by spec: a built-in name, scaled uniformly by `scale` (1.0 = real size). The
-/// positions and every symmetry's translation and axis offset scale with it.
+/// An object by spec: a built-in name, scaled uniformly by `scale` (1.0 = real size; the
+/// positions and every symmetry's translation and axis offset scale with it), or a path to a
+/// mesh file (`.ply`, `.obj`, `.gltf`, `.glb`, `.stl`), where `scale` is metres per file unit
+/// (`1e-3` for BOP models in mm). A loaded mesh has no symmetries (the caller adds them) and
+/// gets area-weighted vertex normals when the file has none; its `name` is `"file"`.
 pub fn load_object(spec: &str, scale: f64) -> Result<BuiltinObject, LibraryError> {
     if !(scale.is_finite() && scale > 0.0) {
         return Err(LibraryError::BadScale {
@@ -91,7 +107,9 @@ pub fn load_object(spec: &str, scale: f64) -> Result<BuiltinObject, LibraryError
             scale,
         });
     }
-    let mut obj = builtin(spec).ok_or_else(|| unknown(spec))?;
+    let Some(mut obj) = builtin(spec) else {
+        return load_mesh_file(spec, scale);
+    };
     if scale != 1.0 {
         let s32 = scale as f32;
         for p in &mut obj.mesh.positions {
@@ -105,6 +123,64 @@ pub fn load_object(spec: &str, scale: f64) -> Result<BuiltinObject, LibraryError
         }
     }
     Ok(obj)
+}
+
+fn load_mesh_file(spec: &str, scale: f64) -> Result<BuiltinObject, LibraryError> {
+    let path = std::path::Path::new(spec);
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    if !["ply", "obj", "gltf", "glb", "stl"].contains(&ext.as_str()) {
+        return Err(unknown(spec));
+    }
+    let mut mesh = Mesh::load(path, scale as f32).map_err(|source| LibraryError::Mesh {
+        spec: spec.to_string(),
+        source,
+    })?;
+    mesh.ensure_normals();
+    Ok(BuiltinObject {
+        name: "file",
+        mesh,
+        symmetries: Symmetries::default(),
+    })
+}
+
+/// Writes a BOP `models/` folder under `root`: `models/obj_{id:06}.ply` (binary PLY in mm, with
+/// its texture PNG beside it when the mesh has one) and `models/models_info.json` (diameter,
+/// bounding box min and size in mm, and the symmetries). `objects` are `(obj_id, mesh in
+/// metres, symmetries in metres)`. Every file is written atomically.
+pub fn write_models(
+    root: &std::path::Path,
+    objects: &[(u32, &Mesh, &Symmetries)],
+) -> Result<bico_dataset::bop::ModelsInfo, LibraryError> {
+    use bico_dataset::bop::{ModelInfo, ModelsInfo};
+    let mut info = ModelsInfo::new();
+    for &(id, mesh, sym) in objects {
+        let ply = root.join(format!("models/obj_{id:06}.ply"));
+        mesh.write_ply(&ply, 1e-3)
+            .map_err(|e| LibraryError::Write(e.to_string()))?;
+        let (lo, hi) = mesh.aabb();
+        let (lo, size) = (lo.as_dvec3() * 1e3, (hi - lo).as_dvec3() * 1e3);
+        let mut mi = ModelInfo {
+            diameter: diameter(mesh) * 1e3,
+            min_x: lo.x,
+            min_y: lo.y,
+            min_z: lo.z,
+            size_x: size.x,
+            size_y: size.y,
+            size_z: size.z,
+            symmetries_discrete: None,
+            symmetries_continuous: None,
+        };
+        mi.set_symmetries(sym);
+        info.insert(id, mi);
+    }
+    let path = root.join("models/models_info.json");
+    bico_dataset::bop::write_models_info(&path, &info)
+        .map_err(|e| LibraryError::Write(e.to_string()))?;
+    Ok(info)
 }
 
 fn unknown(spec: &str) -> LibraryError {
