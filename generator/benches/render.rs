@@ -1,6 +1,7 @@
 //! Render throughput: 640×480, 20 objects (~19k triangles), both backends, frames per second
-//! (criterion's "elements/s" with one element per frame). Run:
-//! `cargo bench -p bico-generator --bench render`.
+//! (criterion's "elements/s" with one element per frame); and the `bico bench render` scene (10
+//! real LM-O / YCB-V models from `BICO_REAL_DATA`, ~200k triangles, built-ins without it),
+//! frame + 3×-canvas silhouettes. Run: `cargo bench -p bico-generator --bench render`.
 
 use bico_dataset::{Intrinsics, Pose32};
 use bico_generator::render::{
@@ -67,6 +68,51 @@ fn bench(c: &mut Criterion) {
         });
     }
     g.finish();
+
+    let (real, from) = bico_generator::job::bench::bench_models(None).unwrap();
+    let k = bico_generator::job::bench::bench_camera();
+    let tris: usize = real.iter().map(|m| m.indices.len()).sum();
+    eprintln!(
+        "bench scene 2: {} objects, {tris} triangles ({from})",
+        real.len()
+    );
+    let mut g = c.benchmark_group("render_640x480_10real");
+    g.throughput(Throughput::Elements(1));
+    g.sample_size(10);
+    for (name, r) in backends.iter_mut() {
+        r.set_meshes(&real).unwrap();
+        let mut i = 0;
+        g.bench_function(format!("{name}/frame_and_silhouettes"), |b| {
+            b.iter(|| {
+                i += 1;
+                let s = bico_generator::job::bench::bench_scene(&real, k, i);
+                r.render(&s).unwrap();
+                r.render_silhouettes(&s, 3).unwrap()
+            })
+        });
+    }
+    g.finish();
+
+    // The `bico bench render` figures (render-only and written-to-disk frames/s), printed once.
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = std::env::var("BICO_BENCH_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20);
+    match bico_generator::job::bench::bench_render(
+        None,
+        k,
+        frames,
+        2,
+        tmp.path(),
+        &[
+            bico_generator::render::Backend::Wgpu,
+            bico_generator::render::Backend::Cpu,
+        ],
+    ) {
+        Ok(rep) => eprintln!("bico bench render:\n{rep}"),
+        Err(e) => eprintln!("bico bench render failed: {e}"),
+    }
 }
 
 criterion_group!(benches, bench);

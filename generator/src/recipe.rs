@@ -287,8 +287,7 @@ impl Recipe {
         let mut r = Self::from_toml_str(&text, path)?;
         let base = path.parent().unwrap_or(Path::new("."));
         for o in &mut r.objects {
-            if crate::library::builtin(&o.object).is_none() && Path::new(&o.object).is_relative()
-            {
+            if crate::library::builtin(&o.object).is_none() && Path::new(&o.object).is_relative() {
                 o.object = base.join(&o.object).to_string_lossy().into_owned();
             }
         }
@@ -372,7 +371,10 @@ impl Recipe {
             if let Some(sym) = &o.symmetries {
                 for (j, c) in sym.continuous.iter().enumerate() {
                     let a = glam::DVec3::from_array(c.axis);
-                    if !(a.is_finite() && a.length() > 1e-9 && c.offset_m.iter().all(|v| v.is_finite())) {
+                    if !(a.is_finite()
+                        && a.length() > 1e-9
+                        && c.offset_m.iter().all(|v| v.is_finite()))
+                    {
                         return Err(f(
                             &format!("objects[{i}].symmetries.continuous[{j}]"),
                             "axis must be finite and non-zero, offset_m finite".into(),
@@ -389,8 +391,7 @@ impl Recipe {
                 }
             }
         }
-        self.intrinsics()
-            .map_err(|e| f("camera", format!("{e}")))?;
+        self.intrinsics().map_err(|e| f("camera", format!("{e}")))?;
         let c = &self.camera;
         if c.width > 8192 || c.height > 8192 {
             return Err(f(
@@ -445,7 +446,9 @@ impl Recipe {
     /// distance must exceed every object's bounding radius (else the camera could sit inside
     /// it), and every object must fit in the view at the farthest camera distance.
     pub fn check_objects(&self, file: &Path, meshes: &[Mesh]) -> Result<(), RecipeError> {
-        let k = self.intrinsics().map_err(|e| Self::field(file, "camera", e.to_string()))?;
+        let k = self
+            .intrinsics()
+            .map_err(|e| Self::field(file, "camera", e.to_string()))?;
         let [d_min, d_max] = self.compose.camera.distance_m;
         for (i, m) in meshes.iter().enumerate() {
             let (lo, hi) = m.aabb();
@@ -614,7 +617,9 @@ object = "can"
 
     #[test]
     fn unknown_keys_are_refused_with_their_name() {
-        let e = parse(&format!("{MIN}\nframs = 3\n")).unwrap_err().to_string();
+        let e = parse(&format!("{MIN}\nframs = 3\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("r.toml") && e.contains("frams"), "{e}");
         let e = parse(&format!("{MIN}\n[images]\ndepth_scal = 1.0\n"))
             .unwrap_err()
@@ -626,7 +631,9 @@ object = "can"
         .unwrap_err()
         .to_string();
         assert!(e.contains("sensor.depth[0].sigma"), "{e}");
-        let ok = parse(&format!("{MIN}\n[[sensor.depth]]\nmodel = \"gaussian\"\nsigma_m = 0.002\n"));
+        let ok = parse(&format!(
+            "{MIN}\n[[sensor.depth]]\nmodel = \"gaussian\"\nsigma_m = 0.002\n"
+        ));
         assert!(ok.is_ok(), "{ok:?}");
     }
 
@@ -634,11 +641,23 @@ object = "can"
     fn impossible_values_name_the_key() {
         for (text, key) in [
             (MIN.replace("frames = 4", "frames = 0"), "`frames`"),
-            (format!("{MIN}frames_per_scene = 1001\n"), "frames_per_scene"),
+            (
+                format!("{MIN}frames_per_scene = 1001\n"),
+                "frames_per_scene",
+            ),
             (format!("split = \"models\"\n{MIN}"), "split"),
-            (format!("{MIN}[images]\ndepth_scale = 0.0\n"), "images.depth_scale"),
-            (format!("{MIN}[images]\njpeg_quality = 0\n"), "images.jpeg_quality"),
-            (format!("{MIN}[sensor]\nnoise_levels = [1.0, -1.0]\n"), "sensor.noise_levels[1]"),
+            (
+                format!("{MIN}[images]\ndepth_scale = 0.0\n"),
+                "images.depth_scale",
+            ),
+            (
+                format!("{MIN}[images]\njpeg_quality = 0\n"),
+                "images.jpeg_quality",
+            ),
+            (
+                format!("{MIN}[sensor]\nnoise_levels = [1.0, -1.0]\n"),
+                "sensor.noise_levels[1]",
+            ),
             (
                 format!("{MIN}[[objects]]\nobject = \"mug\"\nobj_id = 1\n"),
                 "objects[1].obj_id",
@@ -682,7 +701,10 @@ object = "can"
             .check_objects(Path::new("r.toml"), std::slice::from_ref(&big))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("compose.camera.distance_m") && e.contains("inside"), "{e}");
+        assert!(
+            e.contains("compose.camera.distance_m") && e.contains("inside"),
+            "{e}"
+        );
         r.compose.camera.distance_m = [0.5, 0.6];
         let e = r
             .check_objects(Path::new("r.toml"), std::slice::from_ref(&big))

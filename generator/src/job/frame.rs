@@ -112,7 +112,10 @@ pub(crate) fn write_frame(
     writers: &[std::sync::Mutex<DatasetWriter>],
 ) -> Result<usize, JobError> {
     let vis = visibility_of(ctx, r)?;
-    let gt_info: Vec<GtInfo> = vis.iter().map(|v| to_gt_info(chosen(v, ctx.rule))).collect();
+    let gt_info: Vec<GtInfo> = vis
+        .iter()
+        .map(|v| to_gt_info(chosen(v, ctx.rule)))
+        .collect();
     let masks: Vec<image::GrayImage> = vis.iter().map(|v| v.mask.clone()).collect();
     let masks_visib: Vec<image::GrayImage> = vis
         .into_iter()
@@ -166,7 +169,10 @@ pub(crate) fn write_frame(
                 &dir.join(format!("depth_clean_exr/{:06}.exr", r.im_id)),
                 &r.frame.depth,
             )?;
-            write_exr(&dir.join(format!("depth_noisy_exr/{:06}.exr", r.im_id)), &depth)?;
+            write_exr(
+                &dir.join(format!("depth_noisy_exr/{:06}.exr", r.im_id)),
+                &depth,
+            )?;
         }
         let stats = w.write_frame(r.scene_id, r.im_id, data)?;
         clamped += stats.clamped;

@@ -402,9 +402,8 @@ pub fn run(
     // Frames of this shard, minus those finished earlier.
     let scenes = opts.shard.scenes(recipe.scene_count());
     let fps = recipe.frames_per_scene as u64;
-    let frames: Vec<u64> = (scenes.start as u64 * fps
-        ..(scenes.end as u64 * fps).min(recipe.frames as u64))
-        .collect();
+    let frames: Vec<u64> =
+        (scenes.start as u64 * fps..(scenes.end as u64 * fps).min(recipe.frames as u64)).collect();
     let header = serde_json::to_string_pretty(&serde_json::json!({
         "format": 1,
         "shard": opts.shard.to_string(),
@@ -484,7 +483,12 @@ pub fn run(
         })
     };
 
-    let first_err = pipeline(&todo[..todo.len().min(limit)], jobs, &mut render_one, &process);
+    let first_err = pipeline(
+        &todo[..todo.len().min(limit)],
+        jobs,
+        &mut render_one,
+        &process,
+    );
     let interrupted = opts.stop_after.is_some_and(|n| n < todo.len());
     let mut book = book.into_inner().map_err(|_| JobError::Poisoned)?;
     if interrupted && first_err.is_none() {
@@ -581,7 +585,12 @@ pub(crate) fn pipeline(
         }
         drop(tx);
     });
-    first_err.or_else(|| errors.into_inner().ok().and_then(|mut v| v.drain(..).next()))
+    first_err.or_else(|| {
+        errors
+            .into_inner()
+            .ok()
+            .and_then(|mut v| v.drain(..).next())
+    })
 }
 
 #[allow(clippy::too_many_arguments)]

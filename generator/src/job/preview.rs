@@ -32,7 +32,12 @@ pub fn write_preview(
     let Some(scene) = sp.scenes().first() else {
         return Ok(0);
     };
-    let ids: Vec<u32> = scene.frame_ids()?.iter().copied().take(max_frames).collect();
+    let ids: Vec<u32> = scene
+        .frame_ids()?
+        .iter()
+        .copied()
+        .take(max_frames)
+        .collect();
     let mut rows: Vec<[RgbImage; 3]> = Vec::new();
     for &im in &ids {
         let rgb = scene.rgb(im)?;
@@ -72,7 +77,11 @@ pub fn write_preview(
     };
     let (w, h) = first[0].dimensions();
     let th = (TILE_W as f64 * h as f64 / w as f64).round().max(1.0) as u32;
-    let mut sheet = RgbImage::from_pixel(3 * TILE_W + 4, rows.len() as u32 * (th + 2) + 2, Rgb([255; 3]));
+    let mut sheet = RgbImage::from_pixel(
+        3 * TILE_W + 4,
+        rows.len() as u32 * (th + 2) + 2,
+        Rgb([255; 3]),
+    );
     for (r, tiles) in rows.iter().enumerate() {
         for (c, t) in tiles.iter().enumerate() {
             let small = imageops::resize(t, TILE_W, th, imageops::FilterType::Triangle);

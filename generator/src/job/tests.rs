@@ -111,8 +111,8 @@ fn tiny_run_is_a_valid_bop_dataset() {
     // The soup can has a continuous symmetry; its diameter is in mm.
     assert!(info[&1].symmetries_continuous.is_some());
     assert!(info[&1].diameter > 50.0 && info[&1].diameter < 300.0);
-    let cams = bop::scene::read_scene_camera(&root.join("train_pbr/000000/scene_camera.json"))
-        .unwrap();
+    let cams =
+        bop::scene::read_scene_camera(&root.join("train_pbr/000000/scene_camera.json")).unwrap();
     assert!(cams[&0].cam_w2c.is_some());
     assert_eq!(cams[&0].depth_scale, 0.1);
 }
@@ -132,7 +132,10 @@ fn output_is_identical_for_one_and_two_jobs_and_after_a_resume() {
     let s = run(&r, Path::new("t"), &o, &quiet).unwrap();
     assert!(s.interrupted);
     let s = run(&r, Path::new("t"), &opts(c.path(), 1), &quiet).unwrap();
-    assert!(s.frames_skipped < 5 && s.frames_written + s.frames_skipped == 5, "{s:?}");
+    assert!(
+        s.frames_skipped < 5 && s.frames_written + s.frames_skipped == 5,
+        "{s:?}"
+    );
     assert_same(a.path(), c.path());
     // A finished run resumed does nothing.
     let s = run(&r, Path::new("t"), &opts(c.path(), 1), &quiet).unwrap();
@@ -167,7 +170,10 @@ fn shards_are_disjoint_and_merge_into_the_one_shot_run() {
     let mut want = files(one.path());
     want.retain(|p, _| !p.starts_with(".bico_job"));
     let got = files(merged.path());
-    assert_eq!(want.keys().collect::<Vec<_>>(), got.keys().collect::<Vec<_>>());
+    assert_eq!(
+        want.keys().collect::<Vec<_>>(),
+        got.keys().collect::<Vec<_>>()
+    );
     for (k, v) in &want {
         assert!(v == &got[k], "{} differs", k.display());
     }
@@ -201,7 +207,10 @@ fn noise_sweep_writes_paired_splits_and_sweep_json() {
         .zip(&z1.data)
         .filter(|(a, b)| (**a - **b).abs() > 1e-4)
         .count();
-    assert!(diff > z0.valid_count() / 2, "level 3 noise changed only {diff} pixels");
+    assert!(
+        diff > z0.valid_count() / 2,
+        "level 3 noise changed only {diff} pixels"
+    );
     let problems = bop::validate(d.path());
     assert!(!bop::validate::has_errors(&problems), "{problems:#?}");
 }
@@ -282,8 +291,9 @@ fn occlusion_targets_land_in_their_bins_with_equal_counts() {
     assert_eq!(s.occlusion_frames, 4);
     let ds = bop::Dataset::open(d.path()).unwrap();
     let sc = ds.split("train_pbr").unwrap().scene(0).unwrap();
-    let info = bop::scene::read_scene_gt_info(&d.path().join("train_pbr/000000/scene_gt_info.json"))
-        .unwrap();
+    let info =
+        bop::scene::read_scene_gt_info(&d.path().join("train_pbr/000000/scene_gt_info.json"))
+            .unwrap();
     let mut per_bin = [0; 2];
     for im in 0..4u32 {
         let b = sc.bico(im).unwrap().expect("every frame has a target");
@@ -291,7 +301,10 @@ fn occlusion_targets_land_in_their_bins_with_equal_counts() {
         assert_eq!(b.visib_range, want);
         let v = info[&im][b.target_gt_id as usize].visib_fract;
         assert_eq!(v, b.visib_fract);
-        assert!(v >= want[0] && (v < want[1] || want[1] >= 1.0), "frame {im}: {v} not in {want:?}");
+        assert!(
+            v >= want[0] && (v < want[1] || want[1] >= 1.0),
+            "frame {im}: {v} not in {want:?}"
+        );
         per_bin[(im % 2) as usize] += 1;
     }
     assert_eq!(per_bin, [2, 2]);
