@@ -726,4 +726,34 @@ object = "can"
         assert_eq!(r.occlusion_bin(0), Some([0.0, 0.5]));
         assert_eq!(r.occlusion_bin(3), Some([0.5, 1.0]));
     }
+
+    #[test]
+    fn shipped_recipes_parse_and_fit_their_objects() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenes");
+        let mut n = 0;
+        for name in [
+            "tabletop",
+            "occlusion-sweep",
+            "noise-sweep",
+            "linemod-like",
+            "ycbv-like",
+        ] {
+            let path = dir.join(format!("{name}.toml"));
+            let r = Recipe::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            let meshes: Vec<Mesh> = r
+                .objects
+                .iter()
+                .map(|o| {
+                    crate::library::load_object(&o.object, o.scale)
+                        .unwrap()
+                        .mesh
+                })
+                .collect();
+            r.check_objects(&path, &meshes)
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(r.name, name);
+            n += 1;
+        }
+        assert_eq!(n, 5);
+    }
 }
