@@ -18,6 +18,7 @@ pub mod geometry;
 pub mod loss;
 pub mod net;
 pub mod solver;
+pub mod train;
 pub mod train_step;
 
 pub use error::SolverError;
