@@ -15,8 +15,11 @@ pub mod baseline;
 pub mod bench;
 pub mod error;
 pub mod geometry;
+pub mod infer;
 pub mod loss;
 pub mod net;
+pub mod run;
+pub mod sample;
 pub mod solver;
 pub mod train_step;
 
