@@ -15,6 +15,7 @@
 //! This module must never read the test split for validation, never draw an unseeded random
 //! number, and never leave a partial file in the run folder.
 
+pub mod bop;
 pub mod data;
 pub mod fit;
 pub mod init;
@@ -24,6 +25,7 @@ pub mod validate;
 
 use std::path::PathBuf;
 
+pub use bop::{train, NetSize, TrainConfig, ValSource};
 pub use data::{Item, SyntheticData, TrainData};
 pub use fit::{fit, EpochRecord, FitConfig, BEST_CKPT, LAST_CKPT, LOG_CSV, VAL_CSV};
 pub use schedule::{learning_rate, lr_multiplier};
@@ -165,9 +167,12 @@ pub enum TrainError {
     /// No training instance to train on.
     #[error("no training instances")]
     NoInstances,
-    /// Loading an instance failed.
-    #[error("{0}")]
-    Data(String),
+    /// Sampling an instance failed (names the file or the instance).
+    #[error(transparent)]
+    Sample(#[from] crate::sample::SampleError),
+    /// Reading or writing `run.json` failed (names the file).
+    #[error(transparent)]
+    Run(#[from] crate::run::RunError),
 }
 
 #[cfg(test)]

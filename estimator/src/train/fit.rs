@@ -28,14 +28,7 @@ use super::schedule::learning_rate;
 use super::validate::{evaluate_batch, InstanceErrors, ValMetrics};
 use super::{TrainError, TrainEvent, TrainSummary};
 
-/// File names inside the run folder.
-pub const BEST_CKPT: &str = "best.ckpt";
-/// The resume checkpoint (weights and Adam state), rewritten after every epoch.
-pub const LAST_CKPT: &str = "last.ckpt";
-/// Per-step losses.
-pub const LOG_CSV: &str = "log.csv";
-/// Per-epoch validation.
-pub const VAL_CSV: &str = "val.csv";
+pub use crate::run::{BEST_CKPT, LAST_CKPT, LOG_CSV, VAL_CSV};
 
 /// What the loop needs besides the data.
 #[derive(Debug, Clone)]
