@@ -65,6 +65,15 @@ pub enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Train BiCo-Net on a BOP dataset; resumes when RUN already holds a run.
+    ///
+    /// Writes RUN/run.json, RUN/best.ckpt (best validation ADD(-S) AUC of the PoseReg pose),
+    /// RUN/last.ckpt (weights + Adam state, every epoch), RUN/log.csv (every loss term per step)
+    /// and RUN/val.csv (per epoch). Validation uses a held-out split or a held-out fraction of the
+    /// training split's scenes, never a test split.
+    ///
+    /// Example: bico train --data out/ds --config small --out runs/small --epochs 20 --crop 64
+    Train(TrainArgs),
     /// Speed benchmarks of the hot paths.
     Bench {
         #[command(subcommand)]
@@ -99,4 +108,52 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+}
+
+/// Flags of `bico train`.
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Root folder of the BOP dataset.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Network size: small (CPU-sized widths) or paper (the reference layer sizes).
+    #[arg(long, default_value = "small", value_parser = ["small", "paper"])]
+    pub config: String,
+    /// Run folder (created; an existing run is resumed from last.ckpt).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Total epochs (the learning-rate steps sit at 1/5, 2/5, 3/5, 4/5 of them).
+    #[arg(long, default_value_t = 50)]
+    pub epochs: usize,
+    /// Instances per micro-batch.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Micro-batches whose gradients are summed before each Adam step.
+    #[arg(long, default_value_t = 1)]
+    pub accum: usize,
+    /// Seed of everything random.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Training split.
+    #[arg(long, default_value = "train_pbr")]
+    pub split: String,
+    /// Validation split (not a test split).
+    #[arg(long, conflicts_with = "val_fraction")]
+    pub val_split: Option<String>,
+    /// Fraction of the training split's scenes held out for validation (default 0.1).
+    #[arg(long)]
+    pub val_fraction: Option<f64>,
+    /// Object ids to train on (comma-separated; default: every object with instances).
+    #[arg(long, value_delimiter = ',')]
+    pub objects: Option<Vec<u32>>,
+    /// Crop: a fixed square side in pixels (multiple of 8, e.g. 64 or 96) or "paper"
+    /// (boxes rounded up to multiples of 40 px at native size, one instance per micro-batch).
+    #[arg(long, default_value = "96")]
+    pub crop: String,
+    /// At most this many validation instances per epoch (0 = all).
+    #[arg(long, default_value_t = 64)]
+    pub max_val: usize,
+    /// Turn off training augmentation.
+    #[arg(long)]
+    pub no_augment: bool,
 }

@@ -3,6 +3,7 @@
 
 mod bench;
 mod dataset;
+mod train;
 
 use std::process::ExitCode;
 
@@ -26,6 +27,7 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             symmetric.as_deref(),
             json.as_deref(),
         ),
+        Command::Train(args) => train::run(&args),
         Command::Bench { what } => match what {
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
             BenchWhat::Score { estimates, seed } => bench::score(estimates, seed),

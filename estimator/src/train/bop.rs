@@ -33,7 +33,7 @@ pub enum NetSize {
     /// [`BicoNetConfig::paper`]: the reference layer sizes, N = M = 1000.
     Paper,
     /// Explicit sizes (`n_classes` is replaced by the run's object count).
-    Custom(BicoNetConfig),
+    Custom(Box<BicoNetConfig>),
 }
 
 /// Where validation instances come from.
@@ -111,7 +111,7 @@ impl TrainConfig {
         let mut c = match &self.net {
             NetSize::Small => BicoNetConfig::small(n_classes),
             NetSize::Paper => BicoNetConfig::paper(n_classes),
-            NetSize::Custom(c) => c.clone(),
+            NetSize::Custom(c) => (**c).clone(),
         };
         c.n_classes = n_classes;
         if let Some(s) = self.crop {
@@ -445,7 +445,7 @@ mod tests {
         let out = tempfile::tempdir().unwrap();
         // YCB-V obj 5 appears in scenes 1, 2 and 50 (two frames each): one scene is held out.
         let mut cfg = TrainConfig::new(root.join("ycbv"), out.path());
-        cfg.net = NetSize::Custom(toy_net());
+        cfg.net = NetSize::Custom(Box::new(toy_net()));
         cfg.split = "test".into();
         cfg.val = ValSource::Fraction(0.34);
         cfg.objects = Some(vec![5]);

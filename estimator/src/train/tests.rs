@@ -4,7 +4,7 @@ use std::cell::RefCell;
 use std::path::Path;
 
 use super::*;
-use crate::net::{load_checkpoint, BicoNetConfig, EncoderConfig};
+use crate::net::{load_checkpoint, BicoNet, BicoNetConfig, EncoderConfig};
 use burn::tensor::Device;
 
 /// The small topology at toy widths, without dropout (no use of burn's global RNG at all).
@@ -253,4 +253,62 @@ fn overfits_a_few_synthetic_instances() {
     assert_eq!(best.add_s_mean, best.adds_mean);
     let ck = load_checkpoint(&dir.path().join(BEST_CKPT), Some(&tiny()), &Device::flex()).unwrap();
     assert!(ck.optimizer.is_none());
+}
+
+/// Throughput of the `small` network's Adam steps (batch 8, N = M = 500) at 64 and 96 px, and
+/// of a whole `fit` epoch on 64 synthetic instances; prints instances/s and VmHWM. Timing only
+/// (no assertion on speed): `cargo test -p bico-estimator --lib small_throughput -- --ignored
+/// --nocapture`. The criterion bench `benches/train.rs` measures the same in release.
+#[test]
+#[ignore]
+fn small_throughput() {
+    use crate::train_step::{adam, train_step, Batch};
+    use burn::module::Module;
+    let ad = Device::flex().autodiff();
+    for crop in [64usize, 96] {
+        let mut c = BicoNetConfig::small(1);
+        c.crop = crop;
+        let b = Batch::synthetic(8, crop, crop, c.n_points, c.m_points, c.k_points, 1);
+        let mut model = BicoNet::new(&c, &Device::flex()).to_device(&ad).train();
+        let mut optim = adam();
+        let (m, r) = train_step(model, &mut optim, &b, 1e-4, &ad);
+        r.unwrap();
+        model = m;
+        let reps = 5;
+        let t0 = std::time::Instant::now();
+        for _ in 0..reps {
+            let (m, r) = train_step(model, &mut optim, &b, 1e-4, &ad);
+            r.unwrap();
+            model = m;
+        }
+        let s = t0.elapsed().as_secs_f64() / reps as f64;
+        eprintln!(
+            "small, crop {crop}, batch 8: {:.0} ms a step, {:.1} instances/s",
+            s * 1e3,
+            8.0 / s
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = BicoNetConfig::small(1);
+    c.crop = 64;
+    let d = SyntheticData::for_config(&c, 64, 16, 3);
+    let mut cfg = config(dir.path(), 1, 1);
+    cfg.net = c;
+    cfg.batch = 8;
+    cfg.accum = 1;
+    let t0 = std::time::Instant::now();
+    let s = run(&cfg, &d).unwrap();
+    let hwm = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|st| {
+            st.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .map(|l| l.to_string())
+        })
+        .unwrap_or_default();
+    eprintln!(
+        "fit epoch, small crop 64, 64 + 16 val instances: {:.1} s wall, {:.1} instances/s in steps; {hwm}",
+        t0.elapsed().as_secs_f64(),
+        s.instances_per_s
+    );
 }

@@ -1,0 +1,185 @@
+//! `bico train`: flags → [`TrainConfig`], a progress bar, the summary.
+
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use bico_estimator::train::{train, NetSize, TrainConfig, TrainEvent, ValSource};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::cli::TrainArgs;
+
+/// Builds the library configuration from the flags.
+pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
+    let mut c = TrainConfig::new(&a.data, &a.out);
+    c.net = match a.config.as_str() {
+        "small" => NetSize::Small,
+        "paper" => NetSize::Paper,
+        other => bail!("--config {other}: expected small or paper"),
+    };
+    c.epochs = a.epochs;
+    c.batch = a.batch;
+    c.accum = a.accum;
+    c.seed = a.seed;
+    c.split = a.split.clone();
+    c.val = match (&a.val_split, a.val_fraction) {
+        (Some(s), _) => ValSource::Split(s.clone()),
+        (None, Some(f)) => ValSource::Fraction(f),
+        (None, None) => ValSource::Fraction(0.1),
+    };
+    c.objects = a.objects.clone();
+    c.crop = if a.crop == "paper" {
+        None
+    } else {
+        let s: u32 = a
+            .crop
+            .parse()
+            .with_context(|| format!("--crop {}: expected a pixel size or `paper`", a.crop))?;
+        if s == 0 || !s.is_multiple_of(8) {
+            bail!("--crop {s}: must be a positive multiple of 8");
+        }
+        Some(s)
+    };
+    c.max_val = a.max_val;
+    c.augment = !a.no_augment;
+    Ok(c)
+}
+
+/// `bico train ...`.
+pub fn run(a: &TrainArgs) -> anyhow::Result<ExitCode> {
+    let cfg = config(a)?;
+    let bar = ProgressBar::hidden();
+    let progress = |e: TrainEvent| match e {
+        TrainEvent::Start {
+            start_epoch,
+            epochs,
+            steps_per_epoch,
+            train_instances,
+            val_instances,
+        } => {
+            let total = (epochs.saturating_sub(start_epoch) * steps_per_epoch) as u64;
+            bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            bar.set_length(total);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} steps, eta {eta} {msg}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            bar.println(format!(
+                "training on {train_instances} instances, validating on {val_instances}; epochs {start_epoch}..{epochs}, {steps_per_epoch} steps each"
+            ));
+        }
+        TrainEvent::Step {
+            epoch, terms, lr, ..
+        } => {
+            bar.inc(1);
+            bar.set_message(format!(
+                "epoch {epoch} loss {:.4} (pose {:.4}) lr {lr:.1e}",
+                terms.total, terms.pose
+            ));
+        }
+        TrainEvent::EpochEnd {
+            epoch,
+            instances,
+            skipped,
+            val,
+            best,
+        } => {
+            let v = match val {
+                Some(v) => format!(
+                    "val ADD-S AUC {:.2}, ADD(-S) AUC {:.2}, ADD-S<2cm {:.1}%, mean ADD(-S) {:.4} m",
+                    v.adds_auc,
+                    v.add_s_auc,
+                    100.0 * v.adds_lt_2cm,
+                    v.add_s_mean
+                ),
+                None => "no validation".into(),
+            };
+            bar.println(format!(
+                "epoch {epoch}: {instances} instances ({skipped} skipped, no depth); {v}{}",
+                if best { " *best*" } else { "" }
+            ));
+        }
+    };
+    let summary = train(&cfg, &progress)?;
+    bar.finish_and_clear();
+    println!(
+        "{}: {} epochs run ({}..{}), {} instances at {:.1} instances/s, {} skipped; best epoch {}",
+        cfg.out.display(),
+        summary.epochs_run,
+        summary.start_epoch,
+        summary.epochs,
+        summary.instances,
+        summary.instances_per_s,
+        summary.skipped,
+        summary
+            .best_epoch
+            .map_or("-".to_string(), |e| e.to_string())
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{Cli, Command};
+    use clap::Parser;
+
+    fn args(extra: &[&str]) -> anyhow::Result<TrainConfig> {
+        let mut v = vec!["bico", "train", "--data", "ds", "--out", "run"];
+        v.extend_from_slice(extra);
+        let cli = Cli::try_parse_from(v)?;
+        match cli.command {
+            Command::Train(a) => config(&a),
+            _ => anyhow::bail!("not train"),
+        }
+    }
+
+    #[test]
+    fn flags_become_the_library_config() {
+        let c = args(&[]).unwrap();
+        assert_eq!(c.net, NetSize::Small);
+        assert_eq!(c.crop, Some(96));
+        assert_eq!(c.val, ValSource::Fraction(0.1));
+        assert_eq!((c.epochs, c.batch, c.accum), (50, 8, 1));
+        let c = args(&[
+            "--config",
+            "paper",
+            "--epochs",
+            "3",
+            "--batch",
+            "1",
+            "--accum",
+            "8",
+            "--seed",
+            "4",
+            "--val-split",
+            "val",
+            "--objects",
+            "1,5",
+            "--crop",
+            "paper",
+            "--no-augment",
+        ])
+        .unwrap();
+        assert_eq!(c.net, NetSize::Paper);
+        assert_eq!((c.epochs, c.batch, c.accum, c.seed), (3, 1, 8, 4));
+        assert_eq!(c.val, ValSource::Split("val".into()));
+        assert_eq!(c.objects, Some(vec![1, 5]));
+        assert_eq!(c.crop, None);
+        assert!(!c.augment);
+        assert_eq!(
+            args(&["--val-fraction", "0.25"]).unwrap().val,
+            ValSource::Fraction(0.25)
+        );
+    }
+
+    #[test]
+    fn bad_flags_are_refused() {
+        assert!(args(&["--crop", "60"]).is_err());
+        assert!(args(&["--crop", "big"]).is_err());
+        assert!(args(&["--config", "huge"]).is_err());
+        assert!(args(&["--val-split", "val", "--val-fraction", "0.2"]).is_err());
+    }
+}
