@@ -37,9 +37,15 @@ fn every_variant_gives_a_finite_pose_from_a_random_small_net() {
     let s = InstanceSample::synthetic(&truth(), (32, 32), (128, 128, 64), 3);
     let out = forward_sample(&net, &s, &device);
     assert_eq!(out.pose_quat.len(), 128 * 4);
+    // A random network's BCM outputs span a tiny volume: let RANSAC accept small triangles.
+    let base = InferOptions::default();
     let opts = InferOptions {
         z: 20,
-        ..InferOptions::default()
+        ransac: RansacConfig {
+            min_triangle_area_m2: 1e-16,
+            ..base.ransac
+        },
+        ..base
     };
     let variants = all_variants();
     let res = infer_instance(&s, Some(&out), &variants, &opts, 0.0);
@@ -165,12 +171,11 @@ fn estimate_split_icp_without_a_model_and_counts_failures() {
     let e = &r.variants[0].estimates[0];
     assert_eq!((e.scene_id, e.im_id, e.obj_id), (1, 0, 1));
     assert!(e.time > 0.0 && e.pose.is_finite());
-    // The observed front face lies on the cube: the translation is within the cube's size.
-    assert!(
-        (e.pose.t - DVec3::new(0.0, 0.0, 0.5)).length() < 0.03,
-        "{}",
-        e.pose.t
-    );
+    // ICP puts a face of the cube (front or back: it cannot tell) on the observed plane
+    // z = 0.48 m, centred on it.
+    let t = e.pose.t;
+    assert!(t.x.abs() < 5e-3 && t.y.abs() < 5e-3, "{t}");
+    assert!(((t.z - 0.48).abs() - 0.02).abs() < 3e-3, "{t}");
     // A network variant without a model is refused.
     let e = estimate_split(
         &ds,

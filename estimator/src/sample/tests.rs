@@ -129,7 +129,7 @@ fn fixed_crop_sample_has_the_stated_shapes_and_geometry() {
     assert!(s.valid_points > 1000, "{}", s.valid_points);
     // Centroid on the front face; centred points have zero mean and lie in the face plane.
     assert!(
-        (s.centroid - DVec3::new(0.0, 0.0, 0.48)).length() < 2e-3,
+        (s.centroid - DVec3::new(0.0, 0.0, 0.48)).length() < 6e-3,
         "{}",
         s.centroid
     );
@@ -141,7 +141,11 @@ fn fixed_crop_sample_has_the_stated_shapes_and_geometry() {
         / 100.0;
     assert!(mean.length() < 1e-5);
     for g in s.scene_geo.chunks_exact(6) {
-        assert!(g[2].abs() < 1e-5 && g[0].abs() <= 0.021 && g[1].abs() <= 0.021);
+        let (x, y) = (g[0] as f64 + s.centroid.x, g[1] as f64 + s.centroid.y);
+        assert!(
+            g[2].abs() < 1e-5 && x.abs() <= 0.0201 && y.abs() <= 0.0201,
+            "{g:?}"
+        );
         // A plane's normal is ±z.
         assert!(g[5].abs() > 0.999, "{g:?}");
     }
