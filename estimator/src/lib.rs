@@ -15,9 +15,13 @@ pub mod baseline;
 pub mod bench;
 pub mod error;
 pub mod geometry;
+pub mod infer;
 pub mod loss;
 pub mod net;
+pub mod run;
+pub mod sample;
 pub mod solver;
+pub mod train;
 pub mod train_step;
 
 pub use error::SolverError;

@@ -4,6 +4,7 @@
 mod bench;
 mod dataset;
 mod generate;
+mod train;
 
 use std::process::ExitCode;
 
@@ -46,6 +47,7 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             jobs,
             preview,
         }),
+        Command::Train(args) => train::run(&args),
         Command::Bench { what } => match what {
             BenchWhat::Render {
                 models,
