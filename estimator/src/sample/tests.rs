@@ -220,8 +220,8 @@ fn collate_stacks_and_centres_the_target() {
     let b = collate(&s).unwrap();
     assert_eq!(b.batch, 3);
     b.validate().unwrap();
-    for i in 0..3 {
-        let t = DVec3::new(0.0, 0.0, 0.5) - s[i].centroid;
+    for (i, si) in s.iter().enumerate() {
+        let t = DVec3::new(0.0, 0.0, 0.5) - si.centroid;
         assert!((b.gt_trans[3 * i + 2] as f64 - t.z).abs() < 1e-6);
         assert_eq!(
             &b.gt_rot[9 * i..9 * i + 9],
