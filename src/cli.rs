@@ -65,6 +65,64 @@ pub enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Estimate the pose of every GT instance of a split and write BOP19 results CSVs.
+    ///
+    /// Masks are the dataset's mask_visib (GT masks stand in for a detector). Variants:
+    /// pose-reg, bcm-s, bcm-s-pr, bcm-m, bcm-m-pr, bcm, full (default), ransac, ransac-s,
+    /// ransac-m, icp (no --model needed), each with an optional :parity, :proper, :quaternion or
+    /// :robust averaging. Several variants write one CSV each, results_<variant>.csv.
+    ///
+    /// Example: bico estimate --model runs/lm --data ../shared/data/lm --out est.csv --variant full --variant pose-reg
+    Estimate {
+        /// Training run folder (run.json + best.ckpt); not needed for `--variant icp`.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Root folder of the BOP dataset.
+        #[arg(long)]
+        data: PathBuf,
+        /// Split to estimate.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Output CSV (with several variants: its stem + _<variant>).
+        #[arg(long)]
+        out: PathBuf,
+        /// Variant(s) to run (repeatable).
+        #[arg(long = "variant")]
+        variants: Vec<bico_estimator::infer::Variant>,
+        /// FPS points per set Z of the point-pair branches.
+        #[arg(long, default_value_t = 100)]
+        z: usize,
+        /// Seed of sampling and FPS.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Estimate, then score like `bico score`: per object, pooled, per visible-fraction bin, and
+    /// the number of failed instances (no valid depth, solver failure, unknown object).
+    ///
+    /// Example: bico evaluate --data ../shared/data/lm --variant icp
+    Evaluate {
+        /// Training run folder; not needed for `--variant icp`.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Root folder of the BOP dataset.
+        #[arg(long)]
+        data: PathBuf,
+        /// Split to evaluate.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Variant(s) to run (repeatable).
+        #[arg(long = "variant")]
+        variants: Vec<bico_estimator::infer::Variant>,
+        /// FPS points per set Z.
+        #[arg(long, default_value_t = 100)]
+        z: usize,
+        /// Seed of sampling and FPS.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also write every score as JSON here (one object per variant).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Speed benchmarks of the hot paths.
     Bench {
         #[command(subcommand)]

@@ -3,6 +3,7 @@
 
 mod bench;
 mod dataset;
+mod estimate;
 
 use std::process::ExitCode;
 
@@ -24,6 +25,44 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             &results,
             &split,
             symmetric.as_deref(),
+            json.as_deref(),
+        ),
+        Command::Estimate {
+            model,
+            data,
+            split,
+            out,
+            variants,
+            z,
+            seed,
+        } => estimate::estimate(
+            &estimate::EstimateArgs {
+                model: model.as_deref(),
+                data: &data,
+                split: &split,
+                variants: &variants,
+                z,
+                seed,
+            },
+            &out,
+        ),
+        Command::Evaluate {
+            model,
+            data,
+            split,
+            variants,
+            z,
+            seed,
+            json,
+        } => estimate::evaluate(
+            &estimate::EstimateArgs {
+                model: model.as_deref(),
+                data: &data,
+                split: &split,
+                variants: &variants,
+                z,
+                seed,
+            },
             json.as_deref(),
         ),
         Command::Bench { what } => match what {
