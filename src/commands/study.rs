@@ -50,12 +50,7 @@ pub fn run(
     let (Some(recipe), Some(out)) = (recipe, out) else {
         anyhow::bail!("bico study needs --recipe and --out (or --report-only / --compare)");
     };
-    let r = crate::study::recipe::StudyRecipe::load(recipe)?;
-    anyhow::bail!(
-        "{}: recipe {:?} is valid, but this build has no generate/train/evaluate stages yet \
-         (they need generator::job and estimator::{{train, infer}}); nothing written to {}",
-        recipe.display(),
-        r.study.name,
-        out.display()
-    )
+    crate::study::run::run_study(recipe, out)?;
+    println!("{}", out.join("report").join("report.md").display());
+    Ok(ExitCode::SUCCESS)
 }

@@ -74,6 +74,7 @@ fn glyph(c: char) -> [u8; 7] {
 }
 
 /// Whether `c` has its own glyph (not the `?` fallback).
+#[cfg(test)]
 pub fn has_glyph(c: char) -> bool {
     c == '?' || glyph(c) != glyph('\u{1}')
 }

@@ -287,13 +287,4 @@ impl StudyResults {
         }
         bad
     }
-
-    /// A copy with every timing set to zero, for comparing two runs' numbers.
-    pub fn without_timings(&self) -> StudyResults {
-        let mut r = self.clone();
-        for s in &mut r.stages {
-            s.seconds = 0.0;
-        }
-        r
-    }
 }
