@@ -123,6 +123,36 @@ impl BicoNetConfig {
         }
     }
 
+    /// The small topology at toy widths (N = 48, M = 40, K = 24, 16 px crops), for debug-mode
+    /// tests and smoke runs only: it trains in milliseconds and learns little.
+    pub fn toy(n_classes: usize) -> Self {
+        let mut c = Self::small(n_classes);
+        c.n_points = 48;
+        c.m_points = 40;
+        c.k_points = 24;
+        c.crop = 16;
+        c.image.stem = 8;
+        c.image.widths = [8, 8, 16, 16];
+        c.image.psp_out = 16;
+        c.image.up = [16, 8, 8];
+        c.image.emb_dim = 8;
+        c.image.dropout = false;
+        let enc = EncoderConfig {
+            c1: 8,
+            c2: 16,
+            g1: 32,
+            g2: 64,
+            out: 32,
+        };
+        c.scene = enc.clone();
+        c.model = enc;
+        c.global_s = [32, 64];
+        c.pose_s = [32, 64];
+        c.global_m = [32, 32];
+        c.head = [64, 32, 16];
+        c
+    }
+
     /// The same topology at about 1/8 of the widths (1/4 for the image stem), one BasicBlock
     /// per ResNet layer, N = M = 500, K = 250, 80 px crops: trains a batch of 8 in about a
     /// second or less on a 2-core CPU.

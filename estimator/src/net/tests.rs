@@ -9,31 +9,7 @@ use crate::train_step::{adam, forward_loss, train_step, train_step_accumulated, 
 
 /// The small topology at toy widths, for debug-mode tests.
 fn tiny() -> BicoNetConfig {
-    let mut c = BicoNetConfig::small(1);
-    c.n_points = 48;
-    c.m_points = 40;
-    c.k_points = 24;
-    c.crop = 16;
-    c.image.stem = 8;
-    c.image.widths = [8, 8, 16, 16];
-    c.image.psp_out = 16;
-    c.image.up = [16, 8, 8];
-    c.image.emb_dim = 8;
-    c.image.dropout = false;
-    let enc = EncoderConfig {
-        c1: 8,
-        c2: 16,
-        g1: 32,
-        g2: 64,
-        out: 32,
-    };
-    c.scene = enc.clone();
-    c.model = enc;
-    c.global_s = [32, 64];
-    c.pose_s = [32, 64];
-    c.global_m = [32, 32];
-    c.head = [64, 32, 16];
-    c
+    BicoNetConfig::toy(1)
 }
 
 fn tiny_batch(c: &BicoNetConfig, b: usize, seed: u64) -> Batch {

@@ -363,7 +363,6 @@ pub fn train(cfg: &TrainConfig, progress: &dyn Fn(TrainEvent)) -> Result<TrainSu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::net::EncoderConfig;
 
     fn inst(scene: u32, im: u32) -> InstanceRef {
         InstanceRef {
@@ -413,29 +412,10 @@ mod tests {
     }
 
     fn toy_net() -> BicoNetConfig {
-        let mut c = BicoNetConfig::small(1);
+        let mut c = BicoNetConfig::toy(1);
         c.n_points = 64;
         c.m_points = 48;
-        c.k_points = 24;
-        c.image.stem = 8;
-        c.image.widths = [8, 8, 16, 16];
-        c.image.psp_out = 16;
-        c.image.up = [16, 8, 8];
-        c.image.emb_dim = 8;
-        c.image.dropout = false;
-        let enc = EncoderConfig {
-            c1: 8,
-            c2: 16,
-            g1: 32,
-            g2: 64,
-            out: 32,
-        };
-        c.scene = enc.clone();
-        c.model = enc;
-        c.global_s = [32, 64];
-        c.pose_s = [32, 64];
-        c.global_m = [32, 32];
-        c.head = [64, 32, 16];
+        c.crop = BicoNetConfig::small(1).crop;
         c
     }
 

@@ -4,36 +4,12 @@ use std::cell::RefCell;
 use std::path::Path;
 
 use super::*;
-use crate::net::{load_checkpoint, BicoNet, BicoNetConfig, EncoderConfig};
+use crate::net::{load_checkpoint, BicoNet, BicoNetConfig};
 use burn::tensor::Device;
 
 /// The small topology at toy widths, without dropout (no use of burn's global RNG at all).
 fn tiny() -> BicoNetConfig {
-    let mut c = BicoNetConfig::small(1);
-    c.n_points = 48;
-    c.m_points = 40;
-    c.k_points = 24;
-    c.crop = 16;
-    c.image.stem = 8;
-    c.image.widths = [8, 8, 16, 16];
-    c.image.psp_out = 16;
-    c.image.up = [16, 8, 8];
-    c.image.emb_dim = 8;
-    c.image.dropout = false;
-    let enc = EncoderConfig {
-        c1: 8,
-        c2: 16,
-        g1: 32,
-        g2: 64,
-        out: 32,
-    };
-    c.scene = enc.clone();
-    c.model = enc;
-    c.global_s = [32, 64];
-    c.pose_s = [32, 64];
-    c.global_m = [32, 32];
-    c.head = [64, 32, 16];
-    c
+    BicoNetConfig::toy(1)
 }
 
 fn config(out: &Path, epochs: usize, seed: u64) -> FitConfig {
