@@ -85,6 +85,10 @@ pub enum Command {
         /// Put two studies side by side (each a study folder or its results.json).
         #[arg(long, num_args = 2, value_names = ["A", "B"], conflicts_with = "recipe")]
         compare: Option<Vec<PathBuf>>,
+        /// Folder of real BOP datasets for the recipe's [real] sim-to-real section (default:
+        /// $BICO_REAL_DATA; without either, that section is skipped with a message).
+        #[arg(long, value_name = "DIR")]
+        real_data: Option<PathBuf>,
     },
     /// Generate a synthetic BOP dataset from a recipe (scenes/*.toml).
     ///

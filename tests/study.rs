@@ -53,10 +53,17 @@ batch = 4
 
 [evaluate]
 variants = ["pose-reg", "full", "ransac", "icp"]
+
+[real]
+datasets = ["ycbv", "lm"]
+recipe = "{}"
+frames = 2
+epochs = 1
 "#,
         s.join("tabletop.toml").display(),
         s.join("occlusion-sweep.toml").display(),
-        s.join("noise-sweep.toml").display()
+        s.join("noise-sweep.toml").display(),
+        s.join("ycbv-like.toml").display()
     );
     let p = dir.join("tiny.toml");
     std::fs::write(&p, text).unwrap();
@@ -136,26 +143,77 @@ fn tiny_study_end_to_end() {
     let mut all = Vec::new();
     numbers(&r, &mut all);
     assert!(all.len() > 100 && all.iter().all(|x| x.is_finite()));
-    assert_eq!(r["variants"].as_array().unwrap().last().unwrap(), "random");
+    let variants: Vec<&str> = r["variants"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(variants[variants.len() - 2..], ["random", "random-scene"]);
 
-    // The random-pose baseline is recorded on the clean (unoccluded) bin. At this tiny size
-    // (2 epochs, about 100 instances) the ensemble does not beat it (measured: full 78.9,
-    // random 80.1 ADD-S AUC); it does beat PoseReg alone, which is asserted.
+    // Both random baselines are recorded on the clean (unoccluded) bin. The ensemble must beat
+    // the uninformed random pose (random rotation at a random depth point of the frame) by a
+    // wide margin. The centroid-anchored random rotation (`random`) is a much stronger baseline
+    // for ADD-S (it knows where the object is); at this tiny size (2 epochs, about 100
+    // instances) the ensemble does not beat it (measured: full 78.9, random 80.1 ADD-S AUC), so
+    // only PoseReg alone is also asserted to be beaten.
     let auc = |v: &str| {
         clean_cell(&r, v)["metrics"]["adds_auc"]["value"]
             .as_f64()
             .unwrap()
     };
-    let (full, random, pose_reg) = (auc("full"), auc("random"), auc("pose-reg"));
-    let n = clean_cell(&r, "random")["metrics"]["n"].as_u64().unwrap();
+    let (full, random, scene, pose_reg) = (
+        auc("full"),
+        auc("random"),
+        auc("random-scene"),
+        auc("pose-reg"),
+    );
+    let n = clean_cell(&r, "random-scene")["metrics"]["n"]
+        .as_u64()
+        .unwrap();
     assert!(n > 0 && random > 0.0);
     eprintln!(
-        "clean bin ADD-S AUC: full {full:.1}, pose-reg {pose_reg:.1}, random {random:.1} (n {n})"
+        "clean bin ADD-S AUC: full {full:.1}, pose-reg {pose_reg:.1}, random {random:.1}, \
+         random-scene {scene:.1} (n {n})"
+    );
+    assert!(
+        full > scene + 30.0,
+        "full {full:.1} vs random-scene {scene:.1}"
     );
     assert!(
         full > pose_reg + 10.0,
         "full {full:.1} vs pose-reg {pose_reg:.1}"
     );
+
+    // The [real] sim-to-real section: run on the real frames when BICO_REAL_DATA is given,
+    // otherwise skipped and said so in the report.
+    let real = r["sweeps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "real");
+    match std::env::var_os("BICO_REAL_DATA").filter(|v| !v.is_empty()) {
+        Some(_) => {
+            let real = real.expect("BICO_REAL_DATA is set but results.json has no real sweep");
+            let labels: Vec<&str> = real["bins"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|b| b["label"].as_str().unwrap())
+                .collect();
+            assert_eq!(labels, ["ycbv", "lm"]);
+            for b in real["bins"].as_array().unwrap() {
+                let n = b["cells"][0]["metrics"]["n"].as_u64().unwrap();
+                assert!(n > 0, "no real instance scored in {}", b["label"]);
+            }
+            assert!(md.contains("## Real frames (sim-to-real)"));
+            assert!(out.join("run_real").join("run.json").is_file());
+        }
+        None => {
+            eprintln!("real section skipped: set BICO_REAL_DATA to the shared data folder");
+            assert!(real.is_none() && md.contains("Not run: the [real] sim-to-real section"));
+        }
+    }
 
     // Determinism: a second, independent run gives the same numbers (timings aside).
     let out2 = tmp.path().join("out2");

@@ -35,11 +35,13 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             out,
             report_only,
             compare,
+            real_data,
         } => study::run(
             recipe.as_deref(),
             out.as_deref(),
             report_only.as_deref(),
             compare.as_deref(),
+            real_data.as_deref(),
         ),
         Command::Generate {
             recipe,

@@ -23,6 +23,7 @@ pub fn run(
     out: Option<&Path>,
     report_only: Option<&Path>,
     compare_dirs: Option<&[PathBuf]>,
+    real_data: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
     if let Some([a, b]) = compare_dirs {
         let ra = StudyResults::load(&results_path(a))?;
@@ -50,7 +51,7 @@ pub fn run(
     let (Some(recipe), Some(out)) = (recipe, out) else {
         anyhow::bail!("bico study needs --recipe and --out (or --report-only / --compare)");
     };
-    crate::study::run::run_study(recipe, out)?;
+    crate::study::run::run_study(recipe, out, real_data)?;
     println!("{}", out.join("report").join("report.md").display());
     Ok(ExitCode::SUCCESS)
 }

@@ -250,17 +250,34 @@ pub fn render_markdown(r: &StudyResults) -> String {
     }
 
     for sw in &r.sweeps {
-        let _ = writeln!(s, "## Sweep `{}`: {}\n", sw.name, sw.axis);
-        for m in Metric::ALL {
+        let real = is_real(sw);
+        if real {
             let _ = writeln!(
                 s,
-                "### {}\n\n![{} vs {}]({}.png) ([SVG]({}.svg))\n",
-                m.label(),
-                m.label(),
-                sw.axis,
-                sweep_plot_stem(&sw.name, m),
-                sweep_plot_stem(&sw.name, m)
+                "## Real frames (sim-to-real)\n\n\
+                 A second network, trained only on renders of these datasets' own meshes (no \
+                 real image in training), evaluated on their real sensor frames, one row per \
+                 dataset. Every instance of the split counts; the real masks are the datasets' \
+                 own `mask_visib`. These few frames are test fixtures, not the benchmarks' test \
+                 sets: the numbers do not compare to published ones.\n"
             );
+        } else {
+            let _ = writeln!(s, "## Sweep `{}`: {}\n", sw.name, sw.axis);
+        }
+        for m in Metric::ALL {
+            if real {
+                let _ = writeln!(s, "### {}\n", m.label());
+            } else {
+                let _ = writeln!(
+                    s,
+                    "### {}\n\n![{} vs {}]({}.png) ([SVG]({}.svg))\n",
+                    m.label(),
+                    m.label(),
+                    sw.axis,
+                    sweep_plot_stem(&sw.name, m),
+                    sweep_plot_stem(&sw.name, m)
+                );
+            }
             let mut header = "| bin | split | n |".to_string();
             let mut rule = "|---|---|---:|".to_string();
             for v in &r.variants {
@@ -320,7 +337,15 @@ pub fn render_markdown(r: &StudyResults) -> String {
             let _ = writeln!(s);
         }
     }
+    if let Some(why) = &r.real_skipped {
+        let _ = writeln!(s, "## Real frames (sim-to-real)\n\nNot run: {why}.\n");
+    }
     s
+}
+
+/// Whether `sw` is the sim-to-real section (one bin per real dataset).
+fn is_real(sw: &Sweep) -> bool {
+    sw.name == crate::study::generate::REAL_SWEEP
 }
 
 /// Writes `report.md` and every plot into `report_dir` (created if missing).
@@ -329,7 +354,9 @@ pub fn write_report(r: &StudyResults, report_dir: &Path) -> anyhow::Result<Repor
         .with_context(|| format!("creating {}", report_dir.display()))?;
     let mut files = ReportFiles::default();
     for sw in &r.sweeps {
-        for m in Metric::ALL {
+        // The real datasets are categories, not an axis: no line plot, tables only.
+        let metrics: &[Metric] = if is_real(sw) { &[] } else { &Metric::ALL };
+        for &m in metrics {
             let stem = sweep_plot_stem(&sw.name, m);
             write_plot(&sweep_plot(r, sw, m), report_dir, &stem)?;
             files.plots.push(stem);

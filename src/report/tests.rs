@@ -82,6 +82,7 @@ pub fn synthetic_results(seed_salt: u64) -> StudyResults {
         bootstrap_samples: 100,
         sweeps,
         paired,
+        real_skipped: None,
     }
 }
 

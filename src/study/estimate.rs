@@ -18,14 +18,25 @@ use super::recipe::{derive_seed, StudyRecipe};
 /// Trains the study's network on `data` (split `train_pbr`) into `run_dir` (resumable: the
 /// trainer continues from `run_dir/last.ckpt`).
 pub fn train(s: &StudyRecipe, data: &Path, run_dir: &Path) -> anyhow::Result<()> {
+    train_with(s, data, run_dir, s.train.epochs, s.train_seed())
+}
+
+/// [`train`] with the epochs and seed given (the `[real]` section's network).
+pub fn train_with(
+    s: &StudyRecipe,
+    data: &Path,
+    run_dir: &Path,
+    epochs: usize,
+    seed: u64,
+) -> anyhow::Result<()> {
     let mut cfg = TrainConfig::new(data, run_dir);
     cfg.net = match s.train.config.as_str() {
         "paper" => NetSize::Paper,
         _ => NetSize::Small,
     };
-    cfg.epochs = s.train.epochs;
+    cfg.epochs = epochs;
     cfg.batch = s.train.batch;
-    cfg.seed = s.train_seed();
+    cfg.seed = seed;
     cfg.crop = Some(s.train.crop);
     cfg.split = "train_pbr".into();
     let summary = train_network(&cfg, &|_| {})

@@ -179,6 +179,8 @@ pub fn test_bins(s: &StudyRecipe, data_dir: &Path) -> Vec<TestBin> {
 pub fn sweep_axis(sweep: &str) -> String {
     if sweep == "occlusion" {
         "occlusion (1 - visib_fract), %".into()
+    } else if sweep == REAL_SWEEP {
+        "real dataset (sim-to-real)".into()
     } else {
         format!("{} level", sweep.trim_start_matches("noise_"))
     }
@@ -192,3 +194,104 @@ pub fn run_target(t: &GenTarget, jobs: usize) -> anyhow::Result<job::JobSummary>
         .with_context(|| format!("generating {} into {}", t.name, t.dir.display()))?;
     Ok(summary)
 }
+
+/// The real datasets of the `[real]` section under `real_root`, each checked to be a BOP
+/// dataset with a models folder and the evaluated split.
+pub fn real_datasets(
+    s: &StudyRecipe,
+    real_root: &Path,
+) -> anyhow::Result<Vec<(String, PathBuf, bico_dataset::bop::Dataset)>> {
+    let Some(r) = &s.real else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for name in &r.datasets {
+        let dir = real_root.join(name);
+        let ds = bico_dataset::bop::Dataset::open(&dir).with_context(|| {
+            format!(
+                "real.datasets: {name}: opening {} (is --real-data / BICO_REAL_DATA the shared data folder?)",
+                dir.display()
+            )
+        })?;
+        if ds.models_info().is_none_or(|m| m.is_empty()) {
+            bail!(
+                "real.datasets: {name}: {} lists no model",
+                ds.models_info_path().display()
+            );
+        }
+        if ds.split(&r.split).is_none() {
+            bail!(
+                "real.datasets: {name}: {} has no split {:?}",
+                dir.display(),
+                r.split
+            );
+        }
+        out.push((name.clone(), dir, ds));
+    }
+    Ok(out)
+}
+
+/// The synthetic training set of the `[real]` section: the section's generator recipe with its
+/// objects replaced by every model of the real datasets (by path, mm → m; obj_ids renumbered
+/// 1, 2, ... because ids of different datasets collide; the network is object-agnostic), its
+/// own camera kept, and the study's derived seed.
+pub fn real_target(
+    s: &StudyRecipe,
+    study_file: &Path,
+    real: &[(String, PathBuf, bico_dataset::bop::Dataset)],
+    data_dir: &Path,
+) -> anyhow::Result<Option<GenTarget>> {
+    let Some(rs) = &s.real else {
+        return Ok(None);
+    };
+    let (mut r, file) = load_base(study_file, &rs.recipe, "real.recipe")?;
+    let mut objects = Vec::new();
+    for (_, _, ds) in real {
+        for &obj_id in ds.models_info().map(|m| m.keys()).into_iter().flatten() {
+            let mesh = ds.model_path(obj_id);
+            objects.push(ObjectSpec {
+                object: mesh.to_string_lossy().into_owned(),
+                obj_id: Some(objects.len() as u32 + 1),
+                scale: 0.001,
+                symmetries: None,
+            });
+        }
+    }
+    r.objects = objects;
+    r.frames = rs.frames as u32;
+    r.seed = derive_seed(s.study.seed, "generate_real");
+    r.split = "train_pbr".into();
+    r.name = format!("{}-generate_real", s.study.name);
+    r.sensor.noise_levels.clear();
+    r.compose.occlusion = None;
+    Ok(Some(GenTarget {
+        name: "real_train".into(),
+        recipe: r,
+        file,
+        dir: data_dir.join("real_train"),
+    }))
+}
+
+/// The evaluated bins of the `[real]` section: one per real dataset, every instance of the split.
+pub fn real_bins(
+    s: &StudyRecipe,
+    real: &[(String, PathBuf, bico_dataset::bop::Dataset)],
+) -> Vec<TestBin> {
+    let Some(rs) = &s.real else {
+        return Vec::new();
+    };
+    real.iter()
+        .enumerate()
+        .map(|(i, (name, dir, _))| TestBin {
+            sweep: REAL_SWEEP.into(),
+            label: name.clone(),
+            x: i as f64,
+            dir: dir.clone(),
+            split: rs.split.clone(),
+            filter: BinFilter::All,
+        })
+        .collect()
+}
+
+/// Name of the sim-to-real "sweep" (one bin per real dataset; not an axis).
+pub const REAL_SWEEP: &str = "real";

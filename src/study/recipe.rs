@@ -59,6 +59,36 @@ pub struct StudyRecipe {
     pub train: TrainSettings,
     /// `[evaluate]`: variants and report options.
     pub evaluate: EvaluateSettings,
+    /// `[real]`: the optional sim-to-real section on real BOP datasets.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub real: Option<RealSection>,
+}
+
+/// `[real]`: sim-to-real. A second network is trained only on renders of the real datasets'
+/// own meshes (no real image is seen in training) and evaluated on their real frames. The
+/// datasets are folders of the real-data folder given by `bico study --real-data DIR` or the
+/// `BICO_REAL_DATA` environment variable; without either the section is skipped with a message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealSection {
+    /// Sub-folders of the real-data folder, each a BOP dataset (`["ycbv", "lm"]`).
+    pub datasets: Vec<String>,
+    /// The split of each dataset that is evaluated.
+    #[serde(default = "default_real_split")]
+    pub split: String,
+    /// Generator recipe of the synthetic training set (camera, clutter, sensor noise), relative
+    /// to the study recipe's folder; its objects are replaced by every model of the datasets,
+    /// and its camera is kept (the real frames' intrinsics, not `study.image`).
+    pub recipe: PathBuf,
+    /// Synthetic training frames.
+    pub frames: usize,
+    /// Training epochs; default `train.epochs`.
+    #[serde(default)]
+    pub epochs: Option<usize>,
+}
+
+fn default_real_split() -> String {
+    "test".into()
 }
 
 /// `[study]`.
@@ -238,7 +268,7 @@ impl StudyRecipe {
 
     /// Every seed by stage name, for the record.
     pub fn seeds(&self) -> Vec<(String, u64)> {
-        vec![
+        let mut v = vec![
             ("study".into(), self.study.seed),
             (
                 "generate_train".into(),
@@ -258,7 +288,20 @@ impl StudyRecipe {
                 "bootstrap".into(),
                 derive_seed(self.study.seed, "bootstrap"),
             ),
-        ]
+        ];
+        if self.real.is_some() {
+            v.push((
+                "generate_real".into(),
+                derive_seed(self.study.seed, "generate_real"),
+            ));
+            v.push(("train_real".into(), self.train_real_seed()));
+        }
+        v
+    }
+
+    /// Seed of the sim-to-real training stage.
+    pub fn train_real_seed(&self) -> u64 {
+        derive_seed(self.train_seed(), "real")
     }
 
     /// Checks every value; the error names the key.
@@ -323,6 +366,34 @@ impl StudyRecipe {
         }
         if self.occlusion.frames_per_bin == 0 {
             return bad("occlusion.frames_per_bin", "must be at least 1".into());
+        }
+        if let Some(r) = &self.real {
+            if r.datasets.is_empty() {
+                return bad("real.datasets", "needs at least one dataset folder".into());
+            }
+            for (i, d) in r.datasets.iter().enumerate() {
+                let plain = !d.is_empty()
+                    && d.chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+                if !plain {
+                    return bad(
+                        &format!("real.datasets[{i}]"),
+                        format!("{d:?} must be a plain folder name (letters, digits, _ and -)"),
+                    );
+                }
+                if r.datasets[..i].contains(d) {
+                    return bad(
+                        &format!("real.datasets[{i}]"),
+                        format!("{d:?} is listed twice"),
+                    );
+                }
+            }
+            if r.frames == 0 {
+                return bad("real.frames", "must be at least 1".into());
+            }
+            if r.epochs == Some(0) {
+                return bad("real.epochs", "must be at least 1".into());
+            }
         }
         if !self.noise.sweeps.is_empty() {
             if self.noise.recipe.is_none() {

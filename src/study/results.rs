@@ -14,8 +14,14 @@ use serde::{Deserialize, Serialize};
 /// Version of the `results.json` layout.
 pub const SCHEMA_VERSION: u32 = 1;
 
-/// The name of the random-pose baseline variant the study always adds.
+/// The name of the random-rotation baseline the study always adds: a uniformly random rotation
+/// at the centroid of the instance's observed points (it knows where the object is).
 pub const RANDOM_VARIANT: &str = "random";
+
+/// The name of the uninformed random-pose baseline the study always adds: a uniformly random
+/// rotation at a random valid depth point of the frame (it knows neither position nor
+/// orientation).
+pub const RANDOM_SCENE_VARIANT: &str = "random-scene";
 
 /// The whole record of a study run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,6 +46,9 @@ pub struct StudyResults {
     pub sweeps: Vec<Sweep>,
     /// Paired significance tests.
     pub paired: Vec<PairedTest>,
+    /// Why the recipe's `[real]` section was not run, when it was not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub real_skipped: Option<String>,
 }
 
 /// Time of one stage.

@@ -4,7 +4,7 @@
 //! Layout of the output folder `OUT`:
 //! - `study_recipe.json`: the parsed recipe; a rerun with a different recipe is refused;
 //! - `data/<name>/`: the generated BOP datasets (train, occlusion, noise_<sweep>);
-//! - `run/`: the training run (estimator::run layout);
+//! - `run/`: the training run (estimator::run layout); `run_real/`: the sim-to-real network;
 //! - `estimates/<dataset>/<split>/<variant>.csv`: BOP19 results of every variant;
 //! - `stages/<stage>.json`: written when a stage completed (its wall time); its presence skips it;
 //! - `results.json` and `report/`.
@@ -24,7 +24,7 @@ use super::estimate;
 use super::generate::{self, TestBin};
 use super::recipe::{derive_seed, StudyRecipe};
 use super::results::*;
-use super::score::{random_estimates, score_rows, write_overlays};
+use super::score::{random_estimates, random_scene_estimates, score_rows, write_overlays};
 use super::stats::{make_cell, paired_test, pooled_cell, Metric};
 
 /// The folders of a study run.
@@ -36,6 +36,8 @@ pub struct StudyPaths {
     pub data: PathBuf,
     /// `OUT/run`.
     pub run: PathBuf,
+    /// `OUT/run_real`: the sim-to-real network of the `[real]` section.
+    pub run_real: PathBuf,
     /// `OUT/report`.
     pub report: PathBuf,
 }
@@ -47,6 +49,7 @@ impl StudyPaths {
             root: root.to_path_buf(),
             data: root.join("data"),
             run: root.join("run"),
+            run_real: root.join("run_real"),
             report: root.join("report"),
         }
     }
@@ -140,8 +143,24 @@ fn guard_recipe(paths: &StudyPaths, s: &StudyRecipe) -> anyhow::Result<()> {
         .with_context(|| format!("writing {}", file.display()))
 }
 
+/// The real-data folder of the `[real]` section: `flag`, else `$BICO_REAL_DATA`; `None` (the
+/// section is skipped, with a message) when neither is given.
+pub fn real_data_root(flag: Option<&Path>) -> Option<PathBuf> {
+    flag.map(Path::to_path_buf).or_else(|| {
+        std::env::var_os("BICO_REAL_DATA")
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    })
+}
+
 /// Runs (or resumes) the whole study and writes `OUT/results.json` and `OUT/report/`.
-pub fn run_study(recipe_file: &Path, out: &Path) -> anyhow::Result<StudyResults> {
+/// `real_data` is the folder of the real BOP datasets for the `[real]` section (see
+/// [`real_data_root`]).
+pub fn run_study(
+    recipe_file: &Path,
+    out: &Path,
+    real_data: Option<&Path>,
+) -> anyhow::Result<StudyResults> {
     let s = StudyRecipe::load(recipe_file)?;
     let paths = StudyPaths::new(out);
     guard_recipe(&paths, &s)?;
@@ -156,7 +175,31 @@ pub fn run_study(recipe_file: &Path, out: &Path) -> anyhow::Result<StudyResults>
     stage(&paths, "train", &mut times, || {
         estimate::train(&s, &paths.data.join("train"), &paths.run)
     })?;
-    let bins = generate::test_bins(&s, &paths.data);
+    let mut bins = generate::test_bins(&s, &paths.data);
+    let real_root = s.real.as_ref().and_then(|_| real_data_root(real_data));
+    let mut real_skipped = None;
+    match (&s.real, &real_root) {
+        (Some(rs), Some(root)) => {
+            let real = generate::real_datasets(&s, root)?;
+            if let Some(t) = generate::real_target(&s, recipe_file, &real, &paths.data)? {
+                stage(&paths, "generate_real_train", &mut times, || {
+                    generate::run_target(&t, jobs).map(|_| ())
+                })?;
+                let epochs = rs.epochs.unwrap_or(s.train.epochs);
+                stage(&paths, "train_real", &mut times, || {
+                    estimate::train_with(&s, &t.dir, &paths.run_real, epochs, s.train_real_seed())
+                })?;
+            }
+            bins.extend(generate::real_bins(&s, &real));
+        }
+        (Some(_), None) => {
+            let why = "the [real] sim-to-real section was skipped: give --real-data DIR or set \
+                       BICO_REAL_DATA to the folder of real BOP datasets";
+            eprintln!("study: {why}");
+            real_skipped = Some(why.to_string());
+        }
+        _ => {}
+    }
     let mut splits: Vec<(PathBuf, String)> = bins
         .iter()
         .map(|b| (b.dir.clone(), b.split.clone()))
@@ -169,8 +212,12 @@ pub fn run_study(recipe_file: &Path, out: &Path) -> anyhow::Result<StudyResults>
                 .map_or("data".into(), |n| n.to_string_lossy())
         );
         let est_dir = paths.estimates(dir, split);
+        let is_real = bins
+            .iter()
+            .any(|b| b.sweep == generate::REAL_SWEEP && b.dir == *dir);
+        let run_dir = if is_real { &paths.run_real } else { &paths.run };
         stage(&paths, &name, &mut times, || {
-            estimate::estimate(&s, dir, split, &paths.run, &est_dir)
+            estimate::estimate(&s, dir, split, run_dir, &est_dir)
         })?;
     }
     let t0 = Instant::now();
@@ -181,6 +228,7 @@ pub fn run_study(recipe_file: &Path, out: &Path) -> anyhow::Result<StudyResults>
         skipped: false,
     });
     results.stages = times;
+    results.real_skipped = real_skipped;
     let t0 = Instant::now();
     crate::report::markdown::write_report(&results, &paths.report)?;
     results.stages.push(StageTime {
@@ -211,6 +259,7 @@ pub fn collect(
     let random_seed = derive_seed(s.eval_seed(), "random");
     let mut variants = s.evaluate.variants.clone();
     variants.push(RANDOM_VARIANT.to_string());
+    variants.push(RANDOM_SCENE_VARIANT.to_string());
 
     let mut datasets: BTreeMap<PathBuf, Dataset> = BTreeMap::new();
     let mut sweeps: Vec<Sweep> = Vec::new();
@@ -227,6 +276,8 @@ pub fn collect(
         for v in &variants {
             let ests = if v == RANDOM_VARIANT {
                 random_estimates(ds, &tb.split, random_seed)?
+            } else if v == RANDOM_SCENE_VARIANT {
+                random_scene_estimates(ds, &tb.split, random_seed)?
             } else {
                 let f = paths.estimates(&tb.dir, &tb.split).join(format!("{v}.csv"));
                 bop::read_results(&f).with_context(|| format!("reading {}", f.display()))?
@@ -336,12 +387,13 @@ pub fn collect(
         bootstrap_samples: b_n,
         sweeps,
         paired,
+        real_skipped: None,
     })
 }
 
 /// The paired tests the report shows: the ensemble against PoseReg alone, point pairs against
-/// RANSAC on the same correspondences, and the ensemble against the classical ICP baseline,
-/// for the variants that were evaluated.
+/// RANSAC on the same correspondences, and the ensemble against the classical ICP baseline and
+/// both random baselines, for the variants that were evaluated.
 pub fn comparison_pairs(variants: &[String]) -> Vec<(String, String)> {
     let has = |v: &str| variants.iter().any(|x| x == v);
     let pp = ["bcm", "bcm-s", "bcm-m"].into_iter().find(|v| has(v));
@@ -354,6 +406,11 @@ pub fn comparison_pairs(variants: &[String]) -> Vec<(String, String)> {
     }
     if has("full") && has("icp") {
         out.push(("full".to_string(), "icp".to_string()));
+    }
+    for baseline in [RANDOM_VARIANT, RANDOM_SCENE_VARIANT] {
+        if has("full") && has(baseline) {
+            out.push(("full".to_string(), baseline.to_string()));
+        }
     }
     out
 }

@@ -156,6 +156,61 @@ pub fn random_estimates(ds: &Dataset, split: &str, seed: u64) -> anyhow::Result<
     Ok(out)
 }
 
+/// The uninformed random-pose baseline (`random-scene`): for every GT instance of `split`, a
+/// uniformly random rotation placed at a uniformly random valid depth point of the whole frame
+/// (back-projected), so it knows neither where the object is nor how it is turned: a pose drawn
+/// from the scene, not from the object. A frame without valid depth falls back to the
+/// ground-truth translation (then it is the [`random_estimates`] rule). Each instance's pose
+/// depends only on `(seed, scene, image, gt id)`.
+pub fn random_scene_estimates(
+    ds: &Dataset,
+    split: &str,
+    seed: u64,
+) -> anyhow::Result<Vec<Estimate>> {
+    let sp = ds
+        .split(split)
+        .with_context(|| format!("{} has no split {split}", ds.root().display()))?;
+    let mut out = Vec::new();
+    for scene in sp.scenes() {
+        for &im in scene.frame_ids()? {
+            let depth = scene.depth(im)?;
+            let camera = scene.camera(im)?;
+            let valid: Vec<(u32, u32, f64)> = depth
+                .as_ref()
+                .map(|d| {
+                    (0..d.height)
+                        .flat_map(|v| (0..d.width).map(move |u| (u, v)))
+                        .filter_map(|(u, v)| {
+                            let z = d.get(u, v) as f64;
+                            (z > 0.0 && z.is_finite()).then_some((u, v, z))
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            for (gt_id, g) in scene.gt(im)?.iter().enumerate() {
+                let key = format!("scene/{}/{}/{}", scene.id(), im, gt_id);
+                let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, &key));
+                let r = random_rotation(&mut rng);
+                let t = if valid.is_empty() {
+                    g.pose.t
+                } else {
+                    let (u, v, z) = valid[rng.random_range(0..valid.len())];
+                    camera.back_project(u as f64, v as f64, z)
+                };
+                out.push(Estimate {
+                    scene_id: scene.id(),
+                    im_id: im,
+                    obj_id: g.obj_id,
+                    score: 1.0,
+                    pose: Pose::new(r, t),
+                    time: -1.0,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// The best, median and worst rows by ADD-S (failures are worst), as `(case, row)`.
 pub fn pick_cases(rows: &[InstanceResult]) -> Vec<(&'static str, &InstanceResult)> {
     if rows.is_empty() {
