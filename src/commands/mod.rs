@@ -6,7 +6,7 @@ mod dataset;
 mod estimate;
 mod generate;
 mod study;
-mod train;
+pub(crate) mod train;
 
 use std::process::ExitCode;
 

@@ -48,7 +48,29 @@ pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
 pub fn run(a: &TrainArgs) -> anyhow::Result<ExitCode> {
     let cfg = config(a)?;
     let bar = ProgressBar::hidden();
-    let progress = |e: TrainEvent| match e {
+    let progress = train_progress(&bar);
+    let summary = train(&cfg, &progress)?;
+    bar.finish_and_clear();
+    println!(
+        "{}: {} epochs run ({}..{}), {} instances at {:.1} instances/s, {} skipped; best epoch {}",
+        cfg.out.display(),
+        summary.epochs_run,
+        summary.start_epoch,
+        summary.epochs,
+        summary.instances,
+        summary.instances_per_s,
+        summary.skipped,
+        summary
+            .best_epoch
+            .map_or("-".to_string(), |e| e.to_string())
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A progress reporter for [`train`]: a step bar with the running loss, and one line per epoch
+/// with the validation figures. The bar stays hidden until training starts.
+pub fn train_progress(bar: &ProgressBar) -> impl Fn(TrainEvent) + '_ {
+    move |e: TrainEvent| match e {
         TrainEvent::Start {
             start_epoch,
             epochs,
@@ -67,8 +89,8 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<ExitCode> {
                 .progress_chars("=> "),
             );
             bar.println(format!(
-                "training on {train_instances} instances, validating on {val_instances}; epochs {start_epoch}..{epochs}, {steps_per_epoch} steps each"
-            ));
+            "training on {train_instances} instances, validating on {val_instances}; epochs {start_epoch}..{epochs}, {steps_per_epoch} steps each"
+        ));
         }
         TrainEvent::Step {
             epoch, terms, lr, ..
@@ -88,12 +110,12 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<ExitCode> {
         } => {
             let v = match val {
                 Some(v) => format!(
-                    "val ADD-S AUC {:.2}, ADD(-S) AUC {:.2}, ADD-S<2cm {:.1}%, mean ADD(-S) {:.4} m",
-                    v.adds_auc,
-                    v.add_s_auc,
-                    100.0 * v.adds_lt_2cm,
-                    v.add_s_mean
-                ),
+                "val ADD-S AUC {:.2}, ADD(-S) AUC {:.2}, ADD-S<2cm {:.1}%, mean ADD(-S) {:.4} m",
+                v.adds_auc,
+                v.add_s_auc,
+                100.0 * v.adds_lt_2cm,
+                v.add_s_mean
+            ),
                 None => "no validation".into(),
             };
             bar.println(format!(
@@ -101,23 +123,7 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<ExitCode> {
                 if best { " *best*" } else { "" }
             ));
         }
-    };
-    let summary = train(&cfg, &progress)?;
-    bar.finish_and_clear();
-    println!(
-        "{}: {} epochs run ({}..{}), {} instances at {:.1} instances/s, {} skipped; best epoch {}",
-        cfg.out.display(),
-        summary.epochs_run,
-        summary.start_epoch,
-        summary.epochs,
-        summary.instances,
-        summary.instances_per_s,
-        summary.skipped,
-        summary
-            .best_epoch
-            .map_or("-".to_string(), |e| e.to_string())
-    );
-    Ok(ExitCode::SUCCESS)
+    }
 }
 
 #[cfg(test)]

@@ -39,8 +39,11 @@ pub fn train_with(
     cfg.seed = seed;
     cfg.crop = Some(s.train.crop);
     cfg.split = "train_pbr".into();
-    let summary = train_network(&cfg, &|_| {})
+    let bar = indicatif::ProgressBar::hidden();
+    let progress = crate::commands::train::train_progress(&bar);
+    let summary = train_network(&cfg, &progress)
         .with_context(|| format!("training on {} into {}", data.display(), run_dir.display()))?;
+    bar.finish_and_clear();
     eprintln!(
         "study: trained {} epochs on {} instances ({} skipped), {:.1} instances/s",
         summary.epochs_run, summary.instances, summary.skipped, summary.instances_per_s

@@ -190,8 +190,20 @@ pub fn sweep_axis(sweep: &str) -> String {
 pub fn run_target(t: &GenTarget, jobs: usize) -> anyhow::Result<job::JobSummary> {
     let mut opts = JobOptions::new(&t.dir);
     opts.jobs = jobs.max(1);
-    let summary = job::run(&t.recipe, &t.file, &opts, &|_| {})
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} frames  {per_sec}  eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let progress = |p: job::Progress| {
+        bar.set_length(p.total);
+        bar.set_position(p.done);
+    };
+    let summary = job::run(&t.recipe, &t.file, &opts, &progress)
         .with_context(|| format!("generating {} into {}", t.name, t.dir.display()))?;
+    bar.finish_and_clear();
     Ok(summary)
 }
 
