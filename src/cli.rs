@@ -244,6 +244,34 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// The overfitting check at full size: the small network on a few generated frames of one
+    /// built-in object (validated on themselves) until the mean ADD-S falls under the goal;
+    /// prints the epoch and wall time at which it did.
+    ///
+    /// Example: bico bench overfit --frames 8 --object mug
+    Overfit {
+        /// Built-in object.
+        #[arg(long, default_value = "mug")]
+        object: String,
+        /// Generated frames, one instance each.
+        #[arg(long, default_value_t = 8)]
+        frames: u32,
+        /// Give up after this many epochs.
+        #[arg(long, default_value_t = 200)]
+        max_epochs: usize,
+        /// Epochs between goal checks.
+        #[arg(long, default_value_t = 5)]
+        chunk: usize,
+        /// Goal on the mean ADD-S, metres.
+        #[arg(long, default_value_t = 0.01)]
+        goal_m: f64,
+        /// Work folder to keep (default: a temporary folder, deleted at the end).
+        #[arg(long)]
+        work: Option<PathBuf>,
+        /// Seed of the frames and of training.
+        #[arg(long, default_value_t = 3)]
+        seed: u64,
+    },
 }
 
 /// Flags of `bico train`.

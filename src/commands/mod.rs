@@ -5,6 +5,7 @@ mod bench;
 mod dataset;
 mod estimate;
 mod generate;
+mod overfit;
 mod study;
 pub(crate) mod train;
 
@@ -110,6 +111,23 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             } => bench::render(models.as_deref(), frames, jobs, &backends),
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
             BenchWhat::Score { estimates, seed } => bench::score(estimates, seed),
+            BenchWhat::Overfit {
+                object,
+                frames,
+                max_epochs,
+                chunk,
+                goal_m,
+                work,
+                seed,
+            } => overfit::run(&overfit::OverfitArgs {
+                object,
+                frames,
+                max_epochs,
+                chunk,
+                goal_m,
+                work,
+                seed,
+            }),
         },
     }
 }
