@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::hint::black_box;
 
 use bico_dataset::eval::{self, EstRecord, EvalModel, GtRecord};
+use bico_dataset::metrics::AddsDirection;
 use bico_dataset::Pose;
 use criterion::{criterion_group, criterion_main, Criterion};
 use glam::{DMat3, DVec3, Vec3};
@@ -80,6 +81,32 @@ fn bench(c: &mut Criterion) {
     let (models, gts, ests) = workload(2_000, 1);
     g.bench_function("score_2000_estimates", |b| {
         b.iter(|| eval::score(black_box(&gts), &ests, &models).unwrap())
+    });
+    // Where the time goes: matching + errors without the summaries, and ADD + ADD-S alone (the
+    // workload has one GT and one estimate per image and object, so one call per estimate).
+    g.bench_function("instance_errors_2000_estimates", |b| {
+        b.iter(|| eval::instance_errors(black_box(&gts), &ests, &models).unwrap())
+    });
+    g.bench_function("add_and_adds_2000_pairs", |b| {
+        b.iter(|| {
+            gts.iter()
+                .zip(&ests)
+                .map(|(g, e)| {
+                    models[&g.obj_id]
+                        .index
+                        .add_and_adds(&e.pose, &g.pose, AddsDirection::GtToEst)
+                        .1
+                })
+                .sum::<f64>()
+        })
+    });
+    // The full `bico bench score --estimates 100000` workload (what the 10 s target is
+    // about); run alone with `cargo bench -p bico-dataset --bench score -- score_100000`.
+    // Built on first use, so that filtering it out costs nothing.
+    let big = std::cell::OnceCell::new();
+    g.bench_function("score_100000_estimates", |b| {
+        let (models, gts, ests) = big.get_or_init(|| workload(100_000, 7)); // the CLI defaults
+        b.iter(|| eval::score(black_box(gts), ests, models).unwrap())
     });
     g.finish();
 }

@@ -144,7 +144,11 @@ pub fn instance_errors(
             }
         }
     }
-    let groups: Vec<_> = groups.into_iter().collect();
+    // Work through the groups object by object: each model's index (a few megabytes) then
+    // stays in cache while its estimates are scored, instead of every consecutive group pulling
+    // another model's index from memory. The output is sorted below, so the order is unchanged.
+    let mut groups: Vec<_> = groups.into_iter().collect();
+    groups.sort_by_key(|((scene, im, obj), _)| (*obj, *scene, *im));
     let mut out: Vec<InstanceErrors> = groups
         .par_iter()
         .flat_map_iter(|(_, (g, e))| match_group(g, e, models))

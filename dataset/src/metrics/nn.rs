@@ -28,6 +28,8 @@ const MAX_CANDIDATES: usize = 96;
 const CELL_FACTOR: f64 = 0.6;
 /// Padding of the grid on every side, as a fraction of the bounding-box diagonal.
 const PAD_FRACTION: f64 = 0.25;
+/// Point sets up to this size store 16-bit candidate indices.
+const U16_MAX_POINTS: usize = 1 << 16;
 /// Upper bound on the number of grid cells (memory: ~4 bytes per cell plus the lists).
 const MAX_CELLS: usize = 1 << 21;
 /// At most this many grid cells per point.
@@ -50,9 +52,57 @@ struct CellGrid {
     h: f64,
     inv_h: f64,
     dims: [usize; 3],
-    /// Per cell (x fastest): `[start, end)` into `cand`; empty means "ask the tree".
-    cells: Vec<[u32; 2]>,
-    cand: Vec<u32>,
+    /// Per cell (x fastest), plus one: cell `c`'s list is `cand[starts[c]..starts[c + 1]]`;
+    /// an empty list means "ask the tree".
+    starts: Vec<u32>,
+    cand: Cands,
+}
+
+/// The candidate lists, as point indices: 16-bit when the set has at most 65,536 points (the
+/// usual case: it halves the memory that every query's cache misses pull in).
+#[derive(Debug)]
+enum Cands {
+    U16(Vec<u16>),
+    U32(Vec<u32>),
+}
+
+impl Cands {
+    #[cfg(test)]
+    fn len(&self) -> usize {
+        match self {
+            Cands::U16(v) => v.len(),
+            Cands::U32(v) => v.len(),
+        }
+    }
+}
+
+/// A stored point index.
+trait PointIndex: Copy {
+    fn get(self) -> usize;
+}
+
+impl PointIndex for u16 {
+    #[inline]
+    fn get(self) -> usize {
+        self as usize
+    }
+}
+
+impl PointIndex for u32 {
+    #[inline]
+    fn get(self) -> usize {
+        self as usize
+    }
+}
+
+/// `min ‖q − points[i]‖²` over the listed indices (`+∞` for an empty list).
+#[inline]
+fn scan<I: PointIndex>(points: &[DVec3], list: &[I], q: DVec3) -> f64 {
+    let mut best = f64::INFINITY;
+    for &i in list {
+        best = best.min((points[i.get()] - q).length_squared());
+    }
+    best
 }
 
 impl NnIndex {
@@ -72,7 +122,7 @@ impl NnIndex {
             grid: None,
         };
         if with_grid {
-            index.grid = index.build_grid();
+            index.grid = index.build_grid(U16_MAX_POINTS);
         }
         Ok(index)
     }
@@ -96,13 +146,12 @@ impl NnIndex {
                 && f.z < g.dims[2] as f64
             {
                 let c = f.x as usize + g.dims[0] * (f.y as usize + g.dims[1] * f.z as usize);
-                let [s, e] = g.cells[c];
+                let (s, e) = (g.starts[c] as usize, g.starts[c + 1] as usize);
                 if s < e {
-                    let mut best = f64::INFINITY;
-                    for &i in &g.cand[s as usize..e as usize] {
-                        best = best.min((self.points[i as usize] - q).length_squared());
-                    }
-                    return best;
+                    return match &g.cand {
+                        Cands::U16(v) => scan(&self.points, &v[s..e], q),
+                        Cands::U32(v) => scan(&self.points, &v[s..e], q),
+                    };
                 }
             }
         }
@@ -153,7 +202,8 @@ impl NnIndex {
         }
     }
 
-    fn build_grid(&self) -> Option<CellGrid> {
+    /// The candidate grid; lists hold 16-bit indices when there are at most `max_u16_points`.
+    fn build_grid(&self, max_u16_points: usize) -> Option<CellGrid> {
         let n = self.points.len();
         if n > u32::MAX as usize / 2 {
             return None;
@@ -201,21 +251,26 @@ impl NnIndex {
                 },
             )
             .collect();
-        let mut cells = Vec::with_capacity(ncells);
-        let mut cand = Vec::new();
+        let mut starts = Vec::with_capacity(ncells + 1);
+        let mut flat: Vec<u32> = Vec::new();
+        starts.push(0);
         for l in lists {
-            let s = cand.len() as u32;
             if let Some(l) = l {
-                cand.extend_from_slice(&l);
+                flat.extend_from_slice(&l);
             }
-            cells.push([s, cand.len() as u32]);
+            starts.push(u32::try_from(flat.len()).ok()?);
         }
+        let cand = if n <= max_u16_points.min(U16_MAX_POINTS) {
+            Cands::U16(flat.iter().map(|&i| i as u16).collect())
+        } else {
+            Cands::U32(flat)
+        };
         Some(CellGrid {
             origin,
             h,
             inv_h: 1.0 / h,
             dims,
-            cells,
+            starts,
             cand,
         })
     }
@@ -302,8 +357,9 @@ impl NnIndex {
     #[cfg(test)]
     pub(crate) fn grid_stats(&self) -> Option<(usize, usize, usize)> {
         self.grid.as_ref().map(|g| {
-            let empty = g.cells.iter().filter(|c| c[0] == c[1]).count();
-            (g.cells.len(), empty, g.cand.len())
+            let ncells = g.starts.len() - 1;
+            let empty = g.starts.windows(2).filter(|w| w[0] == w[1]).count();
+            (ncells, empty, g.cand.len())
         })
     }
 }
@@ -405,6 +461,54 @@ mod tests {
         let (cells, empty, cand) = index.grid_stats().unwrap();
         assert!(empty < cells, "some cells must have lists");
         assert!(cand >= cells - empty, "every non-empty list has a point");
+    }
+
+    #[test]
+    fn lattice_ties_equal_brute_force() {
+        // A regular lattice: queries at lattice-cube centres and edge midpoints have 8 or 4
+        // equidistant nearest points.
+        let mut pts = Vec::new();
+        for i in 0..8 {
+            for j in 0..8 {
+                for k in 0..6 {
+                    pts.push(DVec3::new(i as f64, j as f64, k as f64) * 0.01);
+                }
+            }
+        }
+        let index = NnIndex::new(pts.clone(), true).unwrap();
+        assert!(index.grid.is_some());
+        for i in -2..10 {
+            for j in -2..10 {
+                for k in -2..8 {
+                    for off in [DVec3::splat(0.5), DVec3::new(0.5, 0.0, 0.5), DVec3::ZERO] {
+                        let q = (DVec3::new(i as f64, j as f64, k as f64) + off) * 0.01;
+                        assert_eq!(index.nearest_sq(q), brute(&pts, q), "{q:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn u32_index_lists_equal_brute_force() {
+        // The 32-bit list path (used above 65,536 points), forced on a small set.
+        let pts = cloud(400, 11, true);
+        let mut index = NnIndex::new(pts.clone(), false).unwrap();
+        index.grid = index.build_grid(0);
+        assert!(matches!(
+            index.grid.as_ref().map(|g| &g.cand),
+            Some(Cands::U32(_))
+        ));
+        let small = NnIndex::new(pts.clone(), true).unwrap();
+        assert!(matches!(
+            small.grid.as_ref().map(|g| &g.cand),
+            Some(Cands::U16(_))
+        ));
+        for q in cloud(300, 12, false) {
+            let q = q * 1.5;
+            assert_eq!(small.nearest_sq(q), brute(&pts, q), "{q:?}");
+            assert_eq!(index.nearest_sq(q), brute(&pts, q), "{q:?}");
+        }
     }
 
     #[test]
