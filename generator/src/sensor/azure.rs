@@ -11,9 +11,7 @@
 //!    0.114 B of the 8-bit sRGB values (OpenCV's RGB→grey). **Skipped when the input has no
 //!    RGB image.**
 
-use super::{
-    drop_discontinuities, lateral_shift, mix_seed, off, per_pixel, DepthNoise, SensorInput,
-};
+use super::{drop_discontinuities_or, off, shift_then_noise, DepthNoise, SensorInput};
 use bico_dataset::DepthMap;
 use serde::{Deserialize, Serialize};
 
@@ -62,6 +60,7 @@ impl AzureKinect {
     }
 
     /// Additive σ in metres at depth `z_m`, level 1.
+    #[inline]
     pub fn sigma_m(&self, z_m: f32) -> f32 {
         self.sigma_base_m + (z_m - self.slope_start_m).max(0.0) * self.sigma_slope
     }
@@ -77,21 +76,23 @@ impl DepthNoise for AzureKinect {
         }
         let l = self.level;
         let shift = l * self.shift_sigma_px;
-        lateral_shift(depth, mix_seed(seed, 1), |_, _| shift);
-        per_pixel(depth, mix_seed(seed, 2), |_, _, z, n| {
-            z + l * self.sigma_m(z) * n.normal()
-        });
-        drop_discontinuities(depth, self.discontinuity_m / l);
-        if let Some(rgb) = input.rgb() {
-            let thr = l * self.dark_grey_threshold;
-            for (z, p) in depth.data.iter_mut().zip(rgb.pixels()) {
-                let [r, g, b] = p.0;
+        // Steps 1 and 2 in one sweep, steps 3 and 4 in another.
+        shift_then_noise(
+            depth,
+            seed,
+            |_, _| {},
+            |_| shift,
+            |_, z, n| z + l * self.sigma_m(z) * n.normal(),
+        );
+        let thr = l * self.dark_grey_threshold;
+        let rgb = input.rgb().map(|im| im.as_raw().as_slice());
+        drop_discontinuities_or(depth, self.discontinuity_m / l, |i| {
+            rgb.is_some_and(|px| {
+                let (r, g, b) = (px[3 * i], px[3 * i + 1], px[3 * i + 2]);
                 let grey = 0.299 * r as f32 + 0.587 * g as f32 + 0.114 * b as f32;
-                if grey < thr {
-                    *z = 0.0;
-                }
-            }
-        }
+                grey < thr
+            })
+        });
     }
 }
 

@@ -9,7 +9,7 @@
 //! `field_seed` set it is the same for every frame (one "sensor"), otherwise it follows the
 //! frame seed. It never creates readings; a reading pushed to ≤ 0 is dropped.
 
-use super::{mix_seed, off, per_pixel, DepthNoise, Normals, SensorInput};
+use super::{mix_seed, off, sanitize, valid, DepthNoise, Normals, SensorInput};
 use bico_dataset::DepthMap;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -55,54 +55,75 @@ impl LowFrequencyDistortion {
     /// The unit-RMS field F (dimensionless), `width × height` row-major, for the frame seed
     /// `seed` (ignored when `field_seed` is set).
     pub fn field(&self, width: u32, height: u32, seed: u64) -> Vec<f32> {
+        let t = FieldTables::new(self, width, height, seed);
+        let w = width as usize;
+        let mut out = vec![0.0f32; w * height as usize];
+        out.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(v, row)| t.row(v, row));
+        out
+    }
+}
+
+/// cos(A + B) = cos A cos B − sin A sin B with A along u, B along v: per-axis tables, so a
+/// field row costs 2K multiply-adds per pixel and no trigonometry.
+struct FieldTables {
+    k: usize,
+    w: usize,
+    h: usize,
+    cu: Vec<f32>,
+    su: Vec<f32>,
+    cv: Vec<f32>,
+    sv: Vec<f32>,
+}
+
+impl FieldTables {
+    fn new(m: &LowFrequencyDistortion, width: u32, height: u32, seed: u64) -> Self {
         let (w, h) = (width as usize, height as usize);
-        let k = self.components.max(1) as usize;
-        let mut n = Normals::new(super::row_rng(
-            mix_seed(self.field_seed.unwrap_or(seed), 0xD157),
-            0,
-        ));
-        let c = self.max_cycles.max(0.0) as f64;
+        let k = m.components.max(1) as usize;
+        let mut n = Normals::from_seed(mix_seed(m.field_seed.unwrap_or(seed), 0xD157));
+        let c = m.max_cycles.max(0.0) as f64;
         let scale = (2.0 / k as f64).sqrt();
-        // cos(A + B) = cos A cos B − sin A sin B with A along u, B along v: per-axis tables.
-        let mut cu = vec![0.0f64; k * w];
-        let mut su = vec![0.0f64; k * w];
-        let mut cv = vec![0.0f64; k * h];
-        let mut sv = vec![0.0f64; k * h];
+        // f32 tables: the field's amplitude is a few per mille of z, f32 is ample.
+        let mut t = Self {
+            k,
+            w,
+            h,
+            cu: vec![0.0; k * w],
+            su: vec![0.0; k * w],
+            cv: vec![0.0; k * h],
+            sv: vec![0.0; k * h],
+        };
         for j in 0..k {
             let a = (2.0 * n.uniform() - 1.0) * c;
             let b = (2.0 * n.uniform() - 1.0) * c;
             let phi = n.uniform() * TAU;
             for u in 0..w {
-                let t = TAU * a * u as f64 / w as f64 + phi;
-                cu[j * w + u] = t.cos();
-                su[j * w + u] = t.sin();
+                let x = TAU * a * u as f64 / w as f64 + phi;
+                t.cu[j * w + u] = (scale * x.cos()) as f32;
+                t.su[j * w + u] = (scale * x.sin()) as f32;
             }
             for v in 0..h {
-                let t = TAU * b * v as f64 / h as f64;
-                cv[j * h + v] = t.cos();
-                sv[j * h + v] = t.sin();
+                let y = TAU * b * v as f64 / h as f64;
+                t.cv[j * h + v] = y.cos() as f32;
+                t.sv[j * h + v] = y.sin() as f32;
             }
         }
-        // f32 tables: the field's amplitude is a few per mille of z, f32 is ample.
-        let (cu, su, cv, sv): (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) = (
-            cu.iter().map(|x| (scale * x) as f32).collect(),
-            su.iter().map(|x| (scale * x) as f32).collect(),
-            cv.iter().map(|x| *x as f32).collect(),
-            sv.iter().map(|x| *x as f32).collect(),
-        );
-        let mut out = vec![0.0f32; w * h];
-        out.par_chunks_mut(w.max(1))
-            .enumerate()
-            .for_each(|(v, row)| {
-                for (u, o) in row.iter_mut().enumerate() {
-                    let mut s = 0.0f32;
-                    for j in 0..k {
-                        s += cu[j * w + u] * cv[j * h + v] - su[j * w + u] * sv[j * h + v];
-                    }
-                    *o = s;
-                }
-            });
-        out
+        t
+    }
+
+    /// Field row `v` into `out` (`w` values).
+    #[inline]
+    fn row(&self, v: usize, out: &mut [f32]) {
+        out.fill(0.0);
+        for j in 0..self.k {
+            let (cv, sv) = (self.cv[j * self.h + v], self.sv[j * self.h + v]);
+            let cu = &self.cu[j * self.w..][..self.w];
+            let su = &self.su[j * self.w..][..self.w];
+            for ((o, c), s) in out.iter_mut().zip(cu).zip(su) {
+                *o += c * cv - s * sv;
+            }
+        }
     }
 }
 
@@ -114,12 +135,26 @@ impl DepthNoise for LowFrequencyDistortion {
         if off(self.level) || !input.matches(depth) {
             return;
         }
-        let field = self.field(depth.width, depth.height, seed);
+        let t = FieldTables::new(self, depth.width, depth.height, seed);
         let a = self.level * self.amplitude_rel;
         let w = depth.width as usize;
-        per_pixel(depth, seed, |u, v, z, _| {
-            z * (1.0 + a * field[v as usize * w + u as usize])
-        });
+        depth
+            .data
+            .par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each_init(
+                || vec![0.0f32; w],
+                |f, (v, row)| {
+                    t.row(v, f);
+                    for (z, fv) in row.iter_mut().zip(f.iter()) {
+                        *z = if valid(*z) {
+                            sanitize(*z * (1.0 + a * fv))
+                        } else {
+                            0.0
+                        };
+                    }
+                },
+            );
     }
 }
 

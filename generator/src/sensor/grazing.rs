@@ -5,6 +5,8 @@
 
 use super::{off, DepthNoise, SensorInput};
 use bico_dataset::DepthMap;
+use glam::Vec3;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::f32::consts::FRAC_PI_2;
 
@@ -52,18 +54,38 @@ impl DepthNoise for GrazingDropout {
         if off(self.level) || !input.matches(depth) || input.normals().is_none() {
             return;
         }
-        // θ > thr  ⇔  cos θ < cos thr (θ, thr in [0, π/2]); a threshold ≤ 0 drops every
-        // reading with a normal.
+        // θ > thr  ⇔  cos θ < cos thr (θ, thr in [0, π/2]); a threshold < 0 drops every
+        // reading. With cos θ = |n·r| / (|n|·|r|) and cos thr > 0 the test needs no root or
+        // division: (n·r)² < cos² thr · |n|²·|r|² (a zero normal, cos θ = 1, is never dropped).
         let thr = self.threshold_rad();
-        let Some(cos) = input.cos_incidences() else {
+        let Some(normals) = input.normals() else {
             return;
         };
-        let cos_thr = thr.max(0.0).cos();
-        for (z, c) in depth.data.iter_mut().zip(cos) {
-            if c < cos_thr || (thr < 0.0) {
-                *z = 0.0;
-            }
+        if thr < 0.0 {
+            depth.data.fill(0.0);
+            return;
         }
+        let cos_thr = thr.cos();
+        if cos_thr <= 0.0 {
+            return;
+        }
+        let c2 = cos_thr * cos_thr;
+        let w = depth.width as usize;
+        depth
+            .data
+            .par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(v, row)| {
+                let (_, ry) = input.ray_at(0, v);
+                for (u, (z, n)) in row.iter_mut().zip(&normals[v * w..]).enumerate() {
+                    let ray = Vec3::new(input.ray_at(u, v).0, ry, 1.0);
+                    let nn = n.length_squared() * ray.length_squared();
+                    let d = n.dot(ray);
+                    if nn > 1e-24 && nn.is_finite() && d * d < c2 * nn {
+                        *z = 0.0;
+                    }
+                }
+            });
     }
 }
 
@@ -71,7 +93,6 @@ impl DepthNoise for GrazingDropout {
 mod tests {
     use super::super::test_util::*;
     use super::*;
-    use glam::Vec3;
     use proptest::prelude::*;
 
     proptest! {

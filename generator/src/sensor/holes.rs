@@ -1,7 +1,9 @@
 //! Random holes (spec (d) 8, parametric, no canonical constants): disc-shaped patches of "no
 //! reading" at random centres, standing in for specular spots, IR interference and other
-//! dropouts not explained by geometry. Centres are drawn per pixel, each row from its own
-//! stream, so the pattern is fixed by the seed alone. It only ever removes readings.
+//! dropouts not explained by geometry. Every pixel is a centre independently with the same
+//! probability (a Bernoulli process in row-major order), sampled by drawing the geometric gaps
+//! between centres from one seeded stream: a few hundred draws per frame instead of one per
+//! pixel. The pattern is fixed by the seed alone. It only ever removes readings.
 
 use super::{off, DepthNoise, Normals, SensorInput};
 use bico_dataset::DepthMap;
@@ -41,22 +43,31 @@ impl RandomHoles {
         self
     }
 
-    /// Hole centres `(u, v)` for an image of `width × height` under `seed`, row-major.
+    /// Hole centres `(u, v)` for an image of `width × height` under `seed`, row-major. Each
+    /// pixel is a centre with probability `p = level · centre_probability` independently of
+    /// the others: the gap before the next centre is Geometric(p), `⌊ln U / ln(1 − p)⌋`.
     pub fn centres(&self, width: u32, height: u32, seed: u64) -> Vec<(u32, u32)> {
         let p = (self.centre_probability * self.level as f64).clamp(0.0, 1.0);
         let mut out = Vec::new();
-        if off(self.level) || p <= 0.0 {
+        if off(self.level) || p.is_nan() || p <= 0.0 || width == 0 {
             return out;
         }
-        for v in 0..height {
-            let mut n = Normals::for_row(seed, v);
-            for u in 0..width {
-                if n.uniform() < p {
-                    out.push((u, v));
-                }
+        let total = width as u64 * height as u64;
+        let ln_q = (-p).ln_1p(); // ln(1 − p) < 0; −∞ for p = 1 (every gap 0)
+        let mut n = Normals::from_seed(seed);
+        let mut i = 0u64;
+        loop {
+            // 1 − U is in (0, 1], so its log is finite and ≤ 0.
+            let gap = (1.0 - n.uniform()).ln() / ln_q;
+            // NaN (only from 0/−∞ at p = 1) and negative zero give 0; huge gaps saturate.
+            let gap = if gap > 0.0 { gap as u64 } else { 0 };
+            i = i.saturating_add(gap);
+            if i >= total {
+                return out;
             }
+            out.push(((i % width as u64) as u32, (i / width as u64) as u32));
+            i += 1;
         }
-        out
     }
 }
 

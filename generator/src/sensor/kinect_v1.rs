@@ -11,7 +11,7 @@
 //! see [`super::GrazingDropout`]). **Without normals θ = 0 is assumed everywhere**
 //! (fronto-parallel: σ_L = 0.8 px, σ_z from the quadratic term only).
 
-use super::{fast_acos, lateral_shift, mix_seed, off, per_pixel, DepthNoise, SensorInput};
+use super::{fast_acos, off, shift_then_noise, DepthNoise, SensorInput};
 use bico_dataset::DepthMap;
 use serde::{Deserialize, Serialize};
 use std::f32::consts::FRAC_PI_2;
@@ -62,17 +62,20 @@ impl KinectV1 {
         self
     }
 
+    #[inline]
     fn clamp_theta(&self, theta_rad: f32) -> f32 {
         theta_rad.clamp(0.0, self.theta_clamp_rad.clamp(0.0, FRAC_PI_2 - 1e-3))
     }
 
     /// Lateral σ in pixels at incidence angle `theta_rad`, level 1.
+    #[inline]
     pub fn lateral_sigma_px(&self, theta_rad: f32) -> f32 {
         let t = self.clamp_theta(theta_rad);
         self.lateral_base_px + self.lateral_angle_px * t / (FRAC_PI_2 - t)
     }
 
     /// Axial σ in metres at depth `z_m` and incidence angle `theta_rad`, level 1.
+    #[inline]
     pub fn axial_sigma_m(&self, z_m: f32, theta_rad: f32) -> f32 {
         let t = self.clamp_theta(theta_rad);
         let dz = z_m - self.axial_offset_m;
@@ -94,18 +97,20 @@ impl DepthNoise for KinectV1 {
             return;
         }
         let l = self.level;
-        let w = depth.width as usize;
-        // θ per pixel (fast acos, error < 1e-4 rad); 0 without normals.
-        let theta: Vec<f32> = match input.cos_incidences() {
-            Some(c) => c.into_iter().map(fast_acos).collect(),
-            None => vec![0.0; depth.data.len()],
-        };
-        lateral_shift(depth, mix_seed(seed, 1), |u, v| {
-            l * self.lateral_sigma_px(theta[v as usize * w + u as usize])
-        });
-        per_pixel(depth, mix_seed(seed, 2), |u, v, z, n| {
-            z + l * self.axial_sigma_m(z, theta[v as usize * w + u as usize]) * n.normal()
-        });
+        // One sweep: per row, θ from the normals (fast acos, error < 1e-4 rad; 0 without
+        // normals), then per pixel the lateral shift and the axial noise at the shifted depth.
+        shift_then_noise(
+            depth,
+            seed,
+            |v, theta| {
+                input.cos_incidence_row(v, theta);
+                for t in theta.iter_mut() {
+                    *t = self.clamp_theta(fast_acos(*t));
+                }
+            },
+            |theta| l * self.lateral_sigma_px(theta),
+            |theta, z, n| z + l * self.axial_sigma_m(z, theta) * n.normal(),
+        );
     }
 }
 

@@ -18,15 +18,13 @@
 //! copy); a pixel without a reading never gets one from additive or multiplicative noise (only
 //! resampling models move existing readings); output depths are finite and `>= 0` (a reading
 //! pushed to `<= 0` by noise is dropped to 0); the result is a pure function of the inputs and
-//! the seed, whatever the number of rayon threads (random numbers come from per-row ChaCha8
-//! streams keyed by `(seed, row)`). This module never renders, never writes files and never
+//! the seed, whatever the number of rayon threads (random numbers come from per-row SplitMix64
+//! streams keyed by `(seed, row)`, see `Normals`). This module never renders, never writes files and never
 //! decides which model a study uses.
 
 use bico_dataset::{DepthMap, Intrinsics};
 use glam::Vec3;
 use image::RgbImage;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 mod azure;
@@ -189,21 +187,36 @@ impl<'a> SensorInput<'a> {
     /// cos θ of every pixel (1 for a zero normal), row-major; `None` without normals.
     pub(crate) fn cos_incidences(&self) -> Option<Vec<f32>> {
         use rayon::prelude::*;
-        let normals = self.normals?;
-        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
-        let mut out = vec![0.0f32; w * h];
-        let rx: Vec<f32> = (0..w)
-            .map(|u| ((u as f64 - self.camera.cx) / self.camera.fx) as f32)
-            .collect();
+        self.normals?;
+        let w = self.camera.width as usize;
+        let mut out = vec![0.0f32; self.pixel_count()];
         out.par_chunks_mut(w.max(1))
             .enumerate()
-            .for_each(|(v, row)| {
-                let ry = ((v as f64 - self.camera.cy) / self.camera.fy) as f32;
-                for (u, c) in row.iter_mut().enumerate() {
-                    *c = cos_to_ray(normals[v * w + u], rx[u], ry);
-                }
-            });
+            .for_each(|(v, row)| self.cos_incidence_row(v, row));
         Some(out)
+    }
+
+    /// The viewing-ray coordinates `(x/z, y/z)` of pixel centre `(u, v)`.
+    #[inline]
+    pub(crate) fn ray_at(&self, u: usize, v: usize) -> (f32, f32) {
+        let rx = ((u as f64 - self.camera.cx) / self.camera.fx) as f32;
+        let ry = ((v as f64 - self.camera.cy) / self.camera.fy) as f32;
+        (rx, ry)
+    }
+
+    /// cos θ of every pixel of row `v` into `out` (`width` values; all 1 without normals or
+    /// for a zero normal).
+    pub(crate) fn cos_incidence_row(&self, v: usize, out: &mut [f32]) {
+        let w = self.camera.width as usize;
+        let Some(normals) = self.normals else {
+            out.fill(1.0);
+            return;
+        };
+        let row = &normals[v * w..(v + 1) * w];
+        let (_, ry) = self.ray_at(0, v);
+        for (u, (c, n)) in out.iter_mut().zip(row).enumerate() {
+            *c = cos_to_ray(*n, self.ray_at(u, v).0, ry);
+        }
     }
 }
 
@@ -399,46 +412,78 @@ pub(crate) fn mix_seed(seed: u64, salt: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The random stream of image row `row` under `seed`: ChaCha8 keyed by `seed`, stream `row`.
-pub(crate) fn row_rng(seed: u64, row: u32) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(row as u64);
-    rng
+/// Standard normal samples (ziggurat) and uniforms from one SplitMix64 stream (Steele, Lea &
+/// Flood 2014: a Weyl sequence through a 64-bit finaliser; passes BigCrush). The stream of
+/// image row `row` under `seed` starts from `mix_seed(seed, row)`, so every row is
+/// independent of the others and of the thread that processes it. It costs about a
+/// nanosecond per draw, a fraction of ChaCha8's, which matters at 10^6 draws per frame.
+pub(crate) struct Normals {
+    state: u64,
 }
 
-/// Standard normal samples (ziggurat) and uniforms from one ChaCha8 stream.
-pub(crate) struct Normals {
-    rng: ChaCha8Rng,
-}
+/// Weyl increment of SplitMix64 (the golden ratio in 64 bits).
+const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
 
 impl Normals {
-    pub(crate) fn new(rng: ChaCha8Rng) -> Self {
-        Self { rng }
+    /// The stream started from `seed` (any value).
+    pub(crate) fn from_seed(seed: u64) -> Self {
+        Self {
+            state: mix_seed(seed, 0x5EED),
+        }
     }
 
+    /// The stream of image row `row` under `seed`.
     pub(crate) fn for_row(seed: u64, row: u32) -> Self {
-        Self::new(row_rng(seed, row))
+        Self {
+            state: mix_seed(seed, 0x1_0000_0000 + row as u64),
+        }
+    }
+
+    /// The next 64 random bits.
+    #[inline]
+    pub(crate) fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(GOLDEN);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
     }
 
     /// Uniform in `[0, 1)`, 53 bits.
     #[inline]
     pub(crate) fn uniform(&mut self) -> f64 {
-        (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// One N(0, 1) sample: the ziggurat of Marsaglia & Tsang (2000), 128 layers, with the
-    /// layer index and the value taken from disjoint bits of one 64-bit draw (avoiding the
-    /// original's index/value correlation); the tail beyond r = 3.4426 uses Marsaglia's
-    /// exponential rejection.
+    /// One N(0, 1) sample.
     #[inline]
     pub(crate) fn normal(&mut self) -> f32 {
+        let x = self.next_u64() as u32;
+        self.normal_from(x)
+    }
+
+    /// Two independent N(0, 1) samples from one 64-bit draw (one per 32-bit half).
+    #[inline]
+    pub(crate) fn normal_pair(&mut self) -> (f32, f32) {
+        let x = self.next_u64();
+        let a = self.normal_from(x as u32);
+        let b = self.normal_from((x >> 32) as u32);
+        (a, b)
+    }
+
+    /// The ziggurat of Marsaglia & Tsang (2000), 128 layers, on a 32-bit word: the layer index
+    /// from its low 7 bits and a signed 25-bit value from the other 25 (disjoint bits, avoiding
+    /// the original's index/value correlation); fresh 64-bit draws after a rejection. The tail
+    /// beyond r = 3.4426 uses Marsaglia's exponential rejection.
+    #[inline]
+    fn normal_from(&mut self, x: u32) -> f32 {
         let t = ziggurat();
-        let mut x = self.rng.next_u64();
+        let mut x = x;
         loop {
-            let hz = (x >> 32) as u32 as i32;
+            let hz = (x as i32) >> 7;
             let iz = (x & 127) as usize;
-            if (hz.unsigned_abs() as u64) < t.k[iz] {
-                return (hz as f64 * t.w[iz]) as f32;
+            if hz.unsigned_abs() < t.k[iz] {
+                return hz as f32 * t.w32[iz];
             }
             let v = hz as f64 * t.w[iz];
             if iz == 0 {
@@ -456,7 +501,7 @@ impl Normals {
             if y < (-0.5 * v * v).exp() {
                 return v as f32;
             }
-            x = self.rng.next_u64();
+            x = self.next_u64() as u32;
         }
     }
 }
@@ -464,18 +509,19 @@ impl Normals {
 /// Start of the ziggurat's tail (128 layers).
 const ZIG_R: f64 = 3.442_619_855_899;
 
-/// Ziggurat tables: `k` acceptance bounds on |hz|, `w` scale from hz to x, `f` density at
-/// each layer's edge.
+/// Ziggurat tables for a signed 25-bit value hz: `k` acceptance bounds on |hz|, `w` scale
+/// from hz to x (and its f32 copy `w32`), `f` density at each layer's edge.
 struct Ziggurat {
-    k: [u64; 128],
+    k: [u32; 128],
     w: [f64; 128],
+    w32: [f32; 128],
     f: [f64; 128],
 }
 
 fn ziggurat() -> &'static Ziggurat {
     static T: std::sync::OnceLock<Ziggurat> = std::sync::OnceLock::new();
     T.get_or_init(|| {
-        let m1 = 2_147_483_648.0f64; // 2^31
+        let m1 = 16_777_216.0f64; // 2^24: |hz| < 2^24
         let vn = 9.912_563_035_262_17e-3; // area of each layer
         let mut dn = ZIG_R;
         let mut tn = dn;
@@ -483,9 +529,10 @@ fn ziggurat() -> &'static Ziggurat {
         let mut t = Ziggurat {
             k: [0; 128],
             w: [0.0; 128],
+            w32: [0.0; 128],
             f: [0.0; 128],
         };
-        t.k[0] = ((dn / q) * m1) as u64;
+        t.k[0] = ((dn / q) * m1) as u32;
         t.k[1] = 0;
         t.w[0] = q / m1;
         t.w[127] = dn / m1;
@@ -493,10 +540,13 @@ fn ziggurat() -> &'static Ziggurat {
         t.f[127] = (-0.5 * dn * dn).exp();
         for i in (1..=126).rev() {
             dn = (-2.0 * (vn / dn + (-0.5 * dn * dn).exp()).ln()).sqrt();
-            t.k[i + 1] = ((dn / tn) * m1) as u64;
+            t.k[i + 1] = ((dn / tn) * m1) as u32;
             tn = dn;
             t.f[i] = (-0.5 * dn * dn).exp();
             t.w[i] = dn / m1;
+        }
+        for i in 0..128 {
+            t.w32[i] = t.w[i] as f32;
         }
         t
     })
@@ -527,6 +577,7 @@ pub(crate) fn off(level: f32) -> bool {
 /// Samples `src` at the sub-pixel position `(x, y)`, clamped to the image: bilinear when all
 /// four neighbours hold readings, otherwise the nearest pixel (so resampling never blends a
 /// surface with "no reading" and never invents a reading between holes).
+#[inline]
 pub(crate) fn sample_depth(src: &DepthMap, x: f32, y: f32) -> f32 {
     let (w, h) = (src.width as usize, src.height as usize);
     let x = x.clamp(0.0, (w - 1) as f32);
@@ -554,29 +605,48 @@ pub(crate) fn sample_depth(src: &DepthMap, x: f32, y: f32) -> f32 {
     }
 }
 
-/// Per-pixel Gaussian lateral shift: output pixel `(u, v)` takes the value of the current depth
-/// at `(u + σ·n_u, v + σ·n_v)` (see [`sample_depth`]) with `σ = sigma_px(u, v)` pixels and
-/// `n_u, n_v ~ N(0, 1)` from row `v`'s stream of `seed`. Reads a snapshot, so shifts do not
-/// cascade.
-pub(crate) fn lateral_shift<F>(depth: &mut DepthMap, seed: u64, sigma_px: F)
-where
-    F: Fn(u32, u32) -> f32 + Sync,
+/// Per-pixel Gaussian lateral shift followed by per-pixel noise, in one sweep: output pixel
+/// `(u, v)` first takes the value of the current depth at `(u + σ·n_u, v + σ·n_v)` (see
+/// [`sample_depth`]) with `σ = sigma_px(u, v)` pixels and `n_u, n_v ~ N(0, 1)`, then, if that
+/// is a reading `z`, becomes `noise(u, v, z, normals)` (sanitised). All draws come from row
+/// `v`'s stream of `seed`, two for the shift, then whatever `noise` takes. Reads a snapshot of
+/// the depth, so shifts do not cascade. `row_setup(v, buf)` fills a per-row buffer of `width`
+/// values (a per-pixel quantity both closures may read, e.g. the incidence angle) before the
+/// row is processed.
+pub(crate) fn shift_then_noise<R, S, N>(
+    depth: &mut DepthMap,
+    seed: u64,
+    row_setup: R,
+    sigma_px: S,
+    noise: N,
+) where
+    R: Fn(usize, &mut [f32]) + Sync,
+    S: Fn(f32) -> f32 + Sync,
+    N: Fn(f32, f32, &mut Normals) -> f32 + Sync,
 {
     use rayon::prelude::*;
     let src = depth.clone();
     let w = depth.width as usize;
-    depth
-        .data
-        .par_chunks_mut(w)
-        .enumerate()
-        .for_each(|(v, row)| {
+    if w == 0 {
+        return;
+    }
+    depth.data.par_chunks_mut(w).enumerate().for_each_init(
+        || vec![0.0f32; w],
+        |buf, (v, row)| {
+            row_setup(v, buf);
             let mut n = Normals::for_row(seed, v as u32);
-            for (u, out) in row.iter_mut().enumerate() {
-                let s = sigma_px(u as u32, v as u32);
-                let (du, dv) = (n.normal() * s, n.normal() * s);
-                *out = sanitize(sample_depth(&src, u as f32 + du, v as f32 + dv));
+            for (u, (out, q)) in row.iter_mut().zip(buf.iter()).enumerate() {
+                let s = sigma_px(*q);
+                let (du, dv) = n.normal_pair();
+                let z = sample_depth(&src, u as f32 + s * du, v as f32 + s * dv);
+                *out = if valid(z) {
+                    sanitize(noise(*q, z, &mut n))
+                } else {
+                    0.0
+                };
             }
-        });
+        },
+    );
 }
 
 /// Applies `f(u, v, z, normals)` to every valid pixel, in parallel over rows, with row `v`'s
@@ -606,56 +676,51 @@ where
 
 /// Sets to 0 every valid pixel whose 3×3 neighbourhood (valid readings only, centre included,
 /// clamped at the border) spans more than `threshold_m` metres (max − min), judged on the
-/// depth as it is before any pixel is dropped. Separable: a horizontal min/max pass, then a
-/// vertical one.
+/// depth as it is before any pixel is dropped.
 pub(crate) fn drop_discontinuities(depth: &mut DepthMap, threshold_m: f32) {
+    drop_discontinuities_or(depth, threshold_m, |_| false);
+}
+
+/// [`drop_discontinuities`], also dropping every pixel `i` (row-major index) with `extra(i)`.
+/// Two sweeps: a drop mask from the untouched depth (per row, vertical then horizontal 3-tap
+/// min/max, branch-free so it vectorises), then the mask applied.
+pub(crate) fn drop_discontinuities_or<F>(depth: &mut DepthMap, threshold_m: f32, extra: F)
+where
+    F: Fn(usize) -> bool + Sync,
+{
     use rayon::prelude::*;
     let (w, h) = (depth.width as usize, depth.height as usize);
     if w == 0 || h == 0 {
         return;
     }
-    // Horizontal pass: per row, min and max of the valid readings among u−1, u, u+1
-    // (±∞ where none), written without branches so it vectorises.
-    let mut lo = vec![0.0f32; w * h];
-    let mut hi = vec![0.0f32; w * h];
-    {
-        let src = &depth.data;
-        lo.par_chunks_mut(w)
-            .zip(hi.par_chunks_mut(w))
-            .enumerate()
-            .for_each(|(v, (lrow, hrow))| {
-                let row = &src[v * w..(v + 1) * w];
-                let a: Vec<f32> = row
-                    .iter()
-                    .map(|z| if valid(*z) { *z } else { f32::INFINITY })
-                    .collect();
-                let b: Vec<f32> = row
-                    .iter()
-                    .map(|z| if valid(*z) { *z } else { f32::NEG_INFINITY })
-                    .collect();
-                for u in 0..w {
-                    let (l, r) = (u.saturating_sub(1), (u + 1).min(w - 1));
-                    lrow[u] = a[l].min(a[u]).min(a[r]);
-                    hrow[u] = b[l].max(b[u]).max(b[r]);
-                }
-            });
-    }
-    depth
-        .data
-        .par_chunks_mut(w)
-        .enumerate()
-        .for_each(|(v, row)| {
-            let (y0, y1) = (v.saturating_sub(1), (v + 1).min(h - 1));
-            let (l0, l1, l2) = (&lo[y0 * w..][..w], &lo[v * w..][..w], &lo[y1 * w..][..w]);
-            let (h0, h1, h2) = (&hi[y0 * w..][..w], &hi[v * w..][..w], &hi[y1 * w..][..w]);
-            for (u, z) in row.iter_mut().enumerate() {
-                let l = l0[u].min(l1[u]).min(l2[u]);
-                let m = h0[u].max(h1[u]).max(h2[u]);
-                if valid(*z) && m - l > threshold_m {
-                    *z = 0.0;
-                }
+    let src = &depth.data;
+    let mut drop = vec![false; w * h];
+    drop.par_chunks_mut(w).enumerate().for_each_init(
+        || (vec![0.0f32; w], vec![0.0f32; w]),
+        |(lo, hi), (v, out)| {
+            let r0 = &src[v.saturating_sub(1) * w..][..w];
+            let r1 = &src[v * w..][..w];
+            let r2 = &src[(v + 1).min(h - 1) * w..][..w];
+            let low = |z: f32| if valid(z) { z } else { f32::INFINITY };
+            let high = |z: f32| if valid(z) { z } else { f32::NEG_INFINITY };
+            for u in 0..w {
+                let (a, b, c) = (r0[u], r1[u], r2[u]);
+                lo[u] = low(a).min(low(b)).min(low(c));
+                hi[u] = high(a).max(high(b)).max(high(c));
             }
-        });
+            for u in 0..w {
+                let (l, r) = (u.saturating_sub(1), (u + 1).min(w - 1));
+                let mn = lo[l].min(lo[u]).min(lo[r]);
+                let mx = hi[l].max(hi[u]).max(hi[r]);
+                out[u] = (valid(r1[u]) && mx - mn > threshold_m) || extra(v * w + u);
+            }
+        },
+    );
+    for (z, d) in depth.data.iter_mut().zip(drop) {
+        if d {
+            *z = 0.0;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -856,12 +921,16 @@ mod tests {
         assert_eq!(without.incidence_angle(0, 0), 0.0);
     }
 
-    /// 10^6 ziggurat samples: mean 0, variance 1, kurtosis 3, and the two-sided tail
+    /// 10^6 ziggurat samples (half of them from `normal_pair`): mean 0, variance 1, kurtosis 3, and the two-sided tail
     /// probabilities at 1, 2 and 3.5 σ (the last exercises the tail branch).
     #[test]
     fn normal_sampler_moments_and_tails() {
         let mut n = Normals::for_row(123, 4);
-        let xs: Vec<f64> = (0..1_000_000).map(|_| n.normal() as f64).collect();
+        let mut xs: Vec<f64> = (0..500_000).map(|_| n.normal() as f64).collect();
+        for _ in 0..250_000 {
+            let (a, b) = n.normal_pair();
+            xs.extend([a as f64, b as f64]);
+        }
         let len = xs.len() as f64;
         let m = xs.iter().sum::<f64>() / len;
         let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / len;

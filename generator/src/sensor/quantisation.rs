@@ -5,8 +5,9 @@
 //! (spec (d) 3), off by default. A disparity that rounds to ≤ 0 (beyond the sensor's range) is
 //! dropped to "no reading".
 
-use super::{off, per_pixel, DepthNoise, SensorInput};
+use super::{off, per_pixel, sanitize, valid, DepthNoise, SensorInput};
 use bico_dataset::DepthMap;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Disparity quantisation of a projector–camera pair.
@@ -81,12 +82,8 @@ impl DepthNoise for DisparityQuantisation {
         let step = self.subpixel_px * self.level as f64;
         let inv_step = 1.0 / step;
         let sigma = self.disparity_sigma_px * self.level as f64;
-        per_pixel(depth, seed, |_, _, z, n| {
-            let mut d = fb / z as f64;
-            if sigma > 0.0 {
-                d += sigma * n.normal() as f64;
-            }
-            // round() for x ≥ 0 without a libm call; x < 0 gives dq ≤ 0 (no reading) anyway.
+        // round() for x ≥ 0 without a libm call; x ≤ 0 gives dq ≤ 0 (no reading) anyway.
+        let quantise = move |d: f64| {
             let x = d * inv_step;
             let dq = if x > 0.0 {
                 (x + 0.5) as u64 as f64 * step
@@ -98,7 +95,24 @@ impl DepthNoise for DisparityQuantisation {
             } else {
                 0.0
             }
-        });
+        };
+        if sigma > 0.0 {
+            per_pixel(depth, seed, |_, _, z, n| {
+                quantise(fb / z as f64 + sigma * n.normal() as f64)
+            });
+        } else {
+            // No randomness: a plain sweep the compiler can keep branch-light.
+            let w = depth.width as usize;
+            depth.data.par_chunks_mut(w.max(1)).for_each(|row| {
+                for z in row.iter_mut() {
+                    *z = if valid(*z) {
+                        sanitize(quantise(fb / *z as f64))
+                    } else {
+                        0.0
+                    };
+                }
+            });
+        }
     }
 }
 

@@ -135,9 +135,16 @@ impl RgbNoise for ShotNoise {
         let stride = rgb.width() as usize * 3;
         rgb.par_chunks_mut(stride).enumerate().for_each(|(v, row)| {
             let mut n = Normals::for_row(seed, v as u32);
-            for c in row.iter_mut() {
-                let x = *c as f32 + sigma[*c as usize] * n.normal();
-                *c = x.round().clamp(0.0, 255.0) as u8;
+            // x ≥ −0.5 after the clamp, so truncating x + 0.5 rounds half up without libm.
+            let noisy = |c: u8, g: f32| (c as f32 + sigma[c as usize] * g).clamp(0.0, 255.0);
+            let mut pairs = row.chunks_exact_mut(2);
+            for p in &mut pairs {
+                let (a, b) = n.normal_pair();
+                p[0] = (noisy(p[0], a) + 0.5) as u8;
+                p[1] = (noisy(p[1], b) + 0.5) as u8;
+            }
+            for c in pairs.into_remainder() {
+                *c = (noisy(*c, n.normal()) + 0.5) as u8;
             }
         });
     }
@@ -163,36 +170,41 @@ impl RgbNoise for GaussianBlur {
         let raw = rgb.as_raw();
         // Horizontal pass on a clamp-padded copy of each row (interleaved RGB, f32).
         let mut tmp = vec![0.0f32; w * h * 3];
-        tmp.par_chunks_mut(w * 3).enumerate().for_each(|(v, out)| {
-            let src = &raw[v * w * 3..(v + 1) * w * 3];
-            let mut pad = vec![0.0f32; (w + 2 * r) * 3];
-            for (x, p) in pad.chunks_exact_mut(3).enumerate() {
-                let sx = x.saturating_sub(r).min(w - 1);
-                for ch in 0..3 {
-                    p[ch] = src[sx * 3 + ch] as f32;
+        tmp.par_chunks_mut(w * 3).enumerate().for_each_init(
+            || vec![0.0f32; (w + 2 * r) * 3],
+            |pad, (v, out)| {
+                let src = &raw[v * w * 3..(v + 1) * w * 3];
+                for (x, p) in pad.chunks_exact_mut(3).enumerate() {
+                    let sx = x.saturating_sub(r).min(w - 1);
+                    for ch in 0..3 {
+                        p[ch] = src[sx * 3 + ch] as f32;
+                    }
                 }
-            }
-            for (j, kv) in kernel.iter().enumerate() {
-                let shifted = &pad[j * 3..j * 3 + w * 3];
-                for (o, p) in out.iter_mut().zip(shifted) {
-                    *o += kv * p;
+                for (j, kv) in kernel.iter().enumerate() {
+                    let shifted = &pad[j * 3..j * 3 + w * 3];
+                    for (o, p) in out.iter_mut().zip(shifted) {
+                        *o += kv * p;
+                    }
                 }
-            }
-        });
+            },
+        );
         // Vertical pass: weighted sum of clamped rows, into the image.
-        rgb.par_chunks_mut(w * 3).enumerate().for_each(|(v, out)| {
-            let mut acc = vec![0.0f32; w * 3];
-            for (j, kv) in kernel.iter().enumerate() {
-                let y = (v + j).saturating_sub(r).min(h - 1);
-                let src = &tmp[y * w * 3..(y + 1) * w * 3];
-                for (a, p) in acc.iter_mut().zip(src) {
-                    *a += kv * p;
+        rgb.par_chunks_mut(w * 3).enumerate().for_each_init(
+            || vec![0.0f32; w * 3],
+            |acc, (v, out)| {
+                acc.fill(0.0);
+                for (j, kv) in kernel.iter().enumerate() {
+                    let y = (v + j).saturating_sub(r).min(h - 1);
+                    let src = &tmp[y * w * 3..(y + 1) * w * 3];
+                    for (a, p) in acc.iter_mut().zip(src) {
+                        *a += kv * p;
+                    }
                 }
-            }
-            for (o, a) in out.iter_mut().zip(&acc) {
-                *o = a.round().clamp(0.0, 255.0) as u8;
-            }
-        });
+                for (o, a) in out.iter_mut().zip(acc.iter()) {
+                    *o = (a.clamp(0.0, 255.0) + 0.5) as u8;
+                }
+            },
+        );
     }
 }
 
@@ -208,11 +220,14 @@ fn apply_linear_gains(rgb: &mut RgbImage, gains: [f32; 3]) {
             t
         })
         .collect();
-    for p in rgb.pixels_mut() {
-        for ch in 0..3 {
-            p.0[ch] = lut[ch][p.0[ch] as usize];
+    let w = rgb.width() as usize;
+    rgb.par_chunks_mut((3 * w).max(3)).for_each(|row| {
+        for p in row.chunks_exact_mut(3) {
+            for ch in 0..3 {
+                p[ch] = lut[ch][p[ch] as usize];
+            }
         }
-    }
+    });
 }
 
 impl RgbNoise for ExposureJitter {

@@ -14,6 +14,7 @@
 
 use super::{off, valid, DepthNoise, SensorInput};
 use bico_dataset::DepthMap;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Structured-light projector shadows.
@@ -54,39 +55,50 @@ impl ProjectorShadow {
     /// Pixels without a clean reading are never shadowed.
     pub fn mask(&self, input: &SensorInput<'_>) -> Vec<bool> {
         let d = input.clean_depth();
-        let (w, h) = (d.width as usize, d.height as usize);
-        let mut mask = vec![false; w * h];
-        let b = self.baseline_m * self.level as f64;
-        if off(self.level) || b == 0.0 || !b.is_finite() {
-            return mask;
-        }
-        let fb = input.camera().fx * b;
-        const EPS_PX: f64 = 1e-6;
-        for v in 0..h {
-            let row = &d.data[v * w..(v + 1) * w];
-            let out = &mut mask[v * w..(v + 1) * w];
-            // Work in a mirrored column index for b < 0 so one scan serves both signs.
-            let mut best = f64::INFINITY;
-            for step in 0..w {
-                let u = if b > 0.0 { w - 1 - step } else { step };
-                let z = row[u];
-                if !valid(z) {
-                    continue;
-                }
-                // Projector column, mirrored for b < 0 so "occluded" is always "greater".
-                let up = u as f64 - fb / z as f64;
-                let key = if b > 0.0 { up } else { -up };
-                if key > best + EPS_PX {
-                    out[u] = true;
-                } else {
-                    best = best.min(key);
-                }
-                if self.clip_to_projector_view && (up < -0.5 || up > w as f64 - 0.5) {
-                    out[u] = true;
-                }
-            }
+        let w = d.width as usize;
+        let mut mask = vec![false; d.data.len()];
+        if let Some(fb) = self.fx_baseline(input) {
+            mask.par_chunks_mut(w.max(1))
+                .zip(d.data.par_chunks(w.max(1)))
+                .for_each(|(out, row)| self.scan_row(row, fb, |u| out[u] = true));
         }
         mask
+    }
+
+    /// `f_x · b` in metre-pixels, `None` when no shadow is cast.
+    fn fx_baseline(&self, input: &SensorInput<'_>) -> Option<f64> {
+        let b = self.baseline_m * self.level as f64;
+        if off(self.level) || b == 0.0 || !b.is_finite() {
+            return None;
+        }
+        Some(input.camera().fx * b)
+    }
+
+    /// Calls `shadow(u)` for every shadowed column of one clean-depth row (`fb = f_x·b`).
+    #[inline]
+    fn scan_row(&self, row: &[f32], fb: f64, mut shadow: impl FnMut(usize)) {
+        const EPS_PX: f64 = 1e-6;
+        let w = row.len();
+        // Work in a mirrored column index for b < 0 so one scan serves both signs.
+        let mut best = f64::INFINITY;
+        for step in 0..w {
+            let u = if fb > 0.0 { w - 1 - step } else { step };
+            let z = row[u];
+            if !valid(z) {
+                continue;
+            }
+            // Projector column, mirrored for b < 0 so "occluded" is always "greater".
+            let up = u as f64 - fb / z as f64;
+            let key = if fb > 0.0 { up } else { -up };
+            if key > best + EPS_PX
+                || (self.clip_to_projector_view && (up < -0.5 || up > w as f64 - 0.5))
+            {
+                shadow(u);
+            }
+            if key <= best + EPS_PX {
+                best = best.min(key);
+            }
+        }
     }
 }
 
@@ -98,11 +110,15 @@ impl DepthNoise for ProjectorShadow {
         if off(self.level) || !input.matches(depth) {
             return;
         }
-        for (z, s) in depth.data.iter_mut().zip(self.mask(input)) {
-            if s {
-                *z = 0.0;
-            }
-        }
+        let Some(fb) = self.fx_baseline(input) else {
+            return;
+        };
+        let w = depth.width as usize;
+        depth
+            .data
+            .par_chunks_mut(w.max(1))
+            .zip(input.clean_depth().data.par_chunks(w.max(1)))
+            .for_each(|(out, row)| self.scan_row(row, fb, |u| out[u] = 0.0));
     }
 }
 
