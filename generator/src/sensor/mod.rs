@@ -197,10 +197,12 @@ impl<'a> SensorInput<'a> {
     }
 
     /// The viewing-ray coordinates `(x/z, y/z)` of pixel centre `(u, v)`.
-    #[inline]
+    /// (Multiplies by 1/f, which loops hoist; within an ulp of [`Self::incidence_angle`]'s
+    /// division.)
+    #[inline(always)]
     pub(crate) fn ray_at(&self, u: usize, v: usize) -> (f32, f32) {
-        let rx = ((u as f64 - self.camera.cx) / self.camera.fx) as f32;
-        let ry = ((v as f64 - self.camera.cy) / self.camera.fy) as f32;
+        let rx = ((u as f64 - self.camera.cx) * (1.0 / self.camera.fx)) as f32;
+        let ry = ((v as f64 - self.camera.cy) * (1.0 / self.camera.fy)) as f32;
         (rx, ry)
     }
 
@@ -419,6 +421,7 @@ pub(crate) fn mix_seed(seed: u64, salt: u64) -> u64 {
 /// nanosecond per draw, a fraction of ChaCha8's, which matters at 10^6 draws per frame.
 pub(crate) struct Normals {
     state: u64,
+    zig: &'static Ziggurat,
 }
 
 /// Weyl increment of SplitMix64 (the golden ratio in 64 bits).
@@ -429,6 +432,7 @@ impl Normals {
     pub(crate) fn from_seed(seed: u64) -> Self {
         Self {
             state: mix_seed(seed, 0x5EED),
+            zig: ziggurat(),
         }
     }
 
@@ -436,11 +440,12 @@ impl Normals {
     pub(crate) fn for_row(seed: u64, row: u32) -> Self {
         Self {
             state: mix_seed(seed, 0x1_0000_0000 + row as u64),
+            zig: ziggurat(),
         }
     }
 
     /// The next 64 random bits.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(GOLDEN);
         let mut z = self.state;
@@ -473,15 +478,28 @@ impl Normals {
 
     /// The ziggurat of Marsaglia & Tsang (2000), 128 layers, on a 32-bit word: the layer index
     /// from its low 7 bits and a signed 25-bit value from the other 25 (disjoint bits, avoiding
-    /// the original's index/value correlation); fresh 64-bit draws after a rejection. The tail
-    /// beyond r = 3.4426 uses Marsaglia's exponential rejection.
-    #[inline]
+    /// the original's index/value correlation). The fast path (about 99 % of draws) is inlined;
+    /// the rest goes to [`Self::normal_slow`].
+    #[inline(always)]
     fn normal_from(&mut self, x: u32) -> f32 {
-        let t = ziggurat();
-        let mut x = x;
+        let t = self.zig;
+        let hz = (x as i32) >> 7;
+        let iz = (x & 127) as usize;
+        if hz.unsigned_abs() < t.k[iz] {
+            return hz as f32 * t.w32[iz];
+        }
+        self.normal_slow(hz, iz)
+    }
+
+    /// The ziggurat's wedge and tail tests for a draw `(hz, iz)` outside the layer's
+    /// rectangle, with fresh 64-bit draws after a rejection. The tail beyond r = 3.4426 uses
+    /// Marsaglia's exponential rejection.
+    #[cold]
+    #[inline(never)]
+    fn normal_slow(&mut self, hz: i32, iz: usize) -> f32 {
+        let t = self.zig;
+        let (mut hz, mut iz) = (hz, iz);
         loop {
-            let hz = (x as i32) >> 7;
-            let iz = (x & 127) as usize;
             if hz.unsigned_abs() < t.k[iz] {
                 return hz as f32 * t.w32[iz];
             }
@@ -501,7 +519,9 @@ impl Normals {
             if y < (-0.5 * v * v).exp() {
                 return v as f32;
             }
-            x = self.next_u64() as u32;
+            let x = self.next_u64() as u32;
+            hz = (x as i32) >> 7;
+            iz = (x & 127) as usize;
         }
     }
 }
@@ -577,7 +597,7 @@ pub(crate) fn off(level: f32) -> bool {
 /// Samples `src` at the sub-pixel position `(x, y)`, clamped to the image: bilinear when all
 /// four neighbours hold readings, otherwise the nearest pixel (so resampling never blends a
 /// surface with "no reading" and never invents a reading between holes).
-#[inline]
+#[inline(always)]
 pub(crate) fn sample_depth(src: &DepthMap, x: f32, y: f32) -> f32 {
     let (w, h) = (src.width as usize, src.height as usize);
     let x = x.clamp(0.0, (w - 1) as f32);
@@ -703,16 +723,35 @@ where
             let r2 = &src[(v + 1).min(h - 1) * w..][..w];
             let low = |z: f32| if valid(z) { z } else { f32::INFINITY };
             let high = |z: f32| if valid(z) { z } else { f32::NEG_INFINITY };
-            for u in 0..w {
-                let (a, b, c) = (r0[u], r1[u], r2[u]);
-                lo[u] = low(a).min(low(b)).min(low(c));
-                hi[u] = high(a).max(high(b)).max(high(c));
+            for (((l, hv), a), (b, c)) in lo
+                .iter_mut()
+                .zip(hi.iter_mut())
+                .zip(r0)
+                .zip(r1.iter().zip(r2))
+            {
+                *l = low(*a).min(low(*b)).min(low(*c));
+                *hv = high(*a).max(high(*b)).max(high(*c));
             }
-            for u in 0..w {
-                let (l, r) = (u.saturating_sub(1), (u + 1).min(w - 1));
-                let mn = lo[l].min(lo[u]).min(lo[r]);
-                let mx = hi[l].max(hi[u]).max(hi[r]);
-                out[u] = (valid(r1[u]) && mx - mn > threshold_m) || extra(v * w + u);
+            // Column u spans u − 1 ..= u + 1, clamped: the ends by hand, the interior by windows.
+            let judge = |u: usize, mn: f32, mx: f32| {
+                (valid(r1[u]) && mx - mn > threshold_m) || extra(v * w + u)
+            };
+            if w == 1 {
+                out[0] = judge(0, lo[0], hi[0]);
+                return;
+            }
+            out[0] = judge(0, lo[0].min(lo[1]), hi[0].max(hi[1]));
+            out[w - 1] = judge(w - 1, lo[w - 2].min(lo[w - 1]), hi[w - 2].max(hi[w - 1]));
+            for (u, (o, (l3, h3))) in out[1..w - 1]
+                .iter_mut()
+                .zip(lo.windows(3).zip(hi.windows(3)))
+                .enumerate()
+            {
+                *o = judge(
+                    u + 1,
+                    l3[0].min(l3[1]).min(l3[2]),
+                    h3[0].max(h3[1]).max(h3[2]),
+                );
             }
         },
     );
