@@ -1,12 +1,17 @@
 //! Sensor-noise throughput on a 640×480 frame (a box on a tilted wall, normals and RGB given):
 //! each depth model at its defaults, the full depth chain, and each RGB model and the RGB chain.
-//! Run: `cargo bench -p bico-generator --bench sensor`.
+//! Run: `cargo bench -p bico-generator --bench sensor` (wall-clock time). With
+//! `BICO_BENCH_CPU_TIME=1` the figures are instead the CPU time the whole process spent on the
+//! work (summed over its threads from `/proc/self/task/*/schedstat`, Linux only), which stays
+//! meaningful on a machine shared with other jobs; with `RAYON_NUM_THREADS=1` that is the cost
+//! on one core.
 
 use bico_dataset::{DepthMap, Intrinsics};
 use bico_generator::sensor::{
     DepthNoise, DepthNoiseModel, NoiseChain, RgbNoise, RgbNoiseChain, RgbNoiseModel, SensorInput,
 };
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::Vec3;
 use image::RgbImage;
 
@@ -36,7 +41,83 @@ fn frame() -> (Intrinsics, DepthMap, Vec<Vec3>, RgbImage) {
     (k, d, n, rgb)
 }
 
-fn bench(c: &mut Criterion) {
+/// On-CPU nanoseconds of every thread of this process so far (0 where `/proc` is missing).
+fn process_cpu_ns() -> u64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return 0;
+    };
+    tasks
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum()
+}
+
+/// Criterion measurement: process CPU time (all threads), nanoseconds.
+struct CpuTime;
+
+/// Shows CPU nanoseconds as milliseconds.
+struct CpuFormatter;
+
+impl ValueFormatter for CpuFormatter {
+    fn scale_values(&self, _typical: f64, values: &mut [f64]) -> &'static str {
+        values.iter_mut().for_each(|v| *v /= 1e6);
+        "ms cpu"
+    }
+    fn scale_throughputs(
+        &self,
+        _typical: f64,
+        _t: &Throughput,
+        values: &mut [f64],
+    ) -> &'static str {
+        values.iter_mut().for_each(|v| *v /= 1e6);
+        "ms cpu"
+    }
+    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
+
+impl Measurement for CpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        process_cpu_ns()
+    }
+    fn end(&self, start: u64) -> u64 {
+        process_cpu_ns().saturating_sub(start)
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, v: &u64) -> f64 {
+        *v as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &CpuFormatter
+    }
+}
+
+fn cpu_mode() -> bool {
+    std::env::var_os("BICO_BENCH_CPU_TIME").is_some_and(|v| v != "0")
+}
+
+fn wall(c: &mut Criterion<WallTime>) {
+    if !cpu_mode() {
+        bench(c);
+    }
+}
+
+fn cpu(c: &mut Criterion<CpuTime>) {
+    if cpu_mode() {
+        bench(c);
+    }
+}
+
+fn bench<M: Measurement + 'static>(c: &mut Criterion<M>) {
     let (k, d, n, rgb) = frame();
     let input = SensorInput::new(&d, &k)
         .unwrap()
@@ -74,5 +155,10 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
-criterion_main!(benches);
+criterion_group!(benches, wall);
+criterion_group! {
+    name = cpu_benches;
+    config = Criterion::default().with_measurement(CpuTime);
+    targets = cpu
+}
+criterion_main!(benches, cpu_benches);
