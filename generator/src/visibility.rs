@@ -146,9 +146,6 @@ pub fn compute_visibility(
             reason: format!("must be finite and ≥ 0, got {}", opts.delta),
         });
     }
-    let ray_factor: Vec<f32> = (0..n)
-        .map(|i| k.ray_length_factor((i % w as usize) as f64, (i / w as usize) as f64) as f32)
-        .collect();
     let mut out = Vec::with_capacity(silhouettes.len());
     for (i, sil) in silhouettes.iter().enumerate() {
         let obj = &scene.objects[i];
@@ -161,27 +158,36 @@ pub fn compute_visibility(
         let mut vis = vec![0u8; n];
         let mut vis_bop = vec![0u8; n];
         let mut valid = 0u64;
-        for p in 0..n {
-            let zs = sil.depth.data[p];
-            if zs <= 0.0 {
-                continue;
-            }
-            mask[p] = 255;
-            let zt = depth.data[p];
-            let has = zt.is_finite() && zt > 0.0;
-            if has {
-                valid += 1;
-            }
-            if frame.instance[p] == obj.instance_id {
-                vis[p] = 255;
-            }
-            // bop19: D̄ − D_test ≤ δ, or no reading. Distances, not planar z.
-            if !has || (zs - zt) * ray_factor[p] <= opts.delta {
-                vis_bop[p] = 255;
+        // Every in-image silhouette pixel lies in the canvas box clipped to the image: only
+        // that box is scanned (the result is the same as scanning the whole image).
+        let window = in_image_box(sil.bbox, w, h);
+        if let Some([x0, y0, x1, y1]) = window {
+            for y in y0..=y1 {
+                for x in x0..=x1 {
+                    let p = y * w as usize + x;
+                    let zs = sil.depth.data[p];
+                    if zs <= 0.0 {
+                        continue;
+                    }
+                    mask[p] = 255;
+                    let zt = depth.data[p];
+                    let has = zt.is_finite() && zt > 0.0;
+                    if has {
+                        valid += 1;
+                    }
+                    if frame.instance[p] == obj.instance_id {
+                        vis[p] = 255;
+                    }
+                    // bop19: D̄ − D_test ≤ δ, or no reading. Distances, not planar z.
+                    if !has || (zs - zt) * k.ray_length_factor(x as f64, y as f64) as f32 <= opts.delta
+                    {
+                        vis_bop[p] = 255;
+                    }
+                }
             }
         }
-        let gt_info = gt_info_values(sil, valid, &vis, w);
-        let gt_info_bop = gt_info_values(sil, valid, &vis_bop, w);
+        let gt_info = gt_info_values(sil, valid, &vis, w, window);
+        let gt_info_bop = gt_info_values(sil, valid, &vis_bop, w, window);
         let surface = (opts.surface_samples > 0).then(|| {
             let mesh = &meshes[obj.mesh_index];
             surface_visibility(k, mesh, obj, &frame.depth, opts, i)
@@ -205,19 +211,39 @@ fn bop_box(b: [i64; 4]) -> [i64; 4] {
     [b[0], b[1], b[2] - b[0], b[3] - b[1]]
 }
 
-fn gt_info_values(sil: &Silhouette, valid: u64, vis: &[u8], w: u32) -> GtInfoValues {
+/// The inclusive in-image part `[x0, y0, x1, y1]` of a canvas box, `None` when disjoint.
+fn in_image_box(bbox: Option<[i64; 4]>, w: u32, h: u32) -> Option<[usize; 4]> {
+    let [x0, y0, x1, y1] = bbox?;
+    let (x0, y0) = (x0.max(0), y0.max(0));
+    let (x1, y1) = (x1.min(w as i64 - 1), y1.min(h as i64 - 1));
+    (x0 <= x1 && y0 <= y1).then(|| [x0, y0, x1, y1].map(|c| c as usize))
+}
+
+/// `vis` is zero outside `window` (the silhouette's in-image box).
+fn gt_info_values(
+    sil: &Silhouette,
+    valid: u64,
+    vis: &[u8],
+    w: u32,
+    window: Option<[usize; 4]>,
+) -> GtInfoValues {
     let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
     let mut count = 0u64;
-    for (p, &m) in vis.iter().enumerate() {
-        if m == 0 {
-            continue;
+    if let Some([wx0, wy0, wx1, wy1]) = window {
+        for y in wy0..=wy1 {
+            let row = &vis[y * w as usize..][..w as usize];
+            for (x, &m) in row.iter().enumerate().take(wx1 + 1).skip(wx0) {
+                if m == 0 {
+                    continue;
+                }
+                count += 1;
+                let (x, y) = (x as i64, y as i64);
+                x0 = x0.min(x);
+                y0 = y0.min(y);
+                x1 = x1.max(x);
+                y1 = y1.max(y);
+            }
         }
-        count += 1;
-        let (x, y) = ((p % w as usize) as i64, (p / w as usize) as i64);
-        x0 = x0.min(x);
-        y0 = y0.min(y);
-        x1 = x1.max(x);
-        y1 = y1.max(y);
     }
     let none = [-1i64; 4];
     let (bbox_obj, bbox_visib) = match (count > 0, sil.bbox) {

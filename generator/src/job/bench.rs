@@ -1,7 +1,10 @@
 //! `bico bench render`: throughput of the generator's frame path on a fixed 10-object scene of
 //! real models (LM-O and YCB-V, ~200k triangles) at 640×480: render-only frames/s (colour,
 //! depth, ids and the 3×-canvas silhouettes of all objects) and written-to-disk frames/s (the
-//! job's full path: visibility, masks, PNG encoding, atomic writes), per backend.
+//! job's full path: visibility, masks, PNG encoding, atomic writes), per backend. The same ten
+//! models decimated to ~2k triangles each (vertex clustering, [`decimate`]; ~20k triangles in
+//! all, the size of the pyrender anchor scene) are timed the same way, and a serial per-phase
+//! profile of each backend and scene is kept.
 //!
 //! Objects are placed by hand on a grid (a benchmark needs a fixed workload, not a composer).
 //! This module prints nothing; it returns figures. It never asserts a speed.
@@ -19,7 +22,7 @@ use super::{pipeline, Book, JobError};
 use crate::recipe::{ImageSpec, VisibilityRule};
 use crate::render::{self, Backend, Light, RenderObject, RenderScene};
 
-/// Figures of one backend.
+/// Figures of one backend on one scene.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BenchRow {
     /// `Renderer::backend_name`.
@@ -30,46 +33,158 @@ pub struct BenchRow {
     pub render_fps: f64,
     /// Frames per second with everything written to disk.
     pub disk_fps: f64,
+    /// Serial profile, milliseconds per frame: `(phase, ms)`. Lines starting with two spaces
+    /// are parts of the line above them.
+    pub profile: Vec<(String, f64)>,
 }
 
-/// The benchmark's workload and results.
+/// One benchmark scene and its rows.
 #[derive(Debug, Clone, PartialEq)]
-pub struct BenchReport {
-    /// Where the models came from.
+pub struct BenchScene {
+    /// Where the models came from (and how they were reduced).
     pub models: String,
     /// Objects in the scene.
     pub objects: usize,
     /// Triangles in the scene.
     pub triangles: usize,
+    /// One row per backend that could be created.
+    pub rows: Vec<BenchRow>,
+}
+
+/// The benchmark's workloads and results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchReport {
     /// Image width, pixels.
     pub width: u32,
     /// Image height, pixels.
     pub height: u32,
-    /// One row per backend that could be created.
-    pub rows: Vec<BenchRow>,
+    /// The full real scene, then the ~20k-triangle decimated one.
+    pub scenes: Vec<BenchScene>,
     /// Backends that could not be created, with the reason.
     pub skipped: Vec<String>,
 }
 
 impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(
-            f,
-            "scene: {} objects, {} triangles, {}x{} ({})",
-            self.objects, self.triangles, self.width, self.height, self.models
-        )?;
-        for r in &self.rows {
+        for sc in &self.scenes {
             writeln!(
                 f,
-                "{:<50} render-only {:>7.1} frames/s   to disk {:>7.1} frames/s   ({} frames)",
-                r.backend, r.render_fps, r.disk_fps, r.frames
+                "scene: {} objects, {} triangles, {}x{} ({})",
+                sc.objects, sc.triangles, self.width, self.height, sc.models
             )?;
+            for r in &sc.rows {
+                writeln!(
+                    f,
+                    "  {:<48} render-only {:>7.1} frames/s   to disk {:>7.1} frames/s   ({} frames)",
+                    r.backend, r.render_fps, r.disk_fps, r.frames
+                )?;
+            }
+            for r in &sc.rows {
+                writeln!(f, "  profile of {} (serial, ms per frame):", r.backend)?;
+                for (name, ms) in &r.profile {
+                    writeln!(f, "    {name:<58} {ms:>8.2}")?;
+                }
+            }
         }
         for s in &self.skipped {
             writeln!(f, "skipped: {s}")?;
         }
         Ok(())
     }
+}
+
+/// Triangles per mesh of the decimated scene (ten meshes: ~20k in all).
+pub const SMALL_SCENE_TRIANGLES_PER_MESH: usize = 2000;
+
+/// Vertex-clustering decimation: vertices are snapped to a cubic grid over the mesh's bounds,
+/// each cell becomes one vertex (the mean of its vertices, the mean of their colours), and
+/// triangles that collapse are dropped. The grid resolution is the one (of 2..=1024 cells
+/// along the longest side, found by bisection) whose triangle count is closest to `target`.
+/// Normals are recomputed from the faces; textures and uvs are dropped (the cell mean colour
+/// or the default grey remains). A mesh with at most `target` triangles is returned as is.
+/// Deterministic; for benchmark workloads only (it is not a quality simplifier).
+pub fn decimate(mesh: &Mesh, target: usize) -> Mesh {
+    if mesh.indices.len() <= target || mesh.positions.is_empty() {
+        return mesh.clone();
+    }
+    let (lo, hi) = mesh.positions.iter().fold(
+        (glam::Vec3::splat(f32::MAX), glam::Vec3::splat(f32::MIN)),
+        |(a, b), p| (a.min(*p), b.max(*p)),
+    );
+    let extent = (hi - lo).max_element().max(1e-9);
+    let cluster = |res: u32| -> Mesh {
+        let cell = extent / res as f32;
+        let mut ids: std::collections::HashMap<[i32; 3], u32> = Default::default();
+        let mut sums: Vec<(glam::Vec3, [f32; 3], f32)> = Vec::new();
+        let remap: Vec<u32> = mesh
+            .positions
+            .iter()
+            .enumerate()
+            .map(|(vi, p)| {
+                let q = ((*p - lo) / cell).floor();
+                let key = [q.x as i32, q.y as i32, q.z as i32];
+                let next = sums.len() as u32;
+                let id = *ids.entry(key).or_insert(next);
+                if id == next {
+                    sums.push((glam::Vec3::ZERO, [0.0; 3], 0.0));
+                }
+                let e = &mut sums[id as usize];
+                e.0 += *p;
+                if let Some(c) = &mesh.colors {
+                    for k in 0..3 {
+                        e.1[k] += c[vi][k] as f32;
+                    }
+                }
+                e.2 += 1.0;
+                id
+            })
+            .collect();
+        let mut seen = std::collections::HashSet::new();
+        let indices: Vec<[u32; 3]> = mesh
+            .indices
+            .iter()
+            .map(|t| t.map(|i| remap[i as usize]))
+            .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
+            .filter(|t| {
+                // One copy of each triangle (as a set of corners), keeping its winding.
+                let mut k = *t;
+                k.sort_unstable();
+                seen.insert(k)
+            })
+            .collect();
+        let positions = sums.iter().map(|(p, _, n)| *p / *n).collect();
+        let colors = mesh.colors.as_ref().map(|_| {
+            sums.iter()
+                .map(|(_, c, n)| c.map(|v| (v / n).round().clamp(0.0, 255.0) as u8))
+                .collect()
+        });
+        let mut m = Mesh {
+            positions,
+            indices,
+            normals: None,
+            colors,
+            uvs: None,
+            texture: None,
+        };
+        m.compute_vertex_normals();
+        m
+    };
+    let (mut lo_res, mut hi_res) = (2u32, 1024u32);
+    let mut best = cluster(lo_res);
+    while hi_res - lo_res > 1 {
+        let mid = (lo_res + hi_res) / 2;
+        let m = cluster(mid);
+        let n = m.indices.len();
+        if n.abs_diff(target) < best.indices.len().abs_diff(target) {
+            best = m;
+        }
+        if n < target {
+            lo_res = mid;
+        } else {
+            hi_res = mid;
+        }
+    }
+    best
 }
 
 /// Ten meshes (metres): from `models_dir` (its `obj_*.ply`, mm), else LM-O and YCB-V models
@@ -169,8 +284,10 @@ pub fn bench_camera() -> Intrinsics {
 }
 
 /// Runs the benchmark through `camera` ([`bench_camera`] for the published figures):
-/// `frames` frames per mode and backend, writing under `out` (one folder per backend), with
-/// `jobs` threads for the to-disk mode.
+/// `frames` frames per mode, backend and scene (the real models, then the same decimated with
+/// [`decimate`] to [`SMALL_SCENE_TRIANGLES_PER_MESH`] each), writing under `out` (one folder per
+/// backend and scene), with `jobs` threads for the to-disk mode, plus a serial profile of
+/// `frames.min(10)` frames.
 pub fn bench_render(
     models_dir: Option<&Path>,
     camera: Intrinsics,
@@ -180,8 +297,28 @@ pub fn bench_render(
     backends: &[Backend],
 ) -> Result<BenchReport, JobError> {
     let (meshes, models) = bench_models(models_dir)?;
-    let triangles = meshes.iter().map(|m| m.indices.len()).sum();
-    let mut rows = Vec::new();
+    let small: Vec<Mesh> = meshes
+        .iter()
+        .map(|m| decimate(m, SMALL_SCENE_TRIANGLES_PER_MESH))
+        .collect();
+    let tris = |ms: &[Mesh]| ms.iter().map(|m| m.indices.len()).sum::<usize>();
+    let small_from = format!(
+        "{models}, each decimated by vertex clustering to ~{SMALL_SCENE_TRIANGLES_PER_MESH} triangles"
+    );
+    let mut scenes = vec![
+        BenchScene {
+            models,
+            objects: meshes.len().min(10),
+            triangles: tris(&meshes),
+            rows: Vec::new(),
+        },
+        BenchScene {
+            models: small_from,
+            objects: small.len().min(10),
+            triangles: tris(&small),
+            rows: Vec::new(),
+        },
+    ];
     let mut skipped = Vec::new();
     let frames = frames.max(1);
     for (bi, &b) in backends.iter().enumerate() {
@@ -192,95 +329,209 @@ pub fn bench_render(
                 continue;
             }
         };
-        r.set_meshes(&meshes)?;
-        // Warm-up (pipeline creation, first upload).
-        let s0 = bench_scene(&meshes, camera, 0);
-        r.render(&s0)?;
-        r.render_silhouettes(&s0, 3)?;
-        let t = std::time::Instant::now();
-        for i in 0..frames {
-            let s = bench_scene(&meshes, camera, i);
-            r.render(&s)?;
-            r.render_silhouettes(&s, 3)?;
+        for (si, ms) in [&meshes, &small].into_iter().enumerate() {
+            let dir = out.join(format!("backend{bi}_scene{si}"));
+            let row = bench_one(r.as_mut(), ms, camera, frames, jobs, &dir)?;
+            scenes[si].rows.push(row);
         }
-        let render_fps = frames as f64 / t.elapsed().as_secs_f64();
-
-        let dir = out.join(format!("backend{bi}"));
-        let ctx = FrameCtx {
-            camera,
-            images: ImageSpec::default(),
-            rule: VisibilityRule::Bop,
-            delta_m: 0.015,
-            chains: vec![Default::default()],
-            seed: 0,
-            meshes: meshes.clone(),
-        };
-        let mut w = DatasetWriter::create(&dir, "train_pbr")?;
-        w.set_flush_every(usize::MAX);
-        let writers = vec![Mutex::new(w)];
-        let book = Mutex::new(Book {
-            manifest: Manifest::open(&dir, "bench", "bench")?,
-            pending: Vec::new(),
-            remaining: [(0u32, frames as u32)].into_iter().collect(),
-            written: 0,
-            clamped: 0,
-            total: frames as u64,
-        });
-        let mut render_one = |k: u64| -> Result<Rendered, JobError> {
-            let s = bench_scene(&meshes, camera, k as usize);
-            let frame = r.render(&s)?;
-            let silhouettes = r.render_silhouettes(&s, 3)?;
-            let gt = s
-                .objects
-                .iter()
-                .map(|o| GtInstance {
-                    obj_id: o.instance_id,
-                    pose: o.pose.to_f64(),
-                })
-                .collect();
-            Ok(Rendered {
-                k,
-                scene_id: 0,
-                im_id: k as u32,
-                annot_scene: s,
-                gt,
-                cam_w2c: None,
-                target: None,
-                frame,
-                silhouettes,
-            })
-        };
-        let process = |item: Rendered| -> Result<(), JobError> {
-            let c = frame::write_frame(&ctx, &item, &writers)?;
-            book.lock()
-                .map_err(|_| JobError::Poisoned)?
-                .finished(item.k, 0, c, &writers)?;
-            Ok(())
-        };
-        let todo: Vec<u64> = (0..frames as u64).collect();
-        let t = std::time::Instant::now();
-        if let Some(e) = pipeline(&todo, jobs.max(1), &mut render_one, &process) {
-            return Err(e);
-        }
-        for w in writers {
-            w.into_inner().map_err(|_| JobError::Poisoned)?.finish()?;
-        }
-        let disk_fps = frames as f64 / t.elapsed().as_secs_f64();
-        rows.push(BenchRow {
-            backend: r.backend_name(),
-            frames,
-            render_fps,
-            disk_fps,
-        });
     }
     Ok(BenchReport {
-        models,
-        objects: meshes.len().min(10),
-        triangles,
         width: camera.width,
         height: camera.height,
-        rows,
+        scenes,
         skipped,
+    })
+}
+
+/// The frame of bench frame `k` (render + silhouettes), as the job's render thread makes it.
+fn render_frame(
+    r: &mut dyn render::Renderer,
+    meshes: &[Mesh],
+    camera: Intrinsics,
+    k: u64,
+) -> Result<Rendered, JobError> {
+    let s = bench_scene(meshes, camera, k as usize);
+    let frame = r.render(&s)?;
+    let silhouettes = r.render_silhouettes(&s, 3)?;
+    let gt = s
+        .objects
+        .iter()
+        .map(|o| GtInstance {
+            obj_id: o.instance_id,
+            pose: o.pose.to_f64(),
+        })
+        .collect();
+    Ok(Rendered {
+        k,
+        scene_id: 0,
+        im_id: k as u32,
+        annot_scene: s,
+        gt,
+        cam_w2c: None,
+        target: None,
+        frame,
+        silhouettes,
+    })
+}
+
+fn png_len<P, C>(img: &image::ImageBuffer<P, C>) -> usize
+where
+    P: image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    let mut buf = Vec::new();
+    img.write_with_encoder(image::codecs::png::PngEncoder::new(&mut buf))
+        .map(|_| buf.len())
+        .unwrap_or(0)
+}
+
+/// One backend on one scene: render-only, serial profile, to disk.
+fn bench_one(
+    r: &mut dyn render::Renderer,
+    meshes: &[Mesh],
+    camera: Intrinsics,
+    frames: usize,
+    jobs: usize,
+    dir: &Path,
+) -> Result<BenchRow, JobError> {
+    use std::time::Instant;
+    r.set_meshes(meshes)?;
+    // Warm-up (pipeline creation, first upload, target allocation).
+    render_frame(r, meshes, camera, 0)?;
+    r.take_phase_times();
+
+    let t = Instant::now();
+    for i in 0..frames {
+        let s = bench_scene(meshes, camera, i);
+        r.render(&s)?;
+        r.render_silhouettes(&s, 3)?;
+    }
+    let render_fps = frames as f64 / t.elapsed().as_secs_f64();
+    r.take_phase_times();
+
+    let ctx = FrameCtx {
+        camera,
+        images: ImageSpec::default(),
+        rule: VisibilityRule::Bop,
+        delta_m: 0.015,
+        chains: vec![Default::default()],
+        seed: 0,
+        meshes: meshes.to_vec(),
+    };
+
+    // Serial profile: every phase timed on its own, one frame after the other.
+    let pdir = dir.join("profile");
+    let mut pw = DatasetWriter::create(&pdir, "train_pbr")?;
+    pw.set_flush_every(usize::MAX);
+    let pwriters = vec![Mutex::new(pw)];
+    let n_prof = frames.min(10);
+    let (mut t_render, mut t_sil, mut t_vis, mut t_enc, mut t_write) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for k in 0..n_prof as u64 {
+        let s = bench_scene(meshes, camera, k as usize);
+        let c = Instant::now();
+        let frame = r.render(&s)?;
+        t_render += c.elapsed().as_secs_f64();
+        let c = Instant::now();
+        let silhouettes = r.render_silhouettes(&s, 3)?;
+        t_sil += c.elapsed().as_secs_f64();
+        let gt = s
+            .objects
+            .iter()
+            .map(|o| GtInstance {
+                obj_id: o.instance_id,
+                pose: o.pose.to_f64(),
+            })
+            .collect();
+        let item = Rendered {
+            k,
+            scene_id: 0,
+            im_id: k as u32,
+            annot_scene: s,
+            gt,
+            cam_w2c: None,
+            target: None,
+            frame,
+            silhouettes,
+        };
+        let c = Instant::now();
+        let vis = frame::visibility_of(&ctx, &item)?;
+        t_vis += c.elapsed().as_secs_f64();
+        // PNG encoding alone, in memory, one thread (what write_frame spreads over threads).
+        let c = Instant::now();
+        let (u16s, _) = bico_dataset::bop::images::depth_to_u16(&item.frame.depth, 0.1);
+        let depth_img: image::ImageBuffer<image::Luma<u16>, Vec<u16>> =
+            image::ImageBuffer::from_raw(camera.width, camera.height, u16s)
+                .expect("w*h depth values");
+        let mut bytes = png_len(&item.frame.rgb) + png_len(&depth_img);
+        for v in &vis {
+            bytes += png_len(&v.mask) + png_len(&v.mask_visib_bop);
+        }
+        std::hint::black_box(bytes);
+        t_enc += c.elapsed().as_secs_f64();
+        let c = Instant::now();
+        frame::write_frame(&ctx, &item, &pwriters)?;
+        t_write += c.elapsed().as_secs_f64();
+    }
+    for w in pwriters {
+        w.into_inner().map_err(|_| JobError::Poisoned)?.finish()?;
+    }
+    let ms = |s: f64| 1e3 * s / n_prof as f64;
+    let mut profile = vec![("render (colour, depth, ids, normals)".to_string(), ms(t_render))];
+    let phases = r.take_phase_times();
+    let (frame_p, sil_p): (Vec<_>, Vec<_>) = phases
+        .phases
+        .iter()
+        .partition(|(n, _)| !n.starts_with("silhouettes"));
+    profile.extend(frame_p.iter().map(|(n, s)| (format!("  {n}"), ms(*s))));
+    profile.push(("render_silhouettes (3x canvas, all objects)".into(), ms(t_sil)));
+    profile.extend(sil_p.iter().map(|(n, s)| (format!("  {n}"), ms(*s))));
+    profile.push(("visibility (masks, scene_gt_info)".into(), ms(t_vis)));
+    profile.push((
+        "PNG encoding alone (rgb, depth, 2 masks/object; 1 thread)".into(),
+        ms(t_enc),
+    ));
+    profile.push((
+        "write_frame (visibility + noise + encode + atomic writes)".into(),
+        ms(t_write),
+    ));
+
+    // To disk: the job's pipeline (render thread + jobs−1 workers).
+    let mut w = DatasetWriter::create(dir, "train_pbr")?;
+    w.set_flush_every(usize::MAX);
+    let writers = vec![Mutex::new(w)];
+    let book = Mutex::new(Book {
+        manifest: Manifest::open(dir, "bench", "bench")?,
+        pending: Vec::new(),
+        remaining: [(0u32, frames as u32)].into_iter().collect(),
+        written: 0,
+        clamped: 0,
+        total: frames as u64,
+    });
+    let mut render_one = |k: u64| render_frame(r, meshes, camera, k);
+    let process = |item: Rendered| -> Result<(), JobError> {
+        let c = frame::write_frame(&ctx, &item, &writers)?;
+        book.lock()
+            .map_err(|_| JobError::Poisoned)?
+            .finished(item.k, 0, c, &writers)?;
+        Ok(())
+    };
+    let todo: Vec<u64> = (0..frames as u64).collect();
+    let t = Instant::now();
+    if let Some(e) = pipeline(&todo, jobs.max(1), &mut render_one, &process) {
+        return Err(e);
+    }
+    for w in writers {
+        w.into_inner().map_err(|_| JobError::Poisoned)?.finish()?;
+    }
+    let disk_fps = frames as f64 / t.elapsed().as_secs_f64();
+    r.take_phase_times();
+    Ok(BenchRow {
+        backend: r.backend_name(),
+        frames,
+        render_fps,
+        disk_fps,
+        profile,
     })
 }
 
@@ -305,15 +556,43 @@ mod tests {
             &[Backend::Cpu],
         )
         .unwrap();
-        assert_eq!(rep.rows.len(), 1);
-        assert!(rep.rows[0].render_fps > 0.0 && rep.rows[0].disk_fps > 0.0);
-        let sc = d.path().join("backend0/train_pbr/000000");
-        assert!(sc.join("rgb/000001.png").is_file());
-        assert!(sc.join("mask_visib/000001_000009.png").is_file());
-        let problems = bico_dataset::bop::validate(&d.path().join("backend0"));
-        assert!(
-            !bico_dataset::bop::validate::has_errors(&problems),
-            "{problems:?}"
-        );
+        assert_eq!(rep.scenes.len(), 2);
+        assert!(rep.scenes[1].triangles <= rep.scenes[0].triangles);
+        for (si, sc) in rep.scenes.iter().enumerate() {
+            assert_eq!(sc.rows.len(), 1);
+            assert!(sc.rows[0].render_fps > 0.0 && sc.rows[0].disk_fps > 0.0);
+            assert!(sc.rows[0].profile.iter().any(|(n, _)| n.contains("ray casting")));
+            let root = d.path().join(format!("backend0_scene{si}"));
+            let sd = root.join("train_pbr/000000");
+            assert!(sd.join("rgb/000001.png").is_file());
+            assert!(sd.join("depth/000001.png").is_file());
+            assert!(sd.join("mask_visib/000001_000009.png").is_file());
+            let problems = bico_dataset::bop::validate(&root);
+            assert!(
+                !bico_dataset::bop::validate::has_errors(&problems),
+                "{problems:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn decimation_hits_the_target_and_keeps_the_bounds() {
+        let m = crate::shapes::icosphere(0.05, 5);
+        assert!(m.indices.len() > 10_000);
+        let d = decimate(&m, 1000);
+        let n = d.indices.len();
+        assert!((600..=1600).contains(&n), "{n} triangles");
+        assert!(d.normals.as_ref().is_some_and(|v| v.len() == d.positions.len()));
+        for t in &d.indices {
+            assert!(t.iter().all(|&i| (i as usize) < d.positions.len()));
+            assert!(t[0] != t[1] && t[1] != t[2] && t[0] != t[2]);
+        }
+        // Cluster means stay inside the original bounds and near the sphere.
+        for p in &d.positions {
+            assert!(p.length() <= 0.05 + 1e-5 && p.length() > 0.04, "{p}");
+        }
+        // A small mesh is left alone; the result is deterministic.
+        assert_eq!(decimate(&d, 5000), d);
+        assert_eq!(decimate(&m, 1000), d);
     }
 }

@@ -2,10 +2,16 @@
 //! level, masks, `scene_gt_info`, optional EXR depth, then [`DatasetWriter::write_frame`].
 //!
 //! Runs on the worker threads; it never renders and never decides what a scene contains.
+//! Masks and depth PNGs are encoded and written (atomically, with the dataset crate's own
+//! encoders, so the bytes are those the writer would produce) on scoped threads **outside** the
+//! writer's lock; only the colour image and the JSON records go through the locked
+//! [`DatasetWriter`], so several workers encode at once.
 
 use std::path::Path;
 
-use bico_dataset::bop::{BicoTarget, DatasetWriter, FrameData, GtInfo, GtInstance, RgbFormat};
+use bico_dataset::bop::{
+    self, BicoTarget, DatasetWriter, FrameData, GtInfo, GtInstance, RgbFormat,
+};
 use bico_dataset::{DepthMap, Intrinsics, Mesh, Pose};
 
 use super::JobError;
@@ -13,6 +19,9 @@ use crate::recipe::{ImageSpec, RgbFileFormat, VisibilityRule};
 use crate::render::{Frame, RenderScene, Silhouette};
 use crate::sensor::{NoiseChain, RgbNoiseChain, SensorInput};
 use crate::visibility::{self, GtInfoValues, VisibilityOptions};
+
+/// Most threads one frame's unlocked file writes (masks) use.
+const WRITE_THREADS: usize = 16;
 
 /// Everything the render thread hands to a worker for one frame.
 #[derive(Debug)]
@@ -146,9 +155,66 @@ pub(crate) fn write_frame(
         RgbFileFormat::Jpg => RgbFormat::Jpeg(ctx.images.jpeg_quality),
     };
     let mut clamped = 0;
+    let stem = format!("{:06}", r.im_id);
     for (i, (dchain, rchain)) in ctx.chains.iter().enumerate() {
         let depth: DepthMap = dchain.apply(&input, depth_seed);
         let rgb = rchain.apply(&r.frame.rgb, rgb_seed);
+        let dir = writers[i]
+            .lock()
+            .map_err(|_| JobError::Poisoned)?
+            .scene_dir(r.scene_id);
+        // Unlocked: depth, masks (and EXRs), encoded and written in parallel.
+        let files: Vec<(std::path::PathBuf, &image::GrayImage)> = masks
+            .iter()
+            .enumerate()
+            .map(|(g, m)| (dir.join(format!("mask/{stem}_{g:06}.png")), m))
+            .chain(
+                masks_visib
+                    .iter()
+                    .enumerate()
+                    .map(|(g, m)| (dir.join(format!("mask_visib/{stem}_{g:06}.png")), m)),
+            )
+            .collect();
+        // File writes end in an fsync each: waiting, not computing, so they run on scoped
+        // threads (at most WRITE_THREADS) rather than on the rayon pool.
+        let depth_path = dir.join(format!("depth/{stem}.png"));
+        let (masks_done, depth_done, exr_done) = std::thread::scope(|sc| {
+            let stride = WRITE_THREADS.min(files.len()).max(1);
+            let handles: Vec<_> = (0..stride)
+                .map(|t| {
+                    let files = &files;
+                    sc.spawn(move || {
+                        files
+                            .iter()
+                            .skip(t)
+                            .step_by(stride)
+                            .try_for_each(|(p, m)| bop::images::write_mask(p, m))
+                    })
+                })
+                .collect();
+            let exr = sc.spawn(|| -> Result<(), JobError> {
+                if ctx.images.exr_depth {
+                    write_exr(
+                        &dir.join(format!("depth_clean_exr/{stem}.exr")),
+                        &r.frame.depth,
+                    )?;
+                    write_exr(&dir.join(format!("depth_noisy_exr/{stem}.exr")), &depth)?;
+                }
+                Ok(())
+            });
+            let depth_done =
+                bop::images::write_depth(&depth_path, &depth, ctx.images.depth_scale);
+            let masks_done = handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                .collect::<Result<Vec<()>, _>>();
+            let exr_done = exr.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+            (masks_done, depth_done, exr_done)
+        });
+        masks_done?;
+        exr_done?;
+        clamped += depth_done?.clamped;
+        // Locked: the colour image and the scene JSON records.
         let data = FrameData {
             camera: ctx.camera,
             depth_scale: ctx.images.depth_scale,
@@ -157,25 +223,13 @@ pub(crate) fn write_frame(
             gt_info: gt_info.clone(),
             rgb: &rgb,
             rgb_format,
-            depth: Some(&depth),
-            masks: masks.clone(),
-            masks_visib: masks_visib.clone(),
+            depth: None,
+            masks: Vec::new(),
+            masks_visib: Vec::new(),
             bico,
         };
         let mut w = writers[i].lock().map_err(|_| JobError::Poisoned)?;
-        if ctx.images.exr_depth {
-            let dir = w.scene_dir(r.scene_id);
-            write_exr(
-                &dir.join(format!("depth_clean_exr/{:06}.exr", r.im_id)),
-                &r.frame.depth,
-            )?;
-            write_exr(
-                &dir.join(format!("depth_noisy_exr/{:06}.exr", r.im_id)),
-                &depth,
-            )?;
-        }
-        let stats = w.write_frame(r.scene_id, r.im_id, data)?;
-        clamped += stats.clamped;
+        w.write_frame(r.scene_id, r.im_id, data)?;
     }
     Ok(clamped)
 }

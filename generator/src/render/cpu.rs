@@ -26,6 +26,7 @@ struct CpuMesh {
 #[derive(Default)]
 pub struct CpuRenderer {
     meshes: Vec<CpuMesh>,
+    times: super::PhaseTimes,
 }
 
 /// One object of a frame, moved into the form the ray loop wants.
@@ -205,6 +206,7 @@ impl Renderer for CpuRenderer {
     }
 
     fn render(&mut self, scene: &RenderScene) -> Result<Frame, RenderError> {
+        let mut clock = std::time::Instant::now();
         validate_scene(scene, self.meshes.len())?;
         let k = scene.camera;
         let placed = self.place(scene, &k, None);
@@ -242,6 +244,8 @@ impl Renderer for CpuRenderer {
                 (rgb, zs, ids, ns)
             })
             .collect();
+        drop(placed);
+        self.times.lap("frame: ray casting + shading", &mut clock);
         let mut rgb = Vec::with_capacity(w * h * 3);
         let mut depth = Vec::with_capacity(w * h);
         let mut instance = Vec::with_capacity(w * h);
@@ -252,6 +256,7 @@ impl Renderer for CpuRenderer {
             instance.extend(i);
             normals.extend(n);
         }
+        self.times.lap("frame: assemble rows", &mut clock);
         Ok(Frame {
             rgb: image::RgbImage::from_raw(k.width, k.height, rgb)
                 .expect("rows hold width*3 bytes"),
@@ -270,9 +275,10 @@ impl Renderer for CpuRenderer {
         scene: &RenderScene,
         canvas_scale: u32,
     ) -> Result<Vec<Silhouette>, RenderError> {
+        let clock = std::time::Instant::now();
         validate_scene(scene, self.meshes.len())?;
         let (ck, ox, oy) = canvas(&scene.camera, canvas_scale)?;
-        (0..scene.objects.len())
+        let out: Result<Vec<Silhouette>, RenderError> = (0..scene.objects.len())
             .map(|i| {
                 let placed = self.place(scene, &ck, Some(i));
                 let region = placed[0].region;
@@ -299,7 +305,16 @@ impl Renderer for CpuRenderer {
                     oy,
                 ))
             })
-            .collect()
+            .collect();
+        self.times.add(
+            "silhouettes: ray casting in each box + crop",
+            clock.elapsed().as_secs_f64(),
+        );
+        out
+    }
+
+    fn take_phase_times(&mut self) -> super::PhaseTimes {
+        std::mem::take(&mut self.times)
     }
 }
 

@@ -2,6 +2,12 @@
 //! [`WgpuRenderer::new`], meshes are uploaded once per scene in `set_meshes`, render targets are
 //! cached by size, so a frame costs uniform writes, one render pass and the readback.
 //!
+//! Silhouettes: every object's region of the enlarged canvas is shelf-packed into one atlas
+//! target; all objects are drawn in ONE pass (each with its own viewport, scissor and
+//! region projection; regions are disjoint, so one depth buffer serves all), copied into one
+//! readback buffer and mapped once. The atlas and its readback buffer only grow, so a steady
+//! run allocates no GPU memory per frame.
+//!
 //! Targets (MSAA off, so masks are exact): `Rgba8UnormSrgb` colour, planar z as the bits of an
 //! f32 in an `R32Uint` target (the GL backend can neither copy a depth texture nor render to
 //! `R32Float`; on Vulkan this is bit-identical), an `R32Uint` instance id, normals octahedral-
@@ -40,7 +46,6 @@ struct LightU {
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct FrameU {
-    proj: [f32; 4],
     params: [f32; 4],
     ambient: [f32; 4],
     lights: [LightU; MAX_LIGHTS],
@@ -52,6 +57,7 @@ struct ObjectU {
     mv: [f32; 16],
     nm: [f32; 16],
     info: [u32; 4],
+    proj: [f32; 4],
 }
 
 #[repr(C)]
@@ -83,6 +89,55 @@ struct Targets {
     readback: [wgpu::Buffer; 4],
 }
 
+/// The silhouette atlas (planar z as u32 bits, and the depth test), grown on demand.
+struct Atlas {
+    w: u32,
+    h: u32,
+    z_tex: wgpu::Texture,
+    z: wgpu::TextureView,
+    depth: wgpu::TextureView,
+}
+
+/// Where one object's canvas region sits in the atlas.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Placement {
+    page: usize,
+    x: u32,
+    y: u32,
+}
+
+/// Shelf packing of rectangles `(w, h)` into pages `page_w` wide and at most `max_h` tall
+/// (every rectangle must fit in one page). Tallest first (ties by index), left to right, a new
+/// shelf when a row is full, a new page when a shelf would pass `max_h`. Returns each
+/// rectangle's placement (in input order) and each page's used height. Deterministic.
+fn shelf_pack(sizes: &[(u32, u32)], page_w: u32, max_h: u32) -> (Vec<Placement>, Vec<u32>) {
+    let mut order: Vec<usize> = (0..sizes.len()).collect();
+    order.sort_by_key(|&i| (std::cmp::Reverse(sizes[i].1), i));
+    let mut out = vec![Placement { page: 0, x: 0, y: 0 }; sizes.len()];
+    let mut pages = vec![0u32];
+    let (mut x, mut shelf_y, mut shelf_h) = (0u32, 0u32, 0u32);
+    for i in order {
+        let (w, h) = sizes[i];
+        if x + w > page_w {
+            shelf_y += shelf_h;
+            x = 0;
+            shelf_h = 0;
+        }
+        if shelf_y + h > max_h {
+            pages.push(0);
+            shelf_y = 0;
+            x = 0;
+            shelf_h = 0;
+        }
+        let page = pages.len() - 1;
+        out[i] = Placement { page, x, y: shelf_y };
+        x += w;
+        shelf_h = shelf_h.max(h);
+        pages[page] = pages[page].max(shelf_y + h);
+    }
+    (out, pages)
+}
+
 /// The wgpu renderer.
 pub struct WgpuRenderer {
     device: wgpu::Device,
@@ -100,6 +155,9 @@ pub struct WgpuRenderer {
     sampler: wgpu::Sampler,
     meshes: Vec<GpuMesh>,
     targets: HashMap<(u32, u32), Targets>,
+    atlas: Option<Atlas>,
+    sil_readback: Option<(wgpu::Buffer, u64)>,
+    times: super::PhaseTimes,
 }
 
 fn padded_row(bytes: u32) -> u32 {
@@ -292,6 +350,9 @@ impl WgpuRenderer {
             sampler,
             meshes: Vec::new(),
             targets: HashMap::new(),
+            atlas: None,
+            sil_readback: None,
+            times: Default::default(),
         })
     }
 
@@ -434,26 +495,8 @@ impl WgpuRenderer {
         Ok(())
     }
 
-    /// Writes the frame uniforms for a region of an image with intrinsics `k`.
-    fn write_frame_uniforms(
-        &self,
-        scene: &RenderScene,
-        k: &Intrinsics,
-        region: Region,
-        tw: u32,
-        th: u32,
-    ) {
-        // Region pixel (x, y) is image pixel (x0 + x, y0 + y): shift the principal point, then
-        // NDC x = 2(u + 0.5)/W − 1, NDC y = 1 − 2(v + 0.5)/H with u = fx·x/z + cx.
-        let cx = k.cx - region.x0 as f64;
-        let cy = k.cy - region.y0 as f64;
-        let (w, h) = (tw as f64, th as f64);
-        let proj = [
-            (2.0 * k.fx / w) as f32,
-            (2.0 * (cx + 0.5) / w - 1.0) as f32,
-            (-2.0 * k.fy / h) as f32,
-            (1.0 - 2.0 * (cy + 0.5) / h) as f32,
-        ];
+    /// Writes the frame uniforms (lights, material) of `scene`.
+    fn write_frame_uniforms(&self, scene: &RenderScene) {
         let mut lights = [LightU::zeroed(); MAX_LIGHTS];
         let n = scene.lights.len().min(MAX_LIGHTS);
         for (dst, l) in lights.iter_mut().zip(&scene.lights) {
@@ -487,7 +530,6 @@ impl WgpuRenderer {
             };
         }
         let u = FrameU {
-            proj,
             params: [NEAR, scene.specular, scene.shininess, n as f32],
             ambient: [scene.ambient[0], scene.ambient[1], scene.ambient[2], 0.0],
             lights,
@@ -496,7 +538,8 @@ impl WgpuRenderer {
             .write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(&u));
     }
 
-    fn write_object_uniforms(&mut self, scene: &RenderScene) {
+    /// Writes the object uniforms of `scene`, object `i` with projection `projs[i]`.
+    fn write_object_uniforms(&mut self, scene: &RenderScene, projs: &[[f32; 4]]) {
         let n = scene.objects.len() as u64;
         if n > self.object_capacity {
             let cap = n.next_power_of_two();
@@ -524,6 +567,7 @@ impl WgpuRenderer {
                     0,
                     0,
                 ],
+                proj: projs[i],
             };
             let off = i * OBJECT_STRIDE as usize;
             bytes[off..off + std::mem::size_of::<ObjectU>()]
@@ -534,18 +578,73 @@ impl WgpuRenderer {
         }
     }
 
-    /// Encodes one pass over `objects` into the targets of size `(tw, th)` and reads back the
-    /// `rw × rh` top-left part of the listed targets (0 colour, 1 z, 2 id, 3 normals).
-    fn draw_and_read(
-        &self,
-        objects: &[usize],
+    /// Grows the silhouette atlas to at least `w × h` (it never shrinks).
+    fn ensure_atlas(&mut self, w: u32, h: u32) {
+        if let Some(a) = &self.atlas {
+            if a.w >= w && a.h >= h {
+                return;
+            }
+        }
+        let (w, h) = match &self.atlas {
+            Some(a) => (a.w.max(w), a.h.max(h)),
+            None => (w, h),
+        };
+        let size = wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        };
+        let make = |format, usage| {
+            self.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some("silhouette atlas"),
+                size,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let z_tex = make(
+            UINT_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        let depth = make(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
+        self.atlas = Some(Atlas {
+            w,
+            h,
+            z: z_tex.create_view(&Default::default()),
+            depth: depth.create_view(&Default::default()),
+            z_tex,
+        });
+    }
+
+    /// Grows the silhouette readback buffer to at least `len` bytes (it never shrinks).
+    fn ensure_sil_readback(&mut self, len: u64) {
+        if self.sil_readback.as_ref().is_some_and(|(_, l)| *l >= len) {
+            return;
+        }
+        let len = len.next_power_of_two().max(1 << 16);
+        let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("silhouette readback"),
+            size: len,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.sil_readback = Some((buf, len));
+    }
+
+    /// Encodes the main pass over all objects into the `(w, h)` targets and reads back the
+    /// listed targets (0 colour, 1 z, 2 id, 3 normals), tightly packed.
+    fn draw_frame(
+        &mut self,
         scene: &RenderScene,
-        (tw, th): (u32, u32),
-        (rw, rh): (u32, u32),
-        silhouette: bool,
+        (w, h): (u32, u32),
         read: &[usize],
     ) -> Result<Vec<Vec<u8>>, RenderError> {
-        let t = &self.targets[&(tw, th)];
+        let mut clock = std::time::Instant::now();
+        let t = &self.targets[&(w, h)];
         let mut enc = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -570,16 +669,12 @@ impl WgpuRenderer {
                     },
                 })
             };
-            let colour_attachments: Vec<_> = if silhouette {
-                vec![att(&t.z, wgpu::Color::TRANSPARENT)]
-            } else {
-                vec![
-                    att(&t.colour, clear_colour),
-                    att(&t.z, wgpu::Color::TRANSPARENT),
-                    att(&t.id, wgpu::Color::TRANSPARENT),
-                    att(&t.n, wgpu::Color::TRANSPARENT),
-                ]
-            };
+            let colour_attachments = [
+                att(&t.colour, clear_colour),
+                att(&t.z, wgpu::Color::TRANSPARENT),
+                att(&t.id, wgpu::Color::TRANSPARENT),
+                att(&t.n, wgpu::Color::TRANSPARENT),
+            ];
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("frame pass"),
                 color_attachments: &colour_attachments,
@@ -595,14 +690,9 @@ impl WgpuRenderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(if silhouette {
-                &self.silhouette_pipeline
-            } else {
-                &self.pipeline
-            });
+            pass.set_pipeline(&self.pipeline);
             pass.set_bind_group(0, &self.frame_group, &[]);
-            for &i in objects {
-                let o = &scene.objects[i];
+            for (i, o) in scene.objects.iter().enumerate() {
                 let m = &self.meshes[o.mesh_index];
                 pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
                 pass.set_bind_group(2, &m.texture_group, &[]);
@@ -611,7 +701,7 @@ impl WgpuRenderer {
                 pass.draw_indexed(0..m.index_count, 0, 0..1);
             }
         }
-        let pitch = padded_row(4 * rw);
+        let pitch = padded_row(4 * w);
         for &k in read {
             enc.copy_texture_to_buffer(
                 wgpu::TexelCopyTextureInfo {
@@ -625,24 +715,26 @@ impl WgpuRenderer {
                     layout: wgpu::TexelCopyBufferLayout {
                         offset: 0,
                         bytes_per_row: Some(pitch),
-                        rows_per_image: Some(rh),
+                        rows_per_image: Some(h),
                     },
                 },
                 wgpu::Extent3d {
-                    width: rw,
-                    height: rh,
+                    width: w,
+                    height: h,
                     depth_or_array_layers: 1,
                 },
             );
         }
         self.queue.submit([enc.finish()]);
-        let len = pitch as u64 * rh as u64;
+        let len = pitch as u64 * h as u64;
         for &k in read {
             t.readback[k].map_async(wgpu::MapMode::Read, 0..len, |_| {});
         }
+        self.times.lap("frame: encode + submit", &mut clock);
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Gpu(e.to_string()))?;
+        self.times.lap("frame: GPU wait (raster + copy)", &mut clock);
         let mut out = Vec::with_capacity(read.len());
         for &k in read {
             let buf = &t.readback[k];
@@ -650,27 +742,162 @@ impl WgpuRenderer {
                 let view = buf
                     .get_mapped_range(0..len)
                     .map_err(|e| RenderError::Gpu(e.to_string()))?;
-                let mut tight = Vec::with_capacity((4 * rw * rh) as usize);
+                let mut tight = Vec::with_capacity((4 * w * h) as usize);
                 for row in view.chunks_exact(pitch as usize) {
-                    tight.extend_from_slice(&row[..(4 * rw) as usize]);
+                    tight.extend_from_slice(&row[..(4 * w) as usize]);
                 }
                 out.push(tight);
             }
             buf.unmap();
         }
+        self.times.lap("frame: map + copy out", &mut clock);
         Ok(out)
     }
+
+    /// Draws the objects of atlas page `page` (each alone in its region, one pass), copies
+    /// each region into the readback buffer and returns each drawn object's planar depths
+    /// (row-major `region.w × region.h`) as `(object, depths)`.
+    fn draw_silhouette_page(
+        &mut self,
+        scene: &RenderScene,
+        regions: &[Option<Region>],
+        places: &[Placement],
+        page: usize,
+    ) -> Result<Vec<(usize, Vec<f32>)>, RenderError> {
+        let mut clock = std::time::Instant::now();
+        let on_page: Vec<usize> = (0..regions.len())
+            .filter(|&i| regions[i].is_some() && places[i].page == page)
+            .collect();
+        // Byte offset of each object's rows in the readback buffer (256-aligned).
+        let mut offsets = Vec::with_capacity(on_page.len());
+        let mut total = 0u64;
+        for &i in &on_page {
+            let r = regions[i].expect("filtered");
+            offsets.push(total);
+            let len = padded_row(4 * r.w) as u64 * r.h as u64;
+            total += len.div_ceil(256) * 256;
+        }
+        self.ensure_sil_readback(total.max(256));
+        let atlas = self.atlas.as_ref().expect("ensured by the caller");
+        let (readback, _) = self.sil_readback.as_ref().expect("ensured above");
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("silhouettes"),
+            });
+        {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("silhouette pass"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &atlas.z,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &atlas.depth,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(0.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.silhouette_pipeline);
+            pass.set_bind_group(0, &self.frame_group, &[]);
+            for &i in &on_page {
+                let (r, p) = (regions[i].expect("filtered"), places[i]);
+                let m = &self.meshes[scene.objects[i].mesh_index];
+                pass.set_viewport(p.x as f32, p.y as f32, r.w as f32, r.h as f32, 0.0, 1.0);
+                pass.set_scissor_rect(p.x, p.y, r.w, r.h);
+                pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
+                pass.set_bind_group(2, &m.texture_group, &[]);
+                pass.set_vertex_buffer(0, m.vertices.slice(..));
+                pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..m.index_count, 0, 0..1);
+            }
+        }
+        for (&i, &off) in on_page.iter().zip(&offsets) {
+            let (r, p) = (regions[i].expect("filtered"), places[i]);
+            enc.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &atlas.z_tex,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d { x: p.x, y: p.y, z: 0 },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: readback,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: off,
+                        bytes_per_row: Some(padded_row(4 * r.w)),
+                        rows_per_image: Some(r.h),
+                    },
+                },
+                wgpu::Extent3d {
+                    width: r.w,
+                    height: r.h,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
+        self.queue.submit([enc.finish()]);
+        let total = total.max(256);
+        readback.map_async(wgpu::MapMode::Read, 0..total, |_| {});
+        self.times.lap("silhouettes: encode + submit", &mut clock);
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| RenderError::Gpu(e.to_string()))?;
+        self.times
+            .lap("silhouettes: GPU wait (raster + copy)", &mut clock);
+        let mut out = Vec::with_capacity(on_page.len());
+        {
+            let view = readback
+                .get_mapped_range(0..total)
+                .map_err(|e| RenderError::Gpu(e.to_string()))?;
+            for (&i, &off) in on_page.iter().zip(&offsets) {
+                let r = regions[i].expect("filtered");
+                let pitch = padded_row(4 * r.w) as usize;
+                let mut zs = Vec::with_capacity((r.w * r.h) as usize);
+                for y in 0..r.h as usize {
+                    let row = &view[off as usize + y * pitch..][..4 * r.w as usize];
+                    zs.extend(words(row).map(f32::from_bits));
+                }
+                out.push((i, zs));
+            }
+        }
+        readback.unmap();
+        self.times.lap("silhouettes: map + copy out", &mut clock);
+        Ok(out)
+    }
+}
+
+/// The projection coefficients (see `shader.wgsl`) that map a `tw × th` target onto the region
+/// of an image with intrinsics `k` whose top-left pixel is `(x0, y0)`.
+fn projection(k: &Intrinsics, x0: u32, y0: u32, tw: u32, th: u32) -> [f32; 4] {
+    // Region pixel (x, y) is image pixel (x0 + x, y0 + y): shift the principal point, then
+    // NDC x = 2(u + 0.5)/W − 1, NDC y = 1 − 2(v + 0.5)/H with u = fx·x/z + cx.
+    let cx = k.cx - x0 as f64;
+    let cy = k.cy - y0 as f64;
+    let (w, h) = (tw as f64, th as f64);
+    [
+        (2.0 * k.fx / w) as f32,
+        (2.0 * (cx + 0.5) / w - 1.0) as f32,
+        (-2.0 * k.fy / h) as f32,
+        (1.0 - 2.0 * (cy + 0.5) / h) as f32,
+    ]
 }
 
 fn words(bytes: &[u8]) -> impl Iterator<Item = u32> + '_ {
     bytes
         .chunks_exact(4)
         .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-}
-
-/// Target sizes are rounded up so that silhouettes of varying size reuse a few target sets.
-fn round_target(x: u32, limit: u32) -> u32 {
-    (x.div_ceil(128) * 128).min(limit.max(x))
 }
 
 impl Renderer for WgpuRenderer {
@@ -720,20 +947,22 @@ impl Renderer for WgpuRenderer {
     }
 
     fn render(&mut self, scene: &RenderScene) -> Result<Frame, RenderError> {
+        let mut clock = std::time::Instant::now();
         validate_scene(scene, self.meshes.len())?;
         let k = scene.camera;
         let (w, h) = (k.width, k.height);
         self.ensure_targets(w, h)?;
-        self.write_object_uniforms(scene);
-        let full = Region { x0: 0, y0: 0, w, h };
-        self.write_frame_uniforms(scene, &k, full, w, h);
-        let all: Vec<usize> = (0..scene.objects.len()).collect();
+        let proj = projection(&k, 0, 0, w, h);
+        self.write_object_uniforms(scene, &vec![proj; scene.objects.len()]);
+        self.write_frame_uniforms(scene);
         let read: &[usize] = if scene.normals {
             &[0, 1, 2, 3]
         } else {
             &[0, 1, 2]
         };
-        let bufs = self.draw_and_read(&all, scene, (w, h), (w, h), false, read)?;
+        self.times.lap("frame: uniforms", &mut clock);
+        let bufs = self.draw_frame(scene, (w, h), read)?;
+        clock = std::time::Instant::now();
         let instance: Vec<u32> = words(&bufs[2]).collect();
         let depth: Vec<f32> = words(&bufs[1]).map(f32::from_bits).collect();
         let bg = scene.background;
@@ -751,6 +980,7 @@ impl Renderer for WgpuRenderer {
                 .map(|(p, &id)| if id == 0 { Vec3::ZERO } else { oct_decode(p) })
                 .collect()
         });
+        self.times.lap("frame: unpack", &mut clock);
         Ok(Frame {
             rgb: image::RgbImage::from_raw(w, h, rgb).expect("w*h*3 bytes"),
             depth: DepthMap {
@@ -768,33 +998,121 @@ impl Renderer for WgpuRenderer {
         scene: &RenderScene,
         canvas_scale: u32,
     ) -> Result<Vec<Silhouette>, RenderError> {
+        let mut clock = std::time::Instant::now();
         validate_scene(scene, self.meshes.len())?;
         let (ck, ox, oy) = canvas(&scene.camera, canvas_scale)?;
-        self.write_object_uniforms(scene);
         let limit = self.device.limits().max_texture_dimension_2d;
-        let mut out = Vec::with_capacity(scene.objects.len());
-        for (i, o) in scene.objects.iter().enumerate() {
-            let region = object_region(&ck, &self.meshes[o.mesh_index].prep, &o.pose);
-            let zs: Vec<f32> = match region {
-                None => Vec::new(),
-                Some(r) => {
-                    let (tw, th) = (round_target(r.w, limit), round_target(r.h, limit));
-                    self.ensure_targets(tw, th)?;
-                    self.write_frame_uniforms(scene, &ck, r, tw, th);
-                    let bufs = self.draw_and_read(&[i], scene, (tw, th), (r.w, r.h), true, &[1])?;
-                    words(&bufs[0]).map(f32::from_bits).collect()
-                }
-            };
-            out.push(silhouette_from_region(
-                i,
-                o.instance_id,
-                &scene.camera,
-                region,
-                &zs,
-                ox,
-                oy,
-            ));
+        if ck.width > limit || ck.height > limit {
+            return Err(RenderError::BadScene(format!(
+                "silhouette canvas {}×{} exceeds the adapter's limit {limit}",
+                ck.width, ck.height
+            )));
         }
+        let regions: Vec<Option<Region>> = scene
+            .objects
+            .iter()
+            .map(|o| object_region(&ck, &self.meshes[o.mesh_index].prep, &o.pose))
+            .collect();
+        let sizes: Vec<(u32, u32)> = regions
+            .iter()
+            .map(|r| r.map_or((0, 0), |r| (r.w, r.h)))
+            .collect();
+        // A narrow atlas keeps the per-frame clear small; once grown, its width is used whole.
+        let widest = sizes.iter().map(|s| s.0).max().unwrap_or(0);
+        let page_w = widest
+            .max(512)
+            .max(self.atlas.as_ref().map_or(0, |a| a.w))
+            .min(limit);
+        let (places, pages) = shelf_pack(&sizes, page_w, limit);
+        let tallest = pages.iter().copied().max().unwrap_or(1).max(1);
+        // Round the atlas up so that a run's varying scenes settle on one size.
+        self.ensure_atlas(page_w, (tallest.div_ceil(256) * 256).min(limit));
+        let projs: Vec<[f32; 4]> = regions
+            .iter()
+            .map(|r| r.map_or([0.0; 4], |r| projection(&ck, r.x0, r.y0, r.w, r.h)))
+            .collect();
+        self.write_object_uniforms(scene, &projs);
+        self.write_frame_uniforms(scene);
+        self.times.lap("silhouettes: regions + pack + uniforms", &mut clock);
+        let mut depths: Vec<Vec<f32>> = vec![Vec::new(); scene.objects.len()];
+        for page in 0..pages.len() {
+            for (i, zs) in self.draw_silhouette_page(scene, &regions, &places, page)? {
+                depths[i] = zs;
+            }
+        }
+        clock = std::time::Instant::now();
+        let out = scene
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                silhouette_from_region(
+                    i,
+                    o.instance_id,
+                    &scene.camera,
+                    regions[i],
+                    &depths[i],
+                    ox,
+                    oy,
+                )
+            })
+            .collect();
+        self.times
+            .lap("silhouettes: crop to image + count + bbox", &mut clock);
         Ok(out)
+    }
+
+    fn take_phase_times(&mut self) -> super::PhaseTimes {
+        std::mem::take(&mut self.times)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    proptest::proptest! {
+        /// Packed rectangles lie inside their page, never overlap, and pages respect max_h.
+        #[test]
+        fn shelf_pack_is_disjoint_and_in_bounds(
+            sizes in proptest::collection::vec((1u32..300, 1u32..300), 0..24),
+        ) {
+            let (page_w, max_h) = (512u32, 600u32);
+            let (places, pages) = shelf_pack(&sizes, page_w, max_h);
+            proptest::prop_assert_eq!(places.len(), sizes.len());
+            for (i, (p, s)) in places.iter().zip(&sizes).enumerate() {
+                proptest::prop_assert!(p.x + s.0 <= page_w);
+                proptest::prop_assert!(p.y + s.1 <= pages[p.page]);
+                proptest::prop_assert!(pages[p.page] <= max_h);
+                for (q, t) in places.iter().zip(&sizes).skip(i + 1) {
+                    let apart = p.page != q.page
+                        || p.x + s.0 <= q.x
+                        || q.x + t.0 <= p.x
+                        || p.y + s.1 <= q.y
+                        || q.y + t.1 <= p.y;
+                    proptest::prop_assert!(apart, "{:?} {:?} overlap", (p, s), (q, t));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn shelf_pack_starts_a_page_when_full() {
+        let (places, pages) = shelf_pack(&[(100, 80), (100, 80), (100, 50)], 150, 100);
+        assert_eq!(pages, vec![80, 80, 50]);
+        assert_eq!(
+            places.iter().map(|p| p.page).collect::<Vec<_>>(),
+            vec![0, 1, 2]
+        );
+        let (places, pages) = shelf_pack(&[(60, 40), (60, 30), (60, 20)], 150, 100);
+        assert_eq!(pages, vec![60]);
+        assert_eq!(
+            places,
+            vec![
+                Placement { page: 0, x: 0, y: 0 },
+                Placement { page: 0, x: 60, y: 0 },
+                Placement { page: 0, x: 0, y: 40 },
+            ]
+        );
     }
 }

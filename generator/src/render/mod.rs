@@ -203,6 +203,36 @@ pub trait Renderer: Send {
         scene: &RenderScene,
         canvas_scale: u32,
     ) -> Result<Vec<Silhouette>, RenderError>;
+    /// Seconds spent in each internal phase since the last call (then reset), in a fixed
+    /// order; for profiling only (`bico bench render`). The default reports nothing.
+    fn take_phase_times(&mut self) -> PhaseTimes {
+        PhaseTimes::default()
+    }
+}
+
+/// Wall-clock seconds accumulated per named phase, in first-seen order. A profiling aid: it
+/// never changes what is rendered.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// `(phase name, seconds)`.
+    pub phases: Vec<(&'static str, f64)>,
+}
+
+impl PhaseTimes {
+    /// Adds `secs` to phase `name` (appending it when new).
+    pub fn add(&mut self, name: &'static str, secs: f64) {
+        match self.phases.iter_mut().find(|(n, _)| *n == name) {
+            Some((_, s)) => *s += secs,
+            None => self.phases.push((name, secs)),
+        }
+    }
+
+    /// Adds the time since `*t` to phase `name` and moves `*t` to now.
+    pub fn lap(&mut self, name: &'static str, t: &mut std::time::Instant) {
+        let now = std::time::Instant::now();
+        self.add(name, (now - *t).as_secs_f64());
+        *t = now;
+    }
 }
 
 /// Which backend to use.

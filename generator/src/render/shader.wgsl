@@ -9,8 +9,6 @@ struct LightU {
 };
 
 struct FrameU {
-    // x_clip = proj.x * x + proj.y * z; y_clip = proj.z * y + proj.w * z (OpenCV camera frame).
-    proj: vec4<f32>,
     // near, specular, shininess, light count.
     params: vec4<f32>,
     ambient: vec4<f32>,
@@ -22,6 +20,9 @@ struct ObjectU {
     nm: mat4x4<f32>,
     // instance id, has texture, unused, unused.
     info: vec4<u32>,
+    // x_clip = proj.x * x + proj.y * z; y_clip = proj.z * y + proj.w * z (OpenCV camera frame),
+    // per object so that each silhouette can have its own viewport region.
+    proj: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> fr: FrameU;
@@ -50,8 +51,8 @@ fn vs(i: VIn) -> VOut {
     var o: VOut;
     // Reverse z with an infinite far plane: depth = near / z, clipped at z < near.
     o.clip = vec4<f32>(
-        fr.proj.x * pc.x + fr.proj.y * pc.z,
-        fr.proj.z * pc.y + fr.proj.w * pc.z,
+        ob.proj.x * pc.x + ob.proj.y * pc.z,
+        ob.proj.z * pc.y + ob.proj.w * pc.z,
         fr.params.x,
         pc.z,
     );
