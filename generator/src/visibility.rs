@@ -179,7 +179,8 @@ pub fn compute_visibility(
                         vis[p] = 255;
                     }
                     // bop19: D̄ − D_test ≤ δ, or no reading. Distances, not planar z.
-                    if !has || (zs - zt) * k.ray_length_factor(x as f64, y as f64) as f32 <= opts.delta
+                    if !has
+                        || (zs - zt) * k.ray_length_factor(x as f64, y as f64) as f32 <= opts.delta
                     {
                         vis_bop[p] = 255;
                     }

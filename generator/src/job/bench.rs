@@ -477,14 +477,20 @@ fn bench_one(
         w.into_inner().map_err(|_| JobError::Poisoned)?.finish()?;
     }
     let ms = |s: f64| 1e3 * s / n_prof as f64;
-    let mut profile = vec![("render (colour, depth, ids, normals)".to_string(), ms(t_render))];
+    let mut profile = vec![(
+        "render (colour, depth, ids, normals)".to_string(),
+        ms(t_render),
+    )];
     let phases = r.take_phase_times();
     let (frame_p, sil_p): (Vec<_>, Vec<_>) = phases
         .phases
         .iter()
         .partition(|(n, _)| !n.starts_with("silhouettes"));
     profile.extend(frame_p.iter().map(|(n, s)| (format!("  {n}"), ms(*s))));
-    profile.push(("render_silhouettes (3x canvas, all objects)".into(), ms(t_sil)));
+    profile.push((
+        "render_silhouettes (3x canvas, all objects)".into(),
+        ms(t_sil),
+    ));
     profile.extend(sil_p.iter().map(|(n, s)| (format!("  {n}"), ms(*s))));
     profile.push(("visibility (masks, scene_gt_info)".into(), ms(t_vis)));
     profile.push((
@@ -561,7 +567,10 @@ mod tests {
         for (si, sc) in rep.scenes.iter().enumerate() {
             assert_eq!(sc.rows.len(), 1);
             assert!(sc.rows[0].render_fps > 0.0 && sc.rows[0].disk_fps > 0.0);
-            assert!(sc.rows[0].profile.iter().any(|(n, _)| n.contains("ray casting")));
+            assert!(sc.rows[0]
+                .profile
+                .iter()
+                .any(|(n, _)| n.contains("ray casting")));
             let root = d.path().join(format!("backend0_scene{si}"));
             let sd = root.join("train_pbr/000000");
             assert!(sd.join("rgb/000001.png").is_file());
@@ -582,7 +591,10 @@ mod tests {
         let d = decimate(&m, 1000);
         let n = d.indices.len();
         assert!((600..=1600).contains(&n), "{n} triangles");
-        assert!(d.normals.as_ref().is_some_and(|v| v.len() == d.positions.len()));
+        assert!(d
+            .normals
+            .as_ref()
+            .is_some_and(|v| v.len() == d.positions.len()));
         for t in &d.indices {
             assert!(t.iter().all(|&i| (i as usize) < d.positions.len()));
             assert!(t[0] != t[1] && t[1] != t[2] && t[0] != t[2]);

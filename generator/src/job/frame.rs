@@ -202,8 +202,7 @@ pub(crate) fn write_frame(
                 }
                 Ok(())
             });
-            let depth_done =
-                bop::images::write_depth(&depth_path, &depth, ctx.images.depth_scale);
+            let depth_done = bop::images::write_depth(&depth_path, &depth, ctx.images.depth_scale);
             let masks_done = handles
                 .into_iter()
                 .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))

@@ -113,7 +113,14 @@ struct Placement {
 fn shelf_pack(sizes: &[(u32, u32)], page_w: u32, max_h: u32) -> (Vec<Placement>, Vec<u32>) {
     let mut order: Vec<usize> = (0..sizes.len()).collect();
     order.sort_by_key(|&i| (std::cmp::Reverse(sizes[i].1), i));
-    let mut out = vec![Placement { page: 0, x: 0, y: 0 }; sizes.len()];
+    let mut out = vec![
+        Placement {
+            page: 0,
+            x: 0,
+            y: 0
+        };
+        sizes.len()
+    ];
     let mut pages = vec![0u32];
     let (mut x, mut shelf_y, mut shelf_h) = (0u32, 0u32, 0u32);
     for i in order {
@@ -130,7 +137,11 @@ fn shelf_pack(sizes: &[(u32, u32)], page_w: u32, max_h: u32) -> (Vec<Placement>,
             shelf_h = 0;
         }
         let page = pages.len() - 1;
-        out[i] = Placement { page, x, y: shelf_y };
+        out[i] = Placement {
+            page,
+            x,
+            y: shelf_y,
+        };
         x += w;
         shelf_h = shelf_h.max(h);
         pages[page] = pages[page].max(shelf_y + h);
@@ -734,7 +745,8 @@ impl WgpuRenderer {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Gpu(e.to_string()))?;
-        self.times.lap("frame: GPU wait (raster + copy)", &mut clock);
+        self.times
+            .lap("frame: GPU wait (raster + copy)", &mut clock);
         let mut out = Vec::with_capacity(read.len());
         for &k in read {
             let buf = &t.readback[k];
@@ -829,7 +841,11 @@ impl WgpuRenderer {
                 wgpu::TexelCopyTextureInfo {
                     texture: &atlas.z_tex,
                     mip_level: 0,
-                    origin: wgpu::Origin3d { x: p.x, y: p.y, z: 0 },
+                    origin: wgpu::Origin3d {
+                        x: p.x,
+                        y: p.y,
+                        z: 0,
+                    },
                     aspect: wgpu::TextureAspect::All,
                 },
                 wgpu::TexelCopyBufferInfo {
@@ -1033,7 +1049,8 @@ impl Renderer for WgpuRenderer {
             .collect();
         self.write_object_uniforms(scene, &projs);
         self.write_frame_uniforms(scene);
-        self.times.lap("silhouettes: regions + pack + uniforms", &mut clock);
+        self.times
+            .lap("silhouettes: regions + pack + uniforms", &mut clock);
         let mut depths: Vec<Vec<f32>> = vec![Vec::new(); scene.objects.len()];
         for page in 0..pages.len() {
             for (i, zs) in self.draw_silhouette_page(scene, &regions, &places, page)? {
@@ -1109,9 +1126,21 @@ mod tests {
         assert_eq!(
             places,
             vec![
-                Placement { page: 0, x: 0, y: 0 },
-                Placement { page: 0, x: 60, y: 0 },
-                Placement { page: 0, x: 0, y: 40 },
+                Placement {
+                    page: 0,
+                    x: 0,
+                    y: 0
+                },
+                Placement {
+                    page: 0,
+                    x: 60,
+                    y: 0
+                },
+                Placement {
+                    page: 0,
+                    x: 0,
+                    y: 40
+                },
             ]
         );
     }
