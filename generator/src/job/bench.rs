@@ -131,8 +131,8 @@ pub fn decimate(mesh: &Mesh, target: usize) -> Mesh {
                 let e = &mut sums[id as usize];
                 e.0 += *p;
                 if let Some(c) = &mesh.colors {
-                    for k in 0..3 {
-                        e.1[k] += c[vi][k] as f32;
+                    for (acc, &v) in e.1.iter_mut().zip(&c[vi]) {
+                        *acc += v as f32;
                     }
                 }
                 e.2 += 1.0;

@@ -1116,16 +1116,13 @@ mod tests {
     #[test]
     fn shelf_pack_starts_a_page_when_full() {
         let (places, pages) = shelf_pack(&[(100, 80), (100, 80), (100, 50)], 150, 100);
-        assert_eq!(pages, vec![80, 80, 50]);
-        assert_eq!(
-            places.iter().map(|p| p.page).collect::<Vec<_>>(),
-            vec![0, 1, 2]
-        );
+        assert_eq!(pages, [80, 80, 50]);
+        assert_eq!(places.iter().map(|p| p.page).collect::<Vec<_>>(), [0, 1, 2]);
         let (places, pages) = shelf_pack(&[(60, 40), (60, 30), (60, 20)], 150, 100);
-        assert_eq!(pages, vec![60]);
+        assert_eq!(pages, [60]);
         assert_eq!(
             places,
-            vec![
+            [
                 Placement {
                     page: 0,
                     x: 0,
