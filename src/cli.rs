@@ -228,6 +228,40 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// BiCo-Net inference on the flex CPU backend, one synthetic instance with a freshly
+    /// initialised network: forward, both point-pair branches (Z = 100) and the `full` ensemble,
+    /// in ms per instance, and the peak resident memory (VmHWM).
+    ///
+    /// Example: bico bench infer --config paper --reps 5
+    Infer {
+        /// Network size: small or paper.
+        #[arg(long, default_value = "small", value_parser = ["small", "paper"])]
+        config: String,
+        /// Repetitions (medians are reported).
+        #[arg(long, default_value_t = 10)]
+        reps: usize,
+        /// Seed of the weights and the synthetic instance.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+    },
+    /// BiCo-Net training on the flex CPU backend: Adam steps on one synthetic batch, in ms per
+    /// step and training instances per second, and the peak resident memory (VmHWM).
+    ///
+    /// Example: bico bench train --config small --batch 8 --steps 5
+    Train {
+        /// Network size: small or paper.
+        #[arg(long, default_value = "small", value_parser = ["small", "paper"])]
+        config: String,
+        /// Instances per step.
+        #[arg(long, default_value_t = 8)]
+        batch: usize,
+        /// Steps measured after one warm-up step (the median is reported).
+        #[arg(long, default_value_t = 5)]
+        steps: usize,
+        /// Seed of the weights and the synthetic batch.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+    },
     /// Scoring: match and score N synthetic estimates (10 objects of 2620 metric points, one
     /// estimate per GT instance, a few centimetres off), as `bico score` does after reading files.
     ///

@@ -14,7 +14,7 @@ use std::fmt;
 use std::time::Instant;
 
 use crate::dataset::pose::{geodesic_angle, project_to_so3};
-use crate::dataset::Pose32;
+use crate::dataset::{Pose, Pose32};
 use crate::geometry::{estimate_normals, farthest_point_sampling, FpsStart, NormalParams};
 use crate::solver::candidates::{prepare, run_branch};
 use crate::solver::{average_poses, fps_seed, spread, AveragingMode, BranchConfig, OrientedPoint};
@@ -366,4 +366,221 @@ mod tests {
             r.error_deg_m
         );
     }
+}
+
+/// Peak resident memory of this process so far (VmHWM of /proc/self/status), in MiB; `None`
+/// where that file is unavailable (not Linux).
+pub fn peak_rss_mib() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// The result of [`bench_infer`]: medians per instance, ms, and the peak memory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InferBenchReport {
+    /// Configuration name (`small` or `paper`).
+    pub config: String,
+    /// N, M, crop side.
+    pub sizes: (usize, usize, usize),
+    /// Repetitions measured (after one warm-up).
+    pub reps: usize,
+    /// Rayon threads.
+    pub threads: usize,
+    /// Network forward on the inference device (host tensors in and out).
+    pub forward_ms: f64,
+    /// Both point-pair branches (Z = 100) and the ensemble of the `full` variant.
+    pub solver_ms: f64,
+    /// Forward + branches + ensemble, timed as one.
+    pub end_to_end_ms: f64,
+    /// Peak resident memory of the process (MiB), when known.
+    pub peak_rss_mib: Option<f64>,
+}
+
+impl fmt::Display for InferBenchReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (n, m, crop) = self.sizes;
+        writeln!(
+            f,
+            "inference, `{}` (N={n} M={m} crop={crop}px, Z=100, full), {} threads, median of {}:",
+            self.config, self.threads, self.reps
+        )?;
+        writeln!(f, "  forward            {:8.1} ms", self.forward_ms)?;
+        writeln!(f, "  branches+ensemble  {:8.1} ms", self.solver_ms)?;
+        writeln!(f, "  peak RSS           {}", fmt_mib(self.peak_rss_mib))?;
+        write!(
+            f,
+            "end-to-end ms/instance: {:.1} ({:.2} instances/s)",
+            self.end_to_end_ms,
+            1e3 / self.end_to_end_ms
+        )
+    }
+}
+
+fn fmt_mib(v: Option<f64>) -> String {
+    v.map_or("unknown".into(), |v| format!("{v:.0} MiB"))
+}
+
+/// Times inference of one synthetic instance with a freshly initialised network of `config`
+/// (seeded from `seed`) on the flex CPU device: forward, the `full` variant's branches and
+/// ensemble, and both together, `reps` times each after a warm-up.
+pub fn bench_infer(
+    config: &crate::net::BicoNetConfig,
+    name: &str,
+    reps: usize,
+    seed: u64,
+) -> InferBenchReport {
+    use crate::infer::{forward_sample, infer_instance, InferOptions, Method, Variant};
+    use crate::sample::InstanceSample;
+    use burn::tensor::Device;
+
+    let dev = Device::flex();
+    dev.seed(seed);
+    let net = crate::net::BicoNet::new(config, &dev);
+    let truth = Pose::from_axis_angle(glam::DVec3::new(0.2, 0.9, -0.4).normalize(), 1.0);
+    let truth = Pose::new(truth.r, glam::DVec3::new(0.03, -0.02, 0.7));
+    let s = InstanceSample::synthetic(
+        &truth,
+        (config.crop, config.crop),
+        (config.n_points, config.m_points, config.k_points),
+        seed,
+    );
+    let opts = InferOptions::default();
+    let full = [Variant::new(Method::Full)];
+    let out = forward_sample(&net, &s, &dev); // warm-up: lazy parameter initialisation
+    let _ = infer_instance(&s, Some(&out), &full, &opts, 0.0);
+    let time = |f: &mut dyn FnMut()| {
+        let t = Instant::now();
+        f();
+        t.elapsed().as_secs_f64() * 1e3
+    };
+    let reps = reps.max(1);
+    let mut fwd = Vec::with_capacity(reps);
+    let mut sol = Vec::with_capacity(reps);
+    let mut e2e = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        fwd.push(time(&mut || {
+            std::hint::black_box(forward_sample(&net, &s, &dev));
+        }));
+        sol.push(time(&mut || {
+            std::hint::black_box(infer_instance(&s, Some(&out), &full, &opts, 0.0));
+        }));
+        e2e.push(time(&mut || {
+            let o = forward_sample(&net, &s, &dev);
+            std::hint::black_box(infer_instance(&s, Some(&o), &full, &opts, 0.0));
+        }));
+    }
+    InferBenchReport {
+        config: name.into(),
+        sizes: (config.n_points, config.m_points, config.crop),
+        reps,
+        threads: rayon::current_num_threads(),
+        forward_ms: median(fwd),
+        solver_ms: median(sol),
+        end_to_end_ms: median(e2e),
+        peak_rss_mib: peak_rss_mib(),
+    }
+}
+
+/// The result of [`bench_train`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainBenchReport {
+    /// Configuration name.
+    pub config: String,
+    /// N, M, crop side.
+    pub sizes: (usize, usize, usize),
+    /// Instances per step.
+    pub batch: usize,
+    /// Steps measured (after one warm-up step).
+    pub steps: usize,
+    /// Rayon threads.
+    pub threads: usize,
+    /// Median milliseconds per Adam step (forward, loss, backward, update).
+    pub step_ms: f64,
+    /// Peak resident memory of the process (MiB), when known.
+    pub peak_rss_mib: Option<f64>,
+}
+
+impl TrainBenchReport {
+    /// Training instances per second at the median step time.
+    pub fn instances_per_s(&self) -> f64 {
+        self.batch as f64 * 1e3 / self.step_ms
+    }
+}
+
+impl fmt::Display for TrainBenchReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (n, m, crop) = self.sizes;
+        writeln!(
+            f,
+            "training, `{}` (N={n} M={m} crop={crop}px), batch {}, {} threads, median of {} Adam steps:",
+            self.config, self.batch, self.threads, self.steps
+        )?;
+        writeln!(f, "  step      {:8.1} ms", self.step_ms)?;
+        writeln!(f, "  peak RSS  {}", fmt_mib(self.peak_rss_mib))?;
+        write!(f, "training instances/s: {:.2}", self.instances_per_s())
+    }
+}
+
+/// Times `steps` Adam steps (after a warm-up) of a freshly initialised `config` network on the
+/// flex autodiff device, on one synthetic batch of `batch` instances.
+///
+/// # Errors
+/// A step that fails (non-finite loss or gradients) is returned as its message.
+pub fn bench_train(
+    config: &crate::net::BicoNetConfig,
+    name: &str,
+    batch: usize,
+    steps: usize,
+    seed: u64,
+) -> Result<TrainBenchReport, String> {
+    use crate::train_step::{adam, train_step, Batch, BASE_LR};
+    use burn::module::Module;
+    use burn::tensor::Device;
+
+    let ad = Device::flex().autodiff();
+    let c = config;
+    let b = Batch::synthetic(
+        batch.max(1),
+        c.crop,
+        c.crop,
+        c.n_points,
+        c.m_points,
+        c.k_points,
+        seed,
+    );
+    let mut model = crate::train::init::seeded_network(c, seed, &Device::flex())
+        .to_device(&ad)
+        .train();
+    let mut optim = adam();
+    let steps = steps.max(1);
+    let mut times = Vec::with_capacity(steps);
+    for i in 0..=steps {
+        let t = Instant::now();
+        let (m, r) = train_step(model, &mut optim, &b, BASE_LR, &ad);
+        model = m;
+        r.map_err(|e| e.to_string())?;
+        if i > 0 {
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(TrainBenchReport {
+        config: name.into(),
+        sizes: (c.n_points, c.m_points, c.crop),
+        batch: batch.max(1),
+        steps,
+        threads: rayon::current_num_threads(),
+        step_ms: median(times),
+        peak_rss_mib: peak_rss_mib(),
+    })
 }

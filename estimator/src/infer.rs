@@ -48,6 +48,9 @@ pub struct InferOptions {
     pub device: Device,
     /// Sampling of the `icp` variant when no run is given (N, M, crop).
     pub icp_sample: SampleConfig,
+    /// Inlier distance (metres) of the confidence written as the BOP `score`: see
+    /// [`InstancePose::score`].
+    pub score_inlier_m: f64,
 }
 
 impl Default for InferOptions {
@@ -69,6 +72,7 @@ impl Default for InferOptions {
                 augment: None,
                 min_valid_points: 50,
             },
+            score_inlier_m: 0.02,
         }
     }
 }
@@ -196,9 +200,40 @@ fn parts(s: &InstanceSample, o: &NetOutputs) -> Parts {
     }
 }
 
-/// One variant's outcome on one instance: the pose (model→camera, metres) and the seconds it
-/// took (shared work charged in full), or the solver's error.
-pub type InstanceOutcome = Result<(Pose, f64), SolverError>;
+/// One variant's estimate of one instance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InstancePose {
+    /// Model→camera pose, metres.
+    pub pose: Pose,
+    /// Seconds it took (shared work charged in full).
+    pub seconds: f64,
+    /// Confidence in [0, 1], written as the BOP `score`: the inlier fraction of the network's
+    /// dense correspondences under the final pose — the share of the N BCM-S pairs
+    /// (p_i, m̂_i) and M BCM-M pairs (ŝ_j, c_j) with ‖s − (R m + t)‖ < `score_inlier_m`
+    /// (every network variant, whichever hypotheses it averaged); for `icp`, its fitness
+    /// (the share of scene points with a model point within the correspondence distance).
+    pub score: f64,
+}
+
+/// One variant's outcome on one instance, or the solver's error.
+pub type InstanceOutcome = Result<InstancePose, SolverError>;
+
+/// The inlier fraction of [`InstancePose::score`] for `pose` in the centred camera frame.
+fn inlier_fraction(p: &Parts, pose: &Pose, tau: f64) -> f64 {
+    let count = |pairs: &mut dyn Iterator<Item = (Vec3, Vec3)>| {
+        pairs
+            .filter(|(s, m)| (s.as_dvec3() - pose.apply(m.as_dvec3())).length() < tau)
+            .count()
+    };
+    let s = count(&mut p.scene.iter().zip(&p.pred_model).map(|(s, m)| (s.p, m.p)));
+    let m = count(&mut p.pred_scene.iter().zip(&p.cad).map(|(s, m)| (s.p, m.p)));
+    let total = p.scene.len() + p.cad.len();
+    if total == 0 {
+        0.0
+    } else {
+        (s + m) as f64 / total as f64
+    }
+}
 
 fn branch(
     scene: &[OrientedPoint],
@@ -252,7 +287,11 @@ pub fn infer_instance(
                 let model: Vec<Vec3> = (0..s.m_points()).map(|i| v3(&s.model_geo, i, 6)).collect();
                 let scene: Vec<Vec3> = (0..s.n_points()).map(|i| v3(&s.scene_geo, i, 6)).collect();
                 let r = icp(&model, None, &scene, &Pose::default(), &opts.icp)?;
-                return Ok((to_camera(r.pose), shared_s + t0.elapsed().as_secs_f64()));
+                return Ok(InstancePose {
+                    pose: to_camera(r.pose),
+                    seconds: shared_s + t0.elapsed().as_secs_f64(),
+                    score: r.fitness,
+                });
             }
             let p = parts.as_ref().ok_or(SolverError::BadConfig {
                 what: "variant needs the network outputs",
@@ -299,10 +338,12 @@ pub fn infer_instance(
                 }
                 _ => average_poses(&set, v.mode)?,
             };
-            Ok((
-                to_camera(pose),
-                shared_s + extra + t0.elapsed().as_secs_f64(),
-            ))
+            let score = inlier_fraction(p, &pose, opts.score_inlier_m);
+            Ok(InstancePose {
+                pose: to_camera(pose),
+                seconds: shared_s + extra + t0.elapsed().as_secs_f64(),
+                score,
+            })
         })
         .collect()
 }
@@ -434,15 +475,15 @@ pub fn estimate_split(
         let results = infer_instance(&sample, net_out.as_ref(), variants, opts, shared);
         for ((v, r), tm) in out.iter_mut().zip(results).zip(times.iter_mut()) {
             match r {
-                Ok((pose, secs)) => {
-                    *tm.entry((inst.scene, inst.im)).or_default() += secs;
+                Ok(r) => {
+                    *tm.entry((inst.scene, inst.im)).or_default() += r.seconds;
                     v.estimates.push(Estimate {
                         scene_id: inst.scene,
                         im_id: inst.im,
                         obj_id: inst.obj_id,
-                        score: 1.0,
-                        pose,
-                        time: secs,
+                        score: r.score,
+                        pose: r.pose,
+                        time: r.seconds,
                     });
                 }
                 Err(e) => {

@@ -665,8 +665,10 @@ pub fn sample_instance(
 
 /// Interleaved 0–255 RGB [H·W·3] → planar [3, H, W], x/255 then ImageNet mean/std.
 ///
-/// The reference skips the /255 (its inputs reach ≈ 1100, spec §2.8); this implementation
-/// trains and evaluates with the standard scaling, so no train/test mismatch arises.
+/// Samples always carry this scale. The reference skips the /255 (its inputs reach ≈ 1136,
+/// spec §2.8): a network whose `ImageConfig::input_scale` is `Reference` (the default of new
+/// configurations) maps this crop to that range itself, exactly; older checkpoints (`Unit`)
+/// take it as it is.
 pub fn normalise(rgb: &[f32], h: usize, w: usize) -> Vec<f32> {
     let hw = h * w;
     let mut out = vec![0.0f32; 3 * hw];

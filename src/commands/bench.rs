@@ -10,6 +10,39 @@ pub fn solver(reps: usize, seed: u64) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn net_config(name: &str) -> anyhow::Result<bico_estimator::net::BicoNetConfig> {
+    use bico_estimator::net::BicoNetConfig;
+    match name {
+        "small" => Ok(BicoNetConfig::small(1)),
+        "paper" => Ok(BicoNetConfig::paper(1)),
+        other => anyhow::bail!("--config {other}: expected small or paper"),
+    }
+}
+
+/// `bico bench infer`: ms per instance of the forward, the solver and both, and peak RSS.
+pub fn infer(config: &str, reps: usize, seed: u64) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(reps > 0, "--reps must be at least 1");
+    let c = net_config(config)?;
+    println!(
+        "{}",
+        bico_estimator::bench::bench_infer(&c, config, reps, seed)
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `bico bench train`: ms per Adam step, training instances/s and peak RSS.
+pub fn train(config: &str, batch: usize, steps: usize, seed: u64) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        batch > 0 && steps > 0,
+        "--batch and --steps must be at least 1"
+    );
+    let c = net_config(config)?;
+    let r = bico_estimator::bench::bench_train(&c, config, batch, steps, seed)
+        .map_err(|e| anyhow::anyhow!("training step failed: {e}"))?;
+    println!("{r}");
+    Ok(ExitCode::SUCCESS)
+}
+
 /// `bico bench score`: the time of matching and scoring `n` estimates.
 pub fn score(n: usize, seed: u64) -> anyhow::Result<ExitCode> {
     use bico_dataset::eval::{self, EstRecord, GtRecord};

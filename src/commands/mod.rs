@@ -108,6 +108,13 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             } => bench::render(models.as_deref(), frames, jobs, &backends),
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
             BenchWhat::Score { estimates, seed } => bench::score(estimates, seed),
+            BenchWhat::Infer { config, reps, seed } => bench::infer(&config, reps, seed),
+            BenchWhat::Train {
+                config,
+                batch,
+                steps,
+                seed,
+            } => bench::train(&config, batch, steps, seed),
         },
     }
 }

@@ -51,8 +51,13 @@ fn every_variant_gives_a_finite_pose_from_a_random_small_net() {
     let res = infer_instance(&s, Some(&out), &variants, &opts, 0.0);
     assert_eq!(res.len(), variants.len());
     for (v, r) in variants.iter().zip(&res) {
-        let (pose, secs) = r.as_ref().unwrap_or_else(|e| panic!("{v}: {e}"));
-        assert!(pose.is_finite() && *secs >= 0.0, "{v}");
+        let InstancePose {
+            pose,
+            seconds,
+            score,
+        } = r.as_ref().unwrap_or_else(|e| panic!("{v}: {e}"));
+        assert!(pose.is_finite() && *seconds >= 0.0, "{v}");
+        assert!((0.0..=1.0).contains(score), "{v}: score {score}");
         if v.mode != AveragingMode::Parity {
             assert!(
                 pose.orthonormality_error() < 1e-5,
@@ -65,7 +70,8 @@ fn every_variant_gives_a_finite_pose_from_a_random_small_net() {
     // Same inputs, same poses (seeded FPS and RANSAC).
     let again = infer_instance(&s, Some(&out), &variants, &opts, 0.0);
     for (a, b) in res.iter().zip(&again) {
-        assert_eq!(a.as_ref().unwrap().0, b.as_ref().unwrap().0);
+        let (a, b) = (a.as_ref().unwrap(), b.as_ref().unwrap());
+        assert_eq!((a.pose, a.score), (b.pose, b.score));
     }
     // Without the network outputs, only ICP works.
     let no_net = infer_instance(&s, None, &variants, &opts, 0.0);
@@ -128,10 +134,13 @@ fn perfect_outputs_recover_the_pose_in_every_network_variant() {
         .iter()
         .zip(infer_instance(&s, Some(&o), &variants, &opts, 0.0))
     {
-        let (p, _) = r.unwrap_or_else(|e| panic!("{v}: {e}"));
+        let r = r.unwrap_or_else(|e| panic!("{v}: {e}"));
+        let p = r.pose;
         let re = geodesic_angle(&p.r, &gt.r).to_degrees();
         let te = (p.t - gt.t).length();
         assert!(re < 0.05 && te < 1e-4, "{v}: {re}° {te} m");
+        // Every exact correspondence agrees with the recovered pose.
+        assert!(r.score > 0.999, "{v}: score {}", r.score);
     }
 }
 
@@ -141,7 +150,7 @@ fn icp_recovers_a_known_pose_on_a_synthetic_instance() {
     let s = InstanceSample::synthetic(&gt, (8, 8), (400, 400, 10), 21);
     let opts = InferOptions::default();
     let r = infer_instance(&s, None, &[Variant::new(Method::Icp)], &opts, 0.0);
-    let (p, _) = r[0].as_ref().unwrap();
+    let p = &r[0].as_ref().unwrap().pose;
     let re = geodesic_angle(&p.r, &gt.r).to_degrees();
     let te = (p.t - gt.t).length();
     assert!(re < 0.5 && te < 1e-3, "{re}° {te} m");
@@ -171,6 +180,8 @@ fn estimate_split_icp_without_a_model_and_counts_failures() {
     let e = &r.variants[0].estimates[0];
     assert_eq!((e.scene_id, e.im_id, e.obj_id), (1, 0, 1));
     assert!(e.time > 0.0 && e.pose.is_finite());
+    // The BOP score is ICP's fitness, not a constant.
+    assert!(e.score > 0.0 && e.score <= 1.0, "score {}", e.score);
     // ICP puts a face of the cube (front or back: it cannot tell) on the observed plane
     // z = 0.48 m, centred on it.
     let t = e.pose.t;

@@ -6,6 +6,25 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Which value range the image branch's first convolution sees (estimator-spec §2.8). Samples
+/// always carry the crop as (x/255 − μ)/σ ([`crate::sample::normalise`]); the network maps it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputScale {
+    /// (x/255 − μ)/σ, about −2.1..2.6: what checkpoints written before this setting existed
+    /// were trained on (a stored configuration without the field reads as this).
+    Unit,
+    /// The reference DenseFusion / BiCo-Net training input: (x − μ)/σ on the 0–255 values,
+    /// about −2.1..1136.
+    Reference,
+}
+
+impl InputScale {
+    fn legacy() -> Self {
+        InputScale::Unit
+    }
+}
+
 /// Widths of the image branch (ResNet trunk without batch norm, PSP module, decoder).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ImageConfig {
@@ -26,6 +45,10 @@ pub struct ImageConfig {
     pub emb_dim: usize,
     /// Channel-wise dropout (Dropout2d 0.3 / 0.15 / 0.15) in training.
     pub dropout: bool,
+    /// Input value range (new configurations: the reference's; absent in old checkpoints:
+    /// [`InputScale::Unit`]).
+    #[serde(default = "InputScale::legacy")]
+    pub input_scale: InputScale,
 }
 
 /// Widths of a DenseFusion-style per-point encoder (`PoseNetFeat` / `ModelFeat`).
@@ -101,6 +124,7 @@ impl BicoNetConfig {
                 up: [256, 64, 64],
                 emb_dim: 32,
                 dropout: true,
+                input_scale: InputScale::Reference,
             },
             scene: EncoderConfig {
                 c1: 64,
@@ -172,6 +196,7 @@ impl BicoNetConfig {
                 up: [64, 32, 32],
                 emb_dim: 32,
                 dropout: true,
+                input_scale: InputScale::Reference,
             },
             scene: EncoderConfig {
                 c1: 32,

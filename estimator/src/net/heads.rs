@@ -8,7 +8,7 @@ use burn::module::Module;
 use burn::nn::Linear;
 use burn::tensor::{activation::relu, Device, Int, Tensor};
 
-use super::points::pp;
+use super::points::{linear_local_global, pp};
 
 /// in → h0 (ReLU) → h1 (ReLU) → h2 (ReLU) → C·n_classes (linear), per point.
 #[derive(Module, Debug)]
@@ -44,7 +44,23 @@ impl Head {
 
     /// `x` [B, P, c_in], `classes` [B] (0-based class index per instance) → [B, P, C].
     pub fn forward(&self, x: Tensor<3>, classes: &Tensor<1, Int>) -> Tensor<3> {
-        let y = relu(self.l1.forward(x));
+        self.rest(relu(self.l1.forward(x)), classes)
+    }
+
+    /// The same head on the input `[local, spread(global, P)]` without building it: `local`
+    /// [B, P, C_l] per-point features, `global` [B, 1, C_g] pooled features with
+    /// C_l + C_g = c_in (the first layer's global rows are applied once per instance).
+    pub fn forward_local_global(
+        &self,
+        local: Tensor<3>,
+        global: Tensor<3>,
+        classes: &Tensor<1, Int>,
+    ) -> Tensor<3> {
+        self.rest(relu(linear_local_global(&self.l1, local, global)), classes)
+    }
+
+    /// Layers 2..4 and the class selection, from the first layer's activation.
+    fn rest(&self, y: Tensor<3>, classes: &Tensor<1, Int>) -> Tensor<3> {
         let y = relu(self.l2.forward(y));
         let y = relu(self.l3.forward(y));
         let y = self.l4.forward(y);

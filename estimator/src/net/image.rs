@@ -8,11 +8,14 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Initializer, PRelu, PReluConfig, PaddingConfig2d};
-use burn::tensor::module::{adaptive_avg_pool2d, interpolate, max_pool2d};
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions, MaxPoolOptions};
-use burn::tensor::{activation::relu, Device, Distribution, Tensor};
+use burn::tensor::module::{adaptive_avg_pool2d, conv2d, interpolate, max_pool2d};
+use burn::tensor::ops::{
+    ConvOptions, InterpolateMode, InterpolateOptions, MaxPoolOptions, PadMode,
+};
+use burn::tensor::{activation::relu, Device, Distribution, Tensor, TensorData};
 
-use super::config::ImageConfig;
+use super::config::{ImageConfig, InputScale};
+use crate::sample::{IMAGENET_MEAN, IMAGENET_STD};
 
 /// He (fan-out) normal initialisation N(0, √(2/(k·k·C_out))) of the reference ResNet convs.
 fn he_fan_out(k: usize, c_out: usize) -> Initializer {
@@ -147,7 +150,8 @@ impl ResnetTrunk {
         }
     }
 
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    /// [B, 3, H, W] → [B, widths[3], H/8, W/8].
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = relu(self.conv1.forward(x));
         let x = max_pool2d(
             x,
@@ -189,7 +193,43 @@ impl Psp {
         }
     }
 
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    /// [B, C, h, w] → [B, psp_out, h, w].
+    ///
+    /// The bottleneck is linear and bilinear upsampling acts on each channel alone, so the
+    /// bottleneck's weight block of each prior is applied at the pooled size (≤ 6×6) and the
+    /// result upsampled: the same function as upsampling the priors, concatenating and
+    /// convolving (float rounding aside), without the 1×1 convolution over the
+    /// (sizes + 1)·C-channel concatenation at full size.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let [_, c, h, w] = x.dims();
+        let wb = self.bottleneck.weight.val();
+        let c_out = wb.dims()[0];
+        let block = |i: usize| wb.clone().slice([0..c_out, i * c..(i + 1) * c, 0..1, 0..1]);
+        let k = self.sizes.len();
+        let one = || ConvOptions::new([1, 1], [0, 0], [1, 1], 1);
+        let mut y = conv2d(
+            x.clone(),
+            block(k),
+            self.bottleneck.bias.as_ref().map(|b| b.val()),
+            one(),
+        );
+        for (i, (&s, stage)) in self.sizes.iter().zip(&self.stages).enumerate() {
+            let p = stage.forward(adaptive_avg_pool2d(x.clone(), [s, s]));
+            let q = conv2d(p, block(i), None, one());
+            y = y + interpolate(
+                q,
+                InterpolateOptions::new(InterpolateMode::Bilinear)
+                    .with_align_corners(false)
+                    .with_output_size([h, w]),
+            );
+        }
+        relu(y)
+    }
+
+    /// The literal formulation (upsample the priors, concatenate, 1×1 bottleneck), kept to
+    /// test [`Psp::forward`] against.
+    #[cfg(test)]
+    pub(crate) fn forward_concat(&self, x: Tensor<4>) -> Tensor<4> {
         let [_, _, h, w] = x.dims();
         let mut priors: Vec<Tensor<4>> = self
             .sizes
@@ -227,15 +267,66 @@ impl UpBlock {
         }
     }
 
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    /// Whether [`UpBlock::forward`] applies the convolution's taps before upsampling: the
+    /// GEMM shrinks 4× (it runs at the input size) but 9·C_out channels are upsampled
+    /// instead of C_in, which pays only when `27·C_in·C_out > 1600·(9·C_out − C_in)` (flex's
+    /// scalar bilinear kernel costs about as much per output value as 400 GEMM multiply-adds,
+    /// as measured here): in `paper` only the first block (1024 → 256) qualifies.
+    fn taps_first(&self) -> bool {
+        let [c_out, c_in, _, _] = self.conv.weight.shape().dims();
+        27 * c_in * c_out > 1600 * (9 * c_out).saturating_sub(c_in)
+    }
+
+    fn up(x: Tensor<4>) -> Tensor<4> {
         let [_, _, h, w] = x.dims();
-        let x = interpolate(
+        interpolate(
             x,
             InterpolateOptions::new(InterpolateMode::Bilinear)
                 .with_align_corners(true)
                 .with_output_size([2 * h, 2 * w]),
-        );
-        self.act.forward(self.conv.forward(x))
+        )
+    }
+
+    /// ×2 upsampling, 3×3 conv (padding 1), PReLU. Where [`UpBlock::taps_first`] says so, the
+    /// nine taps W_k (C_out × C_in each) are applied at the input size as one 1×1 conv to
+    /// 9·C_out channels, those are upsampled, zero-padded by one pixel, shifted by their tap
+    /// offset and summed: the same function, since upsampling is per channel and linear
+    /// (conv(up(x)) = Σ_k shift_k(up(W_k x)), zero padding included; rounding aside).
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        if !self.taps_first() {
+            return self.forward_direct(x);
+        }
+        let [b, c_in, h, w] = x.dims();
+        let wt = self.conv.weight.val();
+        let c_out = wt.dims()[0];
+        // [C_out, C_in, 3, 3] → [3, 3, C_out, C_in] → [9·C_out, C_in, 1, 1], tap-major.
+        let w9 = wt.permute([2, 3, 0, 1]).reshape([9 * c_out, c_in, 1, 1]);
+        let y = conv2d(x, w9, None, ConvOptions::new([1, 1], [0, 0], [1, 1], 1));
+        let y = Self::up(y).pad((1, 1, 1, 1), PadMode::Constant(0.0));
+        let (oh, ow) = (2 * h, 2 * w);
+        let mut out: Option<Tensor<4>> = None;
+        for kh in 0..3 {
+            for kw in 0..3 {
+                let k = 3 * kh + kw;
+                let part =
+                    y.clone()
+                        .slice([0..b, k * c_out..(k + 1) * c_out, kh..kh + oh, kw..kw + ow]);
+                out = Some(match out {
+                    None => part,
+                    Some(o) => o + part,
+                });
+            }
+        }
+        let mut out = out.expect("nine taps");
+        if let Some(bias) = &self.conv.bias {
+            out = out + bias.val().reshape([1, c_out, 1, 1]);
+        }
+        self.act.forward(out)
+    }
+
+    /// The literal formulation: upsample, then the 3×3 convolution.
+    fn forward_direct(&self, x: Tensor<4>) -> Tensor<4> {
+        self.act.forward(self.conv.forward(Self::up(x)))
     }
 }
 
@@ -252,6 +343,8 @@ pub struct ImageBranch {
     final_conv: Conv2d,
     drop_1: Dropout2d,
     drop_2: Dropout2d,
+    #[module(skip)]
+    input_scale: InputScale,
 }
 
 impl ImageBranch {
@@ -267,6 +360,7 @@ impl ImageBranch {
             final_conv: Conv2dConfig::new([cfg.up[2], cfg.emb_dim], [1, 1]).init(device),
             drop_1: Dropout2d { prob: p1 },
             drop_2: Dropout2d { prob: p2 },
+            input_scale: cfg.input_scale,
         }
     }
 
@@ -278,10 +372,32 @@ impl ImageBranch {
             + self.final_conv.num_params()
     }
 
-    /// Forward: `img` [B, 3, H, W], H and W multiples of 8 → [B, emb_dim, H, W].
+    /// Forward: `img` [B, 3, H, W] (the crop normalised as in
+    /// [`crate::sample::normalise`]), H and W multiples of 8 → [B, emb_dim, H, W].
     pub fn forward(&self, img: Tensor<4>) -> Tensor<4> {
-        let f = self.trunk.forward(img);
-        let p = self.psp.forward(f);
+        let f = self.trunk.forward(self.scale_input(img));
+        self.decode(self.psp.forward(f))
+    }
+
+    /// The crop as the first convolution sees it: unchanged for [`InputScale::Unit`]; for
+    /// [`InputScale::Reference`] the reference's (x − μ)/σ on 0–255 values, obtained from the
+    /// sample's (x/255 − μ)/σ as 255·u + 254·μ/σ per channel.
+    pub fn scale_input(&self, img: Tensor<4>) -> Tensor<4> {
+        match self.input_scale {
+            InputScale::Unit => img,
+            InputScale::Reference => {
+                let off: Vec<f32> = (0..3)
+                    .map(|c| 254.0 * IMAGENET_MEAN[c] / IMAGENET_STD[c])
+                    .collect();
+                let off = Tensor::<4>::from_data(TensorData::new(off, [1, 3, 1, 1]), &img.device());
+                img.mul_scalar(255.0) + off
+            }
+        }
+    }
+
+    /// The decoder: dropout, three ×2 up blocks and the final 1×1 conv, from the PSP output
+    /// [B, psp_out, H/8, W/8] → [B, emb_dim, H, W].
+    pub fn decode(&self, p: Tensor<4>) -> Tensor<4> {
         let p = self.drop_1.forward(p);
         let p = self.up_1.forward(p);
         let p = self.drop_2.forward(p);
@@ -289,5 +405,45 @@ impl ImageBranch {
         let p = self.drop_2.forward(p);
         let p = self.up_3.forward(p);
         self.final_conv.forward(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn max_rel_diff(a: Tensor<4>, b: Tensor<4>) -> f32 {
+        let a = a.into_data().try_into_vec::<f32>().unwrap();
+        let b = b.into_data().try_into_vec::<f32>().unwrap();
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+        a.iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs() / scale)
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn taps_first_up_block_equals_upsample_then_conv() {
+        let device = Device::flex();
+        device.seed(3);
+        // 9·C_out < C_in: the taps-first path; odd sizes check the borders.
+        let block = UpBlock::new(64, 4, &device);
+        assert!(block.taps_first());
+        let x = Tensor::<4>::random([2, 64, 5, 7], Distribution::Normal(0.0, 1.0), &device);
+        let d = max_rel_diff(block.forward(x.clone()), block.forward_direct(x));
+        assert!(d < 1e-5, "relative difference {d}");
+        // A block where it does not pay keeps the direct path.
+        assert!(!UpBlock::new(8, 8, &device).taps_first());
+    }
+
+    #[test]
+    fn factored_psp_equals_upsample_concat_bottleneck() {
+        let device = Device::flex();
+        device.seed(4);
+        let psp = Psp::new(12, &[1, 2, 3, 6], 20, &device);
+        let x = Tensor::<4>::random([2, 12, 7, 9], Distribution::Uniform(0.0, 2.0), &device);
+        let d = max_rel_diff(psp.forward(x.clone()), psp.forward_concat(x));
+        assert!(d < 1e-5, "relative difference {d}");
     }
 }

@@ -16,10 +16,10 @@ use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 pub use checkpoint::{load_checkpoint, save_checkpoint, Checkpoint, CheckpointError};
-pub use config::{BicoNetConfig, EncoderConfig, ImageConfig};
+pub use config::{BicoNetConfig, EncoderConfig, ImageConfig, InputScale};
 use heads::{l2_normalise, Head};
 use image::ImageBranch;
-use points::{spread, GlobalFeat, PointEncoder};
+use points::{GlobalFeat, PointEncoder};
 
 /// What the network predicts for one batch, all per point, in metres.
 #[derive(Debug, Clone)]
@@ -136,34 +136,77 @@ impl BicoNet {
         model_rgb: Tensor<3>,
         classes: Tensor<1, Int>,
     ) -> BicoOutput {
-        let [b, _, h, w] = img.dims();
-        let n = choose.dims()[1];
-        let m = model_geo.dims()[1];
-        let emb = self.cnn.forward(img);
-        let e = emb.dims()[1];
-        let emb = emb.reshape([b, e, h * w]).swap_dims(1, 2);
-        let idx = choose.unsqueeze_dim::<3>(2).expand([b, n, e]);
-        let col = emb.gather(1, idx);
-
+        let col = gather_pixels(self.cnn.forward(img), choose);
         let f_s = self.feat.forward(scene_geo, col);
         let f_m = self.modelfeat.forward(model_geo, model_rgb);
-        let g_s = self.global_s.forward(f_s.clone());
-        let p_s = self.pose_s.forward(f_s.clone());
-        let g_m = self.global_m.forward(f_m.clone());
+        let globals = self.global_features(&f_s, &f_m);
+        self.heads(f_s, f_m, globals, &classes)
+    }
 
-        let x_s = Tensor::cat(vec![f_s.clone(), spread(g_s, n)], 2);
-        let x_r = Tensor::cat(vec![f_s, spread(g_m, n), spread(p_s.clone(), n)], 2);
-        let x_m = Tensor::cat(vec![f_m, spread(p_s, m)], 2);
-
-        BicoOutput {
-            bcm_s_coords: self.head_m.forward(x_s.clone(), &classes),
-            bcm_s_normals: l2_normalise(self.head_n.forward(x_s, &classes)),
-            pose_quat: l2_normalise(self.head_r.forward(x_r.clone(), &classes)),
-            pose_trans: self.head_t.forward(x_r, &classes),
-            bcm_m_coords: self.head_a.forward(x_m.clone(), &classes),
-            bcm_m_normals: l2_normalise(self.head_b.forward(x_m, &classes)),
+    /// The pooled global features (g^S, p^S, g^M), each [B, 1, C], from F^S [B, N, C_s] and
+    /// F^M [B, M, C_m].
+    pub fn global_features(&self, f_s: &Tensor<3>, f_m: &Tensor<3>) -> GlobalFeatures {
+        GlobalFeatures {
+            g_s: self.global_s.forward(f_s.clone()),
+            p_s: self.pose_s.forward(f_s.clone()),
+            g_m: self.global_m.forward(f_m.clone()),
         }
     }
+
+    /// The six heads on `[F^S, g^S]` (BCM-S), `[F^S, g^M, p^S]` (PoseReg) and `[F^M, p^S]`
+    /// (BCM-M), each pooled feature broadcast over the points. The broadcast halves are never
+    /// materialised: each head's first layer applies its global weight rows once per instance
+    /// (see [`Head::forward_local_global`]), the same function as the concatenation.
+    pub fn heads(
+        &self,
+        f_s: Tensor<3>,
+        f_m: Tensor<3>,
+        g: GlobalFeatures,
+        classes: &Tensor<1, Int>,
+    ) -> BicoOutput {
+        let g_r = Tensor::cat(vec![g.g_m, g.p_s.clone()], 2);
+        BicoOutput {
+            bcm_s_coords: self
+                .head_m
+                .forward_local_global(f_s.clone(), g.g_s.clone(), classes),
+            bcm_s_normals: l2_normalise(self.head_n.forward_local_global(
+                f_s.clone(),
+                g.g_s,
+                classes,
+            )),
+            pose_quat: l2_normalise(self.head_r.forward_local_global(
+                f_s.clone(),
+                g_r.clone(),
+                classes,
+            )),
+            pose_trans: self.head_t.forward_local_global(f_s, g_r, classes),
+            bcm_m_coords: self
+                .head_a
+                .forward_local_global(f_m.clone(), g.p_s.clone(), classes),
+            bcm_m_normals: l2_normalise(self.head_b.forward_local_global(f_m, g.p_s, classes)),
+        }
+    }
+}
+
+/// The pooled global features of one batch, each [B, 1, C].
+#[derive(Debug, Clone)]
+pub struct GlobalFeatures {
+    /// g^S (BCM-S context).
+    pub g_s: Tensor<3>,
+    /// p^S (pose feature, used by PoseReg and BCM-M).
+    pub p_s: Tensor<3>,
+    /// g^M (model context, used by PoseReg).
+    pub g_m: Tensor<3>,
+}
+
+/// Picks each scene point's pixel embedding: `emb` [B, E, H, W], `choose` [B, N] row-major
+/// pixel indices into H·W → [B, N, E].
+pub fn gather_pixels(emb: Tensor<4>, choose: Tensor<2, Int>) -> Tensor<3> {
+    let [b, e, h, w] = emb.dims();
+    let n = choose.dims()[1];
+    let emb = emb.reshape([b, e, h * w]).swap_dims(1, 2);
+    let idx = choose.unsqueeze_dim::<3>(2).expand([b, n, e]);
+    emb.gather(1, idx)
 }
 
 #[cfg(test)]

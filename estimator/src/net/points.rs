@@ -7,6 +7,7 @@
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
+use burn::tensor::module::linear;
 use burn::tensor::{activation::relu, Device, Tensor};
 
 use super::config::EncoderConfig;
@@ -16,10 +17,30 @@ pub(crate) fn pp(c_in: usize, c_out: usize, device: &Device) -> Linear {
     LinearConfig::new(c_in, c_out).init(device)
 }
 
-/// Broadcasts a pooled [B, 1, C] feature to [B, P, C].
+/// Broadcasts a pooled [B, 1, C] feature to [B, P, C] (the reference's `repeat`).
+#[cfg(test)]
 pub(crate) fn spread(g: Tensor<3>, p: usize) -> Tensor<3> {
     let [b, _, c] = g.dims();
     g.expand([b, p, c])
+}
+
+/// `layer` applied to the per-point concatenation `[local, spread(global, P)]` without building
+/// it: `local` [B, P, C_l], `global` [B, 1, C_g], C_l + C_g = the layer's input width →
+/// [B, P, out]. The weight rows of the global channels are applied once per instance
+/// (W_g·g + b, [B, 1, out]) and broadcast: the same function as the concatenation, summed in
+/// another order (differences at float rounding only), at C_l/(C_l + C_g) of the cost.
+pub(crate) fn linear_local_global(
+    layer: &Linear,
+    local: Tensor<3>,
+    global: Tensor<3>,
+) -> Tensor<3> {
+    let w = layer.weight.val();
+    let [d_in, d_out] = w.dims();
+    let c_l = local.dims()[2];
+    let w_local = w.clone().slice([0..c_l, 0..d_out]);
+    let w_global = w.slice([c_l..d_in, 0..d_out]);
+    let g = linear(global, w_global, layer.bias.as_ref().map(|b| b.val()));
+    linear(local, w_local, None) + g
 }
 
 /// Dense fusion of a geometry path and a colour path, then a global pooled branch and conv5.
@@ -51,6 +72,23 @@ impl PointEncoder {
 
     /// `geo` [B, P, geo_in], `col` [B, P, col_in] → per-point feature [B, P, out].
     pub fn forward(&self, geo: Tensor<3>, col: Tensor<3>) -> Tensor<3> {
+        let x = relu(self.conv1.forward(geo));
+        let e = relu(self.e_conv1.forward(col));
+        let pf1 = Tensor::cat(vec![x.clone(), e.clone()], 2);
+        let x = relu(self.conv2.forward(x));
+        let e = relu(self.e_conv2.forward(e));
+        let pf2 = Tensor::cat(vec![x, e], 2);
+        let g = relu(self.conv3.forward(pf2.clone()));
+        let g = relu(self.conv4.forward(g)).mean_dim(1);
+        // conv5 on [pf1, pf2, spread(g)] with the pooled part applied once.
+        let local = Tensor::cat(vec![pf1, pf2], 2);
+        relu(linear_local_global(&self.conv5, local, g))
+    }
+
+    /// The literal reference formulation of [`PointEncoder::forward`] (conv5 on the explicit
+    /// concatenation), kept to test the factored form against.
+    #[cfg(test)]
+    pub(crate) fn forward_concat(&self, geo: Tensor<3>, col: Tensor<3>) -> Tensor<3> {
         let p = geo.dims()[1];
         let x = relu(self.conv1.forward(geo));
         let e = relu(self.e_conv1.forward(col));

@@ -574,3 +574,126 @@ fn forward_loss_is_finite_on_small_config() {
     let sum = terms.pose + terms.bcm_s + terms.bcm_m + 0.05 * (terms.normal_s + terms.normal_m);
     assert!((terms.total - sum).abs() < 1e-5 * sum.max(1.0), "{terms:?}");
 }
+
+/// The literal reference forward: every pooled feature broadcast and concatenated before the
+/// first layer of conv5 and of each head (the formulation the factored code must equal).
+fn forward_concat(net: &BicoNet, batch: &Batch, device: &Device) -> BicoOutput {
+    use super::points::spread;
+    let t = batch.to_tensors(device).unwrap();
+    let col = gather_pixels(net.cnn.forward(t.image), t.choose);
+    let f_s = net.feat.forward_concat(t.scene_geo, col);
+    let f_m = net.modelfeat.forward_concat(t.model_geo, t.model_rgb);
+    let (n, m) = (f_s.dims()[1], f_m.dims()[1]);
+    let g_s = net.global_s.forward(f_s.clone());
+    let p_s = net.pose_s.forward(f_s.clone());
+    let g_m = net.global_m.forward(f_m.clone());
+    let x_s = Tensor::cat(vec![f_s.clone(), spread(g_s, n)], 2);
+    let x_r = Tensor::cat(vec![f_s, spread(g_m, n), spread(p_s.clone(), n)], 2);
+    let x_m = Tensor::cat(vec![f_m, spread(p_s, m)], 2);
+    let c = &t.classes;
+    BicoOutput {
+        bcm_s_coords: net.head_m.forward(x_s.clone(), c),
+        bcm_s_normals: l2_normalise(net.head_n.forward(x_s, c)),
+        pose_quat: l2_normalise(net.head_r.forward(x_r.clone(), c)),
+        pose_trans: net.head_t.forward(x_r, c),
+        bcm_m_coords: net.head_a.forward(x_m.clone(), c),
+        bcm_m_normals: l2_normalise(net.head_b.forward(x_m, c)),
+    }
+}
+
+fn max_rel_diff(a: Tensor<3>, b: Tensor<3>) -> f32 {
+    host(a)
+        .iter()
+        .zip(host(b))
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn factored_global_layers_equal_the_concatenation() {
+    let device = Device::flex();
+    for (scale, classes) in [(InputScale::Unit, 1), (InputScale::Reference, 3)] {
+        device.seed(11);
+        let mut c = tiny();
+        c.n_classes = classes;
+        c.image.input_scale = scale;
+        let model = BicoNet::new(&c, &device);
+        let mut batch = tiny_batch(&c, 2, 5);
+        batch.classes = vec![classes as i64 - 1, 0];
+        let fast = run(&model, &batch, &device);
+        let slow = forward_concat(&model, &batch, &device);
+        let pairs = [
+            (fast.bcm_s_coords, slow.bcm_s_coords),
+            (fast.bcm_s_normals, slow.bcm_s_normals),
+            (fast.bcm_m_coords, slow.bcm_m_coords),
+            (fast.bcm_m_normals, slow.bcm_m_normals),
+            (fast.pose_quat, slow.pose_quat),
+            (fast.pose_trans, slow.pose_trans),
+        ];
+        for (i, (a, b)) in pairs.into_iter().enumerate() {
+            let d = max_rel_diff(a, b);
+            assert!(d < 1e-4, "{scale:?}: output {i} differs by {d}");
+        }
+    }
+}
+
+#[test]
+fn reference_input_scale_is_the_spec_normalisation_of_0_255_values() {
+    let device = Device::flex();
+    let mut c = tiny();
+    c.image.input_scale = InputScale::Reference;
+    let model = BicoNet::new(&c, &device);
+    let (h, w) = (2, 4);
+    let rgb: Vec<f32> = (0..h * w * 3).map(|i| (i * 37 % 256) as f32).collect();
+    let unit = crate::sample::normalise(&rgb, h, w);
+    let x = Tensor::<4>::from_data(TensorData::new(unit.clone(), [1, 3, h, w]), &device);
+    let got = model
+        .cnn
+        .scale_input(x)
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap();
+    let hw = h * w;
+    for i in 0..hw {
+        for ch in 0..3 {
+            let want = (rgb[3 * i + ch] - crate::sample::IMAGENET_MEAN[ch])
+                / crate::sample::IMAGENET_STD[ch];
+            let g = got[ch * hw + i];
+            assert!(
+                (g - want).abs() < 1e-3 * want.abs().max(1.0),
+                "{g} vs {want}"
+            );
+        }
+    }
+    // The unit scale passes the sample through.
+    c.image.input_scale = InputScale::Unit;
+    let unit_net = BicoNet::new(&c, &device);
+    let x = Tensor::<4>::from_data(TensorData::new(unit.clone(), [1, 3, h, w]), &device);
+    assert_eq!(
+        unit_net
+            .cnn
+            .scale_input(x)
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap(),
+        unit
+    );
+}
+
+#[test]
+fn configs_without_input_scale_read_as_unit_and_new_ones_use_the_reference() {
+    assert_eq!(
+        BicoNetConfig::paper(21).image.input_scale,
+        InputScale::Reference
+    );
+    assert_eq!(
+        BicoNetConfig::small(1).image.input_scale,
+        InputScale::Reference
+    );
+    let mut v = serde_json::to_value(BicoNetConfig::small(1)).unwrap();
+    v["image"].as_object_mut().unwrap().remove("input_scale");
+    let old: BicoNetConfig = serde_json::from_value(v).unwrap();
+    assert_eq!(old.image.input_scale, InputScale::Unit);
+    let s = serde_json::to_string(&BicoNetConfig::paper(1)).unwrap();
+    assert!(s.contains("\"input_scale\":\"reference\""), "{s}");
+}

@@ -308,6 +308,14 @@ pub fn train(cfg: &TrainConfig, progress: &dyn Fn(TrainEvent)) -> Result<TrainSu
                 path.display()
             ))
         };
+        // A run begun before `input_scale` existed reads as `Unit` and keeps that scale.
+        if old.net.image.input_scale != manifest.net.image.input_scale {
+            let mut same = manifest.net.clone();
+            same.image.input_scale = old.net.image.input_scale;
+            if same == old.net {
+                manifest.net = same;
+            }
+        }
         if old.net != manifest.net {
             return Err(mismatch("net"));
         }
@@ -341,7 +349,7 @@ pub fn train(cfg: &TrainConfig, progress: &dyn Fn(TrainEvent)) -> Result<TrainSu
         seed: cfg.seed,
     };
     let fc = FitConfig {
-        net,
+        net: manifest.net.clone(),
         epochs: cfg.epochs,
         batch: cfg.batch,
         accum: cfg.accum,
