@@ -128,6 +128,13 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
                 work,
                 seed,
             }),
+            BenchWhat::Infer { config, reps, seed } => bench::infer(&config, reps, seed),
+            BenchWhat::Train {
+                config,
+                batch,
+                steps,
+                seed,
+            } => bench::train(&config, batch, steps, seed),
         },
     }
 }
