@@ -150,7 +150,9 @@ fn key(r: &InstanceResult) -> (u32, u32, u32) {
 }
 
 /// Paired bootstrap of `metric(a) − metric(b)` over the instances both lists have (matched by
-/// scene, image and gt id). `None` when they share none.
+/// scene, image and gt id). `None` when they share none. With fewer than
+/// [`MIN_PAIRED_N`] shared instances the interval is still reported but never called
+/// significant: a bootstrap of a handful of pairs has a degenerate interval.
 #[allow(clippy::too_many_arguments)]
 pub fn paired_test(
     sweep: &str,
@@ -184,9 +186,12 @@ pub fn paired_test(
         diff: p.diff,
         lo: p.lo,
         hi: p.hi,
-        significant: p.significant,
+        significant: p.significant && ra.len() >= MIN_PAIRED_N,
     })
 }
+
+/// The fewest shared instances for which a paired difference may be called significant.
+pub const MIN_PAIRED_N: usize = 10;
 
 /// The accuracy-threshold curve: for each threshold (metres), the percentage of `values`
 /// (failures infinite) below it.
@@ -280,6 +285,21 @@ pub(crate) mod tests {
             paired_test("s", "all", Metric::AddsAuc, "a", &good, "b", &good, 300, 5).unwrap();
         assert_eq!(same.diff, 0.0);
         assert!(!same.significant);
+    }
+
+    #[test]
+    fn a_handful_of_pairs_is_never_significant() {
+        // One pair, one estimate under 2 cm and one far over it: the bootstrap interval collapses to the point, which
+        // excludes 0, but one instance says nothing about the variants.
+        let good = synthetic_rows(1, 0.005, 0, 1);
+        let bad = synthetic_rows(1, 0.5, 0, 2);
+        let p = paired_test("s", "x", Metric::AddsLt2cm, "g", &good, "b", &bad, 100, 3).unwrap();
+        assert_eq!((p.n, p.diff), (1, 100.0));
+        assert!(p.lo > 0.0 && !p.significant, "{p:?}");
+        let good = synthetic_rows(MIN_PAIRED_N, 0.005, 0, 1);
+        let bad = synthetic_rows(MIN_PAIRED_N, 0.5, 0, 2);
+        let p = paired_test("s", "x", Metric::AddsLt2cm, "g", &good, "b", &bad, 100, 3).unwrap();
+        assert!(p.significant, "{p:?}");
     }
 
     #[test]
