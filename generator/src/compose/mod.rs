@@ -508,16 +508,28 @@ impl Composer {
         let n_dis = rng.random_range(cfg.distractors[0]..=cfg.distractors[1]);
         let mut obstacles = self.static_obstacles();
         let mut world: Vec<(usize, DQuat, DVec3, Role, Option<u32>)> = Vec::new();
+        // Instances up to the range's lower bound must find a place; one beyond it that finds
+        // none is left out (the frame still has a count inside the requested range).
+        let required = cfg.instances[0].max(1);
+        let mut placed_instances = 0;
         for i in 0..n_inst {
             let k = rng.random_range(0..self.objects.len());
             let body = &self.objects[k];
-            let (q, t) =
-                self.place(body, &obstacles, &mut rng)
-                    .ok_or(ComposeError::PlacementFailed {
-                        instance: i,
-                        obj_id: body.obj_id.unwrap_or(0),
-                        attempts: PLACE_TRIES,
-                    })?;
+            let Some((q, t)) = self.place(body, &obstacles, &mut rng) else {
+                if i >= required {
+                    tracing::debug!(
+                        "instance {i} (obj_id {:?}) found no free place and is left out",
+                        body.obj_id
+                    );
+                    continue;
+                }
+                return Err(ComposeError::PlacementFailed {
+                    instance: i,
+                    obj_id: body.obj_id.unwrap_or(0),
+                    attempts: PLACE_TRIES,
+                });
+            };
+            placed_instances += 1;
             obstacles.push(Obstacle {
                 shape: &body.hull.shape,
                 pose: parry_pose(q, t),
@@ -526,6 +538,7 @@ impl Composer {
             });
             world.push((k, q, t, Role::Target, body.obj_id));
         }
+        let n_inst = placed_instances;
         for _ in 0..n_dis {
             let k = rng.random_range(0..self.distractors.len());
             let body = &self.distractors[k];

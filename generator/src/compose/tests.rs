@@ -261,6 +261,29 @@ fn look_at_centres_the_point_and_keeps_up_up() {
     assert!(q.is_finite() && q.apply(DVec3::ZERO).z > 0.99);
 }
 
+/// A crowded table (8 instances + 5 distractors on 0.4 x 0.3 m): this seed once failed with
+/// PlacementFailed for the 8th instance. Instances beyond the range's lower bound that find no
+/// place are left out, so the frame composes with a count inside the range.
+#[test]
+fn crowded_table_leaves_out_instances_beyond_the_minimum() {
+    let m = object_meshes();
+    let cfg = ComposeConfig {
+        instances: [4, 8],
+        distractors: [2, 5],
+        placement: Placement::Table {
+            extent_m: [0.4, 0.3],
+        },
+        ..ComposeConfig::default()
+    };
+    let c = composer(&cfg, &m);
+    let s = c
+        .compose(&small_camera(), 17249517127749996851, None, None)
+        .unwrap();
+    let n = s.placed.iter().filter(|p| p.role == Role::Target).count();
+    assert!((4..=8).contains(&n), "{n} instances");
+    assert!(min_pair_distance(&c, &s) >= -1e-3);
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(12))]
 
