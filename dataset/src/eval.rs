@@ -574,6 +574,65 @@ pub fn score_bop(
     Ok(score(&gts, &ests, &models)?)
 }
 
+/// Models, ground truth and estimates of a synthetic scoring workload.
+pub type ScoreWorkload = (BTreeMap<u32, EvalModel>, Vec<GtRecord>, Vec<EstRecord>);
+
+/// The synthetic scoring workload of `bico bench score` and the score criterion bench: 10
+/// objects of 2,620 points in a 10 cm cube (every third one symmetric), `n` GT instances with
+/// one estimate each, within about 0.1 rad and 2 cm of the truth. Deterministic in `seed`; reads
+/// no file. For benchmarks only.
+pub fn synthetic_workload(
+    n: usize,
+    seed: u64,
+) -> Result<ScoreWorkload, crate::metrics::MetricsError> {
+    // A small deterministic generator keeps the workload independent of any RNG crate version.
+    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let n_obj = 10u32;
+    let mut models = BTreeMap::new();
+    for id in 1..=n_obj {
+        let pts: Vec<glam::Vec3> = (0..2620)
+            .map(|_| glam::Vec3::new(next() as f32, next() as f32, next() as f32) * 0.1 - 0.05)
+            .collect();
+        models.insert(id, eval_model(&pts, 0.17, id % 3 == 0)?);
+    }
+    let mut gts = Vec::with_capacity(n);
+    let mut ests = Vec::with_capacity(n);
+    for i in 0..n {
+        let obj_id = 1 + (i as u32 % n_obj);
+        let axis = glam::DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5);
+        let gt = Pose::new(
+            glam::DMat3::from_axis_angle(axis.normalize(), next() * 3.0),
+            glam::DVec3::new(next() - 0.5, next() - 0.5, 0.5 + next()),
+        );
+        let off = Pose::from_axis_angle(glam::DVec3::new(next(), next(), 1.0), 0.1 * next());
+        let mut est = gt.compose(&off);
+        est.t += glam::DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * 0.04;
+        let (scene_id, im_id) = ((i / 10_000) as u32, (i / n_obj as usize) as u32);
+        gts.push(GtRecord {
+            scene_id,
+            im_id,
+            gt_id: i as u32 % n_obj,
+            obj_id,
+            pose: gt,
+            visib_fract: Some(next()),
+        });
+        ests.push(EstRecord {
+            scene_id,
+            im_id,
+            obj_id,
+            score: next(),
+            pose: est,
+        });
+    }
+    Ok((models, gts, ests))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -617,6 +676,17 @@ mod tests {
         m.insert(1, eval_model(&cube_points(), 0.07, false).unwrap());
         m.insert(2, eval_model(&cube_points(), 0.07, true).unwrap());
         m
+    }
+
+    #[test]
+    fn synthetic_workload_is_deterministic_and_sized() {
+        let (m, g, e) = synthetic_workload(50, 7).unwrap();
+        let (_, g2, e2) = synthetic_workload(50, 7).unwrap();
+        assert_eq!((m.len(), g.len(), e.len()), (10, 50, 50));
+        assert!(g.iter().zip(&g2).all(|(a, b)| a.pose == b.pose));
+        assert!(e.iter().zip(&e2).all(|(a, b)| a.pose == b.pose));
+        let (_, g3, _) = synthetic_workload(50, 8).unwrap();
+        assert!(g.iter().zip(&g3).any(|(a, b)| a.pose != b.pose));
     }
 
     #[test]

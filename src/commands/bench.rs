@@ -45,57 +45,10 @@ pub fn train(config: &str, batch: usize, steps: usize, seed: u64) -> anyhow::Res
 
 /// `bico bench score`: the time of matching and scoring `n` estimates.
 pub fn score(n: usize, seed: u64) -> anyhow::Result<ExitCode> {
-    use bico_dataset::eval::{self, EstRecord, GtRecord};
-    use bico_dataset::Pose;
-    use glam::{DVec3, Vec3};
-    use std::collections::BTreeMap;
+    use bico_dataset::eval;
 
     anyhow::ensure!(n > 0, "--estimates must be at least 1");
-    // A small deterministic generator keeps the workload independent of any RNG crate version.
-    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let n_obj = 10u32;
-    let mut models = BTreeMap::new();
-    for id in 1..=n_obj {
-        let pts: Vec<Vec3> = (0..2620)
-            .map(|_| Vec3::new(next() as f32, next() as f32, next() as f32) * 0.1 - 0.05)
-            .collect();
-        models.insert(id, eval::eval_model(&pts, 0.17, id % 3 == 0)?);
-    }
-    let mut gts = Vec::with_capacity(n);
-    let mut ests = Vec::with_capacity(n);
-    for i in 0..n {
-        let obj_id = 1 + (i as u32 % n_obj);
-        let axis = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5);
-        let gt = Pose::new(
-            glam::DMat3::from_axis_angle(axis.normalize(), next() * 3.0),
-            DVec3::new(next() - 0.5, next() - 0.5, 0.5 + next()),
-        );
-        let off = Pose::from_axis_angle(DVec3::new(next(), next(), 1.0), 0.1 * next());
-        let mut est = gt.compose(&off);
-        est.t += DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * 0.04;
-        let (scene_id, im_id) = ((i / 10_000) as u32, (i / n_obj as usize) as u32);
-        gts.push(GtRecord {
-            scene_id,
-            im_id,
-            gt_id: i as u32 % n_obj,
-            obj_id,
-            pose: gt,
-            visib_fract: Some(next()),
-        });
-        ests.push(EstRecord {
-            scene_id,
-            im_id,
-            obj_id,
-            score: next(),
-            pose: est,
-        });
-    }
+    let (models, gts, ests) = eval::synthetic_workload(n, seed)?;
     let t0 = std::time::Instant::now();
     let report = eval::score(&gts, &ests, &models)?;
     let secs = t0.elapsed().as_secs_f64();
