@@ -402,21 +402,15 @@ impl WgpuRenderer {
             ),
             None => (1, 1, vec![255; 4]),
         };
-        let size = wgpu::Extent3d {
-            width: w,
-            height: h,
-            depth_or_array_layers: 1,
-        };
-        let texture = self.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("mesh texture"),
-            size,
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba8UnormSrgb,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
+        let texture = texture_2d(
+            &self.device,
+            "mesh texture",
+            w,
+            h,
+            wgpu::TextureFormat::Rgba8UnormSrgb,
+            wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        );
+        let size = texture.size();
         self.queue.write_texture(
             wgpu::TexelCopyTextureInfo {
                 texture: &texture,
@@ -459,23 +453,7 @@ impl WgpuRenderer {
                 "render target {w}×{h} exceeds the adapter's limit {max}"
             )));
         }
-        let size = wgpu::Extent3d {
-            width: w,
-            height: h,
-            depth_or_array_layers: 1,
-        };
-        let make = |format, usage| {
-            self.device.create_texture(&wgpu::TextureDescriptor {
-                label: Some("target"),
-                size,
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format,
-                usage,
-                view_formats: &[],
-            })
-        };
+        let make = |format, usage| texture_2d(&self.device, "target", w, h, format, usage);
         let rw = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
         let textures = [
             make(COLOUR_FORMAT, rw),
@@ -600,23 +578,8 @@ impl WgpuRenderer {
             Some(a) => (a.w.max(w), a.h.max(h)),
             None => (w, h),
         };
-        let size = wgpu::Extent3d {
-            width: w,
-            height: h,
-            depth_or_array_layers: 1,
-        };
-        let make = |format, usage| {
-            self.device.create_texture(&wgpu::TextureDescriptor {
-                label: Some("silhouette atlas"),
-                size,
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format,
-                usage,
-                view_formats: &[],
-            })
-        };
+        let make =
+            |format, usage| texture_2d(&self.device, "silhouette atlas", w, h, format, usage);
         let z_tex = make(
             UINT_FORMAT,
             wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
@@ -1082,6 +1045,31 @@ impl Renderer for WgpuRenderer {
     fn take_phase_times(&mut self) -> super::PhaseTimes {
         std::mem::take(&mut self.times)
     }
+}
+
+/// A single-sample, single-mip 2D texture of `w`×`h` texels.
+fn texture_2d(
+    device: &wgpu::Device,
+    label: &str,
+    w: u32,
+    h: u32,
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> wgpu::Texture {
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage,
+        view_formats: &[],
+    })
 }
 
 #[cfg(test)]
