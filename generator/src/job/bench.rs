@@ -353,6 +353,16 @@ fn render_frame(
     let s = bench_scene(meshes, camera, k as usize);
     let frame = r.render(&s)?;
     let silhouettes = r.render_silhouettes(&s, 3)?;
+    Ok(rendered(k, s, frame, silhouettes))
+}
+
+/// Bench frame `k` as the writer takes it: every object annotated, scene 0, image `k`.
+fn rendered(
+    k: u64,
+    s: RenderScene,
+    frame: render::Frame,
+    silhouettes: Vec<render::Silhouette>,
+) -> Rendered {
     let gt = s
         .objects
         .iter()
@@ -361,7 +371,7 @@ fn render_frame(
             pose: o.pose.to_f64(),
         })
         .collect();
-    Ok(Rendered {
+    Rendered {
         k,
         scene_id: 0,
         im_id: k as u32,
@@ -371,7 +381,7 @@ fn render_frame(
         target: None,
         frame,
         silhouettes,
-    })
+    }
 }
 
 fn png_len<P, C>(img: &image::ImageBuffer<P, C>) -> usize
@@ -435,25 +445,7 @@ fn bench_one(
         let c = Instant::now();
         let silhouettes = r.render_silhouettes(&s, 3)?;
         t_sil += c.elapsed().as_secs_f64();
-        let gt = s
-            .objects
-            .iter()
-            .map(|o| GtInstance {
-                obj_id: o.instance_id,
-                pose: o.pose.to_f64(),
-            })
-            .collect();
-        let item = Rendered {
-            k,
-            scene_id: 0,
-            im_id: k as u32,
-            annot_scene: s,
-            gt,
-            cam_w2c: None,
-            target: None,
-            frame,
-            silhouettes,
-        };
+        let item = rendered(k, s, frame, silhouettes);
         let c = Instant::now();
         let vis = frame::visibility_of(&ctx, &item)?;
         t_vis += c.elapsed().as_secs_f64();
