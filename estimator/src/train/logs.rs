@@ -89,8 +89,40 @@ fn parse_err(path: &Path, line: usize, what: &str) -> TrainError {
     }
 }
 
-/// Reads `log.csv` back, keeping the rows of epochs `< before_epoch`. A missing file is empty.
-pub fn read_log(path: &Path, before_epoch: usize) -> Result<Vec<StepRow>, TrainError> {
+/// One data line of a log CSV, with typed field access whose errors name the file and line.
+struct Fields<'a> {
+    f: Vec<&'a str>,
+    path: &'a Path,
+    line: usize,
+}
+
+impl Fields<'_> {
+    fn usize(&self, j: usize) -> Result<usize, TrainError> {
+        self.f[j]
+            .parse()
+            .map_err(|_| parse_err(self.path, self.line, "bad integer"))
+    }
+    fn f32(&self, j: usize) -> Result<f32, TrainError> {
+        self.f[j]
+            .parse()
+            .map_err(|_| parse_err(self.path, self.line, "bad number"))
+    }
+    fn f64(&self, j: usize) -> Result<f64, TrainError> {
+        self.f[j]
+            .parse()
+            .map_err(|_| parse_err(self.path, self.line, "bad number"))
+    }
+}
+
+/// Reads the data lines of a log CSV (after its header) with `n` fields each through `row`,
+/// keeping those whose epoch (`epoch_of`) is `< before_epoch`. A missing file is empty.
+fn read_rows<T>(
+    path: &Path,
+    n: usize,
+    before_epoch: usize,
+    row: impl Fn(&Fields<'_>) -> Result<T, TrainError>,
+    epoch_of: impl Fn(&T) -> usize,
+) -> Result<Vec<T>, TrainError> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
@@ -107,87 +139,68 @@ pub fn read_log(path: &Path, before_epoch: usize) -> Result<Vec<StepRow>, TrainE
             continue;
         }
         let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 10 {
-            return Err(parse_err(path, i + 1, "expected 10 fields"));
+        if f.len() != n {
+            return Err(parse_err(path, i + 1, &format!("expected {n} fields")));
         }
-        let u = |j: usize| {
-            f[j].parse::<usize>()
-                .map_err(|_| parse_err(path, i + 1, "bad integer"))
-        };
-        let x = |j: usize| {
-            f[j].parse::<f32>()
-                .map_err(|_| parse_err(path, i + 1, "bad number"))
-        };
-        let d = |j: usize| {
-            f[j].parse::<f64>()
-                .map_err(|_| parse_err(path, i + 1, "bad number"))
-        };
-        let row = StepRow {
-            epoch: u(0)?,
-            batch: u(1)?,
-            terms: LossTerms {
-                total: x(2)?,
-                pose: x(3)?,
-                bcm_s: x(4)?,
-                bcm_m: x(5)?,
-                normal_s: x(6)?,
-                normal_m: x(7)?,
-            },
-            lr: d(8)?,
-            seconds: d(9)?,
-        };
-        if row.epoch < before_epoch {
-            rows.push(row);
+        let r = row(&Fields {
+            f,
+            path,
+            line: i + 1,
+        })?;
+        if epoch_of(&r) < before_epoch {
+            rows.push(r);
         }
     }
     Ok(rows)
 }
 
+/// Reads `log.csv` back, keeping the rows of epochs `< before_epoch`. A missing file is empty.
+pub fn read_log(path: &Path, before_epoch: usize) -> Result<Vec<StepRow>, TrainError> {
+    read_rows(
+        path,
+        10,
+        before_epoch,
+        |f| {
+            Ok(StepRow {
+                epoch: f.usize(0)?,
+                batch: f.usize(1)?,
+                terms: LossTerms {
+                    total: f.f32(2)?,
+                    pose: f.f32(3)?,
+                    bcm_s: f.f32(4)?,
+                    bcm_m: f.f32(5)?,
+                    normal_s: f.f32(6)?,
+                    normal_m: f.f32(7)?,
+                },
+                lr: f.f64(8)?,
+                seconds: f.f64(9)?,
+            })
+        },
+        |r| r.epoch,
+    )
+}
+
 /// Reads `val.csv` back, keeping the rows of epochs `< before_epoch`. A missing file is empty.
 pub fn read_val(path: &Path, before_epoch: usize) -> Result<Vec<ValMetrics>, TrainError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(source) => {
-            return Err(TrainError::Io {
-                path: path.to_path_buf(),
-                source,
+    read_rows(
+        path,
+        9,
+        before_epoch,
+        |f| {
+            Ok(ValMetrics {
+                epoch: f.usize(0)?,
+                adds_auc: f.f64(1)?,
+                adds_lt_2cm: f.f64(2)?,
+                add_s_auc: f.f64(3)?,
+                add_s_mean: f.f64(4)?,
+                adds_mean: f.f64(5)?,
+                instances: f.usize(6)?,
+                skipped: f.usize(7)?,
+                seconds: f.f64(8)?,
             })
-        }
-    };
-    let mut rows = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 9 {
-            return Err(parse_err(path, i + 1, "expected 9 fields"));
-        }
-        let u = |j: usize| {
-            f[j].parse::<usize>()
-                .map_err(|_| parse_err(path, i + 1, "bad integer"))
-        };
-        let d = |j: usize| {
-            f[j].parse::<f64>()
-                .map_err(|_| parse_err(path, i + 1, "bad number"))
-        };
-        let v = ValMetrics {
-            epoch: u(0)?,
-            adds_auc: d(1)?,
-            adds_lt_2cm: d(2)?,
-            add_s_auc: d(3)?,
-            add_s_mean: d(4)?,
-            adds_mean: d(5)?,
-            instances: u(6)?,
-            skipped: u(7)?,
-            seconds: d(8)?,
-        };
-        if v.epoch < before_epoch {
-            rows.push(v);
-        }
-    }
-    Ok(rows)
+        },
+        |v| v.epoch,
+    )
 }
 
 /// Writes `text` to `path` atomically.
