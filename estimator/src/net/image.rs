@@ -8,13 +8,17 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Initializer, PRelu, PReluConfig, PaddingConfig2d};
-use burn::tensor::module::{adaptive_avg_pool2d, conv2d, interpolate, max_pool2d};
-use burn::tensor::ops::{
-    ConvOptions, InterpolateMode, InterpolateOptions, MaxPoolOptions, PadMode,
-};
+use burn::tensor::module::{adaptive_avg_pool2d, conv2d, max_pool2d};
+use burn::tensor::ops::{ConvOptions, MaxPoolOptions};
 use burn::tensor::{activation::relu, Device, Distribution, Tensor, TensorData};
+#[cfg(test)]
+use burn::tensor::{
+    module::interpolate,
+    ops::{InterpolateMode, InterpolateOptions},
+};
 
 use super::config::{ImageConfig, InputScale};
+use super::resample;
 use crate::sample::{IMAGENET_MEAN, IMAGENET_STD};
 
 /// He (fan-out) normal initialisation N(0, √(2/(k·k·C_out))) of the reference ResNet convs.
@@ -216,12 +220,7 @@ impl Psp {
         for (i, (&s, stage)) in self.sizes.iter().zip(&self.stages).enumerate() {
             let p = stage.forward(adaptive_avg_pool2d(x.clone(), [s, s]));
             let q = conv2d(p, block(i), None, one());
-            y = y + interpolate(
-                q,
-                InterpolateOptions::new(InterpolateMode::Bilinear)
-                    .with_align_corners(false)
-                    .with_output_size([h, w]),
-            );
+            y = y + resample::bilinear(q, [h, w], false);
         }
         relu(y)
     }
@@ -267,66 +266,52 @@ impl UpBlock {
         }
     }
 
-    /// Whether [`UpBlock::forward`] applies the convolution's taps before upsampling: the
-    /// GEMM shrinks 4× (it runs at the input size) but 9·C_out channels are upsampled
-    /// instead of C_in, which pays only when `27·C_in·C_out > 1600·(9·C_out − C_in)` (flex's
-    /// scalar bilinear kernel costs about as much per output value as 400 GEMM multiply-adds,
-    /// as measured here): in `paper` only the first block (1024 → 256) qualifies.
-    fn taps_first(&self) -> bool {
+    /// Whether [`UpBlock::forward`] uses [`resample::up2_conv3x3`] (the taps applied at the
+    /// input size) rather than upsampling first and convolving at the output size: whichever
+    /// costs less, counting multiply-adds with the 3×3 convolution's weighted 3/2 (flex's
+    /// im2col convolution reaches about 2/3 of a plain GEMM's rate here: 24.6 ms for the direct
+    /// 64 → 64 block at 160 px against 18.7 ms factored, `examples/upsample_paths.rs`). In `paper` all
+    /// three blocks take the factored path; the choice changes only the speed, never the
+    /// function.
+    fn taps_first(&self, h: usize, w: usize) -> bool {
         let [c_out, c_in, _, _] = self.conv.weight.shape().dims();
-        27 * c_in * c_out > 1600 * (9 * c_out).saturating_sub(c_in)
+        let conv = 9 * c_in * c_out * 4 * h * w;
+        let direct = conv + conv / 2 + resample::bilinear_macs(c_in, h, w, 2 * h, 2 * w);
+        resample::up2_conv3x3_macs(c_in, c_out, h, w) < direct
     }
 
-    fn up(x: Tensor<4>) -> Tensor<4> {
+    /// ×2 upsampling, 3×3 conv (padding 1, bias), PReLU, in the cheaper of the two exact forms
+    /// (see [`UpBlock::taps_first`]).
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let [_, _, h, w] = x.dims();
-        interpolate(
+        let y = if self.taps_first(h, w) {
+            let y = resample::up2_conv3x3(x, self.conv.weight.val(), true);
+            match &self.conv.bias {
+                Some(bias) => {
+                    let c_out = bias.dims()[0];
+                    y + bias.val().reshape([1, c_out, 1, 1])
+                }
+                None => y,
+            }
+        } else {
+            self.conv
+                .forward(resample::bilinear(x, [2 * h, 2 * w], true))
+        };
+        self.act.forward(y)
+    }
+
+    /// The literal formulation (burn's `interpolate`, then the 3×3 convolution), kept to test
+    /// [`UpBlock::forward`] against.
+    #[cfg(test)]
+    fn forward_direct(&self, x: Tensor<4>) -> Tensor<4> {
+        let [_, _, h, w] = x.dims();
+        let up = interpolate(
             x,
             InterpolateOptions::new(InterpolateMode::Bilinear)
                 .with_align_corners(true)
                 .with_output_size([2 * h, 2 * w]),
-        )
-    }
-
-    /// ×2 upsampling, 3×3 conv (padding 1), PReLU. Where [`UpBlock::taps_first`] says so, the
-    /// nine taps W_k (C_out × C_in each) are applied at the input size as one 1×1 conv to
-    /// 9·C_out channels, those are upsampled, zero-padded by one pixel, shifted by their tap
-    /// offset and summed: the same function, since upsampling is per channel and linear
-    /// (conv(up(x)) = Σ_k shift_k(up(W_k x)), zero padding included; rounding aside).
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        if !self.taps_first() {
-            return self.forward_direct(x);
-        }
-        let [b, c_in, h, w] = x.dims();
-        let wt = self.conv.weight.val();
-        let c_out = wt.dims()[0];
-        // [C_out, C_in, 3, 3] → [3, 3, C_out, C_in] → [9·C_out, C_in, 1, 1], tap-major.
-        let w9 = wt.permute([2, 3, 0, 1]).reshape([9 * c_out, c_in, 1, 1]);
-        let y = conv2d(x, w9, None, ConvOptions::new([1, 1], [0, 0], [1, 1], 1));
-        let y = Self::up(y).pad((1, 1, 1, 1), PadMode::Constant(0.0));
-        let (oh, ow) = (2 * h, 2 * w);
-        let mut out: Option<Tensor<4>> = None;
-        for kh in 0..3 {
-            for kw in 0..3 {
-                let k = 3 * kh + kw;
-                let part =
-                    y.clone()
-                        .slice([0..b, k * c_out..(k + 1) * c_out, kh..kh + oh, kw..kw + ow]);
-                out = Some(match out {
-                    None => part,
-                    Some(o) => o + part,
-                });
-            }
-        }
-        let mut out = out.expect("nine taps");
-        if let Some(bias) = &self.conv.bias {
-            out = out + bias.val().reshape([1, c_out, 1, 1]);
-        }
-        self.act.forward(out)
-    }
-
-    /// The literal formulation: upsample, then the 3×3 convolution.
-    fn forward_direct(&self, x: Tensor<4>) -> Tensor<4> {
-        self.act.forward(self.conv.forward(Self::up(x)))
+        );
+        self.act.forward(self.conv.forward(up))
     }
 }
 
@@ -424,17 +409,32 @@ mod tests {
     }
 
     #[test]
-    fn taps_first_up_block_equals_upsample_then_conv() {
+    fn up_blocks_equal_upsample_then_conv_on_both_paths() {
         let device = Device::flex();
         device.seed(3);
-        // 9·C_out < C_in: the taps-first path; odd sizes check the borders.
-        let block = UpBlock::new(64, 4, &device);
-        assert!(block.taps_first());
-        let x = Tensor::<4>::random([2, 64, 5, 7], Distribution::Normal(0.0, 1.0), &device);
-        let d = max_rel_diff(block.forward(x.clone()), block.forward_direct(x));
-        assert!(d < 1e-5, "relative difference {d}");
-        // A block where it does not pay keeps the direct path.
-        assert!(!UpBlock::new(8, 8, &device).taps_first());
+        // (C_in, C_out, h, w, factored?): odd sizes check the borders.
+        for (c_in, c_out, h, w, factored) in [(64, 4, 5, 7, true), (2, 3, 40, 38, false)] {
+            let block = UpBlock::new(c_in, c_out, &device);
+            assert_eq!(
+                block.taps_first(h, w),
+                factored,
+                "{c_in}->{c_out} at {h}x{w}"
+            );
+            let x = Tensor::<4>::random([2, c_in, h, w], Distribution::Normal(0.0, 1.0), &device);
+            let d = max_rel_diff(block.forward(x.clone()), block.forward_direct(x));
+            assert!(d < 1e-5, "{c_in}->{c_out}: relative difference {d}");
+        }
+    }
+
+    #[test]
+    fn paper_decoder_factors_every_block() {
+        let device = Device::flex();
+        let cfg = crate::net::BicoNetConfig::paper(1).image;
+        let b = ImageBranch::new(&cfg, &device);
+        // 160 px crop: the PSP output is 20×20.
+        assert!(b.up_1.taps_first(20, 20));
+        assert!(b.up_2.taps_first(40, 40));
+        assert!(b.up_3.taps_first(80, 80));
     }
 
     #[test]

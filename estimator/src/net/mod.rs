@@ -11,6 +11,7 @@ pub mod config;
 pub mod heads;
 pub mod image;
 pub mod points;
+pub mod resample;
 
 use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
