@@ -290,12 +290,15 @@ pub enum BenchWhat {
         /// Generated frames, one instance each.
         #[arg(long, default_value_t = 8)]
         frames: u32,
-        /// Give up after this many epochs.
-        #[arg(long, default_value_t = 200)]
-        max_epochs: usize,
-        /// Epochs between goal checks.
-        #[arg(long, default_value_t = 5)]
-        chunk: usize,
+        /// Epochs of the run; the learning-rate schedule spans them all.
+        #[arg(long, default_value_t = 150)]
+        epochs: usize,
+        /// Instances per optimiser step.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
+        /// Base learning rate.
+        #[arg(long, default_value_t = 1e-3)]
+        lr: f64,
         /// Goal on the mean ADD-S, metres.
         #[arg(long, default_value_t = 0.01)]
         goal_m: f64,

@@ -4,6 +4,12 @@
 //! network on them with validation on the same instances, and reports the wall time and epoch
 //! at which the mean ADD-S first falls under the goal (1 cm by default).
 //!
+//! One training run of `--epochs` epochs, so the step schedule spans the whole run (training in
+//! resumed chunks would restart the schedule's arithmetic at every chunk and leave the rate at
+//! 1 % of the base after the first few); the run is not cut short at the goal, whose first
+//! epoch is read from the per-epoch validation. One instance per step (the default) gives the few
+//! instances many optimiser steps per epoch.
+//!
 //! This is a capacity check (can the network fit what it sees), never a generalisation result;
 //! it prints figures and never asserts a timing.
 
@@ -13,7 +19,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use bico_estimator::train::{train, NetSize, TrainConfig, TrainEvent, ValSource};
+use bico_estimator::train::{train, NetSize, TrainConfig, TrainEvent, ValMetrics, ValSource};
 use bico_generator::job::{self, JobOptions};
 use bico_generator::recipe::{ObjectSpec, Recipe};
 
@@ -24,10 +30,12 @@ pub struct OverfitArgs {
     pub object: String,
     /// Generated frames (one instance each).
     pub frames: u32,
-    /// Give up after this many epochs.
-    pub max_epochs: usize,
-    /// Epochs per training call between checks (resumed from last.ckpt).
-    pub chunk: usize,
+    /// Epochs of the run (the learning-rate schedule spans them).
+    pub epochs: usize,
+    /// Instances per optimiser step.
+    pub batch: usize,
+    /// Base learning rate.
+    pub lr: f64,
     /// Goal on the mean ADD-S, metres.
     pub goal_m: f64,
     /// Work folder, kept (default: a folder under the system temp folder, deleted at the end).
@@ -44,8 +52,13 @@ fn tabletop() -> PathBuf {
 pub fn run(a: &OverfitArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(a.frames > 0, "--frames must be at least 1");
     anyhow::ensure!(
-        a.chunk > 0 && a.max_epochs > 0,
-        "--chunk and --max-epochs must be at least 1"
+        a.epochs > 0 && a.batch > 0,
+        "--epochs and --batch must be at least 1"
+    );
+    anyhow::ensure!(
+        a.lr.is_finite() && a.lr > 0.0,
+        "--lr must be a positive number, not {}",
+        a.lr
     );
     let (work, remove) = match &a.work {
         Some(w) => (w.clone(), false),
@@ -54,14 +67,51 @@ pub fn run(a: &OverfitArgs) -> anyhow::Result<ExitCode> {
             true,
         ),
     };
-    let result = run_in(a, &work);
+    let result = run_in(a, &work, true);
     if remove {
         let _ = std::fs::remove_dir_all(&work);
     }
-    result
+    let o = result?;
+    if let Some(b) = &o.best {
+        println!(
+            "overfit: best epoch {}: mean ADD-S {:.4} m, ADD(-S) {:.4} m, ADD-S AUC {:.1}, {:.0} s, {:.1} instances/s",
+            b.epoch + 1,
+            b.adds_mean,
+            b.add_s_mean,
+            b.adds_auc,
+            o.seconds,
+            o.instances_per_s
+        );
+    }
+    match o.first_hit {
+        Some((epoch, secs, adds)) => println!(
+            "overfit: ADD-S {adds:.4} m < {:.3} m first at epoch {epoch} after {secs:.0} s of training ({:.1} instances/s)",
+            a.goal_m, o.instances_per_s
+        ),
+        None => println!(
+            "overfit: ADD-S goal {:.3} m not reached in {} epochs ({:.0} s)",
+            a.goal_m, a.epochs, o.seconds
+        ),
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
-fn run_in(a: &OverfitArgs, work: &Path) -> anyhow::Result<ExitCode> {
+/// What one overfitting run reached.
+#[derive(Debug, Clone)]
+struct Outcome {
+    /// (1-based epoch, seconds of training, mean ADD-S) of the first epoch under the goal.
+    first_hit: Option<(usize, f64, f64)>,
+    /// The best validated epoch.
+    best: Option<ValMetrics>,
+    /// Training wall time, seconds.
+    seconds: f64,
+    /// Training throughput.
+    instances_per_s: f64,
+}
+
+/// Generates the frames into `work/data` and trains into `work/run`; prints a line every ten
+/// epochs when `verbose`.
+fn run_in(a: &OverfitArgs, work: &Path, verbose: bool) -> anyhow::Result<Outcome> {
     let file = tabletop();
     let mut r = Recipe::load(&file).with_context(|| format!("loading {}", file.display()))?;
     r.objects = vec![ObjectSpec {
@@ -83,12 +133,14 @@ fn run_in(a: &OverfitArgs, work: &Path) -> anyhow::Result<ExitCode> {
     opts.jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     job::run(&r, &file, &opts, &|_| {})
         .with_context(|| format!("generating {} frames into {}", a.frames, data.display()))?;
-    println!(
-        "overfit: {} frames of {} generated in {:.1} s",
-        a.frames,
-        a.object,
-        t_gen.elapsed().as_secs_f64()
-    );
+    if verbose {
+        println!(
+            "overfit: {} frames of {} generated in {:.1} s",
+            a.frames,
+            a.object,
+            t_gen.elapsed().as_secs_f64()
+        );
+    }
 
     let mut cfg = TrainConfig::new(&data, work.join("run"));
     cfg.net = NetSize::Small;
@@ -96,8 +148,9 @@ fn run_in(a: &OverfitArgs, work: &Path) -> anyhow::Result<ExitCode> {
     cfg.val = ValSource::Training;
     cfg.crop = Some(64);
     cfg.augment = false;
-    cfg.batch = (a.frames as usize).clamp(1, 8);
-    cfg.base_lr = 1e-3;
+    cfg.batch = a.batch;
+    cfg.base_lr = a.lr;
+    cfg.epochs = a.epochs;
     cfg.seed = a.seed;
     let first_hit: RefCell<Option<(usize, f64, f64)>> = RefCell::new(None);
     let t0 = Instant::now();
@@ -108,40 +161,61 @@ fn run_in(a: &OverfitArgs, work: &Path) -> anyhow::Result<ExitCode> {
             ..
         } = e
         {
+            let secs = t0.elapsed().as_secs_f64();
+            if verbose && epoch % 10 == 9 {
+                println!(
+                    "overfit: epoch {}: mean ADD-S {:.4} m, ADD-S AUC {:.1}, {secs:.0} s",
+                    epoch + 1,
+                    v.adds_mean,
+                    v.adds_auc
+                );
+            }
             let mut hit = first_hit.borrow_mut();
             if hit.is_none() && v.adds_mean < a.goal_m {
-                *hit = Some((epoch, t0.elapsed().as_secs_f64(), v.adds_mean));
+                *hit = Some((epoch + 1, secs, v.adds_mean));
             }
         }
     };
-    let mut epochs = 0;
-    let mut rate = 0.0;
-    while epochs < a.max_epochs && first_hit.borrow().is_none() {
-        epochs = (epochs + a.chunk).min(a.max_epochs);
-        cfg.epochs = epochs;
-        let s =
-            train(&cfg, &progress).with_context(|| format!("training on {}", data.display()))?;
-        rate = s.instances_per_s;
-        if let Some(b) = &s.best {
-            println!(
-                "overfit: epoch {epochs}: best mean ADD-S {:.4} m, ADD-S AUC {:.1}, {:.0} s, {:.1} instances/s",
-                b.adds_mean,
-                b.adds_auc,
-                t0.elapsed().as_secs_f64(),
-                rate
-            );
-        }
+    let s = train(&cfg, &progress).with_context(|| format!("training on {}", data.display()))?;
+    let first_hit = *first_hit.borrow();
+    Ok(Outcome {
+        first_hit,
+        best: s.best,
+        seconds: t0.elapsed().as_secs_f64(),
+        instances_per_s: s.instances_per_s,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The issue-6 overfitting check at CI size: the `small` network on 4 generated frames of
+    /// the mug, one instance per optimiser step, validated on themselves, must bring the mean
+    /// PoseReg ADD-S under 1 cm. `bico bench overfit` runs the full-size version (8 frames).
+    #[test]
+    fn small_network_overfits_a_few_generated_frames_to_under_a_centimetre() {
+        let work = tempfile::tempdir().unwrap();
+        let a = OverfitArgs {
+            object: "mug".into(),
+            frames: 4,
+            epochs: EPOCHS,
+            batch: 1,
+            lr: 1e-3,
+            goal_m: 0.01,
+            work: None,
+            seed: 3,
+        };
+        let o = run_in(&a, work.path(), false).unwrap();
+        let best = o.best.expect("validated every epoch");
+        eprintln!("overfit test: {o:?}");
+        assert!(
+            o.first_hit.is_some(),
+            "mean ADD-S still {:.4} m at the best of {EPOCHS} epochs",
+            best.adds_mean
+        );
+        assert!(best.adds_mean < 0.01, "best mean ADD-S {}", best.adds_mean);
     }
-    match *first_hit.borrow() {
-        Some((epoch, secs, adds)) => println!(
-            "overfit: ADD-S {:.4} m < {:.3} m at epoch {epoch} after {secs:.0} s of training ({rate:.1} instances/s)",
-            adds, a.goal_m
-        ),
-        None => println!(
-            "overfit: ADD-S goal {:.3} m not reached in {epochs} epochs ({:.0} s)",
-            a.goal_m,
-            t0.elapsed().as_secs_f64()
-        ),
-    }
-    Ok(ExitCode::SUCCESS)
+
+    const EPOCHS: usize = 200;
 }

@@ -485,7 +485,8 @@ mod tests {
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(150);
-        cfg.batch = 6;
+        // One instance per Adam step: six frames need many steps, not big batches.
+        cfg.batch = 1;
         cfg.base_lr = 1e-3;
         let t0 = std::time::Instant::now();
         let s = train(&cfg, &|e| {
