@@ -291,7 +291,7 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 8)]
         frames: u32,
         /// Epochs of the run; the learning-rate schedule spans them all.
-        #[arg(long, default_value_t = 150)]
+        #[arg(long, default_value_t = 200)]
         epochs: usize,
         /// Instances per optimiser step.
         #[arg(long, default_value_t = 1)]
