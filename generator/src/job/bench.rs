@@ -1,10 +1,11 @@
 //! `bico bench render`: throughput of the generator's frame path on a fixed 10-object scene of
 //! real models (LM-O and YCB-V, ~200k triangles) at 640×480: render-only frames/s (colour,
-//! depth, ids and the 3×-canvas silhouettes of all objects) and written-to-disk frames/s (the
-//! job's full path: visibility, masks, PNG encoding, atomic writes), per backend. The same ten
-//! models decimated to ~2k triangles each (vertex clustering, [`decimate`]; ~20k triangles in
-//! all, the size of the pyrender anchor scene) are timed the same way, and a serial per-phase
-//! profile of each backend and scene is kept.
+//! depth, ids, normals and the 3×-canvas silhouettes of all objects: one
+//! `render_with_silhouettes` call, as the job's render thread makes) and written-to-disk
+//! frames/s (the job's full path: visibility, masks, PNG encoding, atomic writes), per
+//! backend. The same ten models decimated to ~2k triangles each (vertex clustering,
+//! [`decimate`]; ~20k triangles in all, the size of the pyrender anchor scene) are timed the
+//! same way, and a serial per-phase profile of each backend and scene is kept.
 //!
 //! Objects are placed by hand on a grid (a benchmark needs a fixed workload, not a composer).
 //! This module prints nothing; it returns figures. It never asserts a speed.
@@ -29,7 +30,7 @@ pub struct BenchRow {
     pub backend: String,
     /// Frames timed in each mode.
     pub frames: usize,
-    /// Render-only frames per second (frame + silhouettes).
+    /// Render-only frames per second (`render_with_silhouettes`: frame + silhouettes).
     pub render_fps: f64,
     /// Frames per second with everything written to disk.
     pub disk_fps: f64,
@@ -82,7 +83,7 @@ impl std::fmt::Display for BenchReport {
             for r in &sc.rows {
                 writeln!(f, "  profile of {} (serial, ms per frame):", r.backend)?;
                 for (name, ms) in &r.profile {
-                    writeln!(f, "    {name:<58} {ms:>8.2}")?;
+                    writeln!(f, "    {name:<72} {ms:>8.2}")?;
                 }
             }
         }
@@ -351,8 +352,7 @@ fn render_frame(
     k: u64,
 ) -> Result<Rendered, JobError> {
     let s = bench_scene(meshes, camera, k as usize);
-    let frame = r.render(&s)?;
-    let silhouettes = r.render_silhouettes(&s, 3)?;
+    let (frame, silhouettes) = r.render_with_silhouettes(&s, s.objects.len(), 3)?;
     Ok(rendered(k, s, frame, silhouettes))
 }
 
@@ -414,8 +414,7 @@ fn bench_one(
     let t = Instant::now();
     for i in 0..frames {
         let s = bench_scene(meshes, camera, i);
-        r.render(&s)?;
-        r.render_silhouettes(&s, 3)?;
+        std::hint::black_box(r.render_with_silhouettes(&s, s.objects.len(), 3)?);
     }
     let render_fps = frames as f64 / t.elapsed().as_secs_f64();
     r.take_phase_times();
@@ -436,15 +435,12 @@ fn bench_one(
     pw.set_flush_every(usize::MAX);
     let pwriters = vec![Mutex::new(pw)];
     let n_prof = frames.min(10);
-    let (mut t_render, mut t_sil, mut t_vis, mut t_enc, mut t_write) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut t_render, mut t_vis, mut t_enc, mut t_write) = (0.0, 0.0, 0.0, 0.0);
     for k in 0..n_prof as u64 {
         let s = bench_scene(meshes, camera, k as usize);
         let c = Instant::now();
-        let frame = r.render(&s)?;
+        let (frame, silhouettes) = r.render_with_silhouettes(&s, s.objects.len(), 3)?;
         t_render += c.elapsed().as_secs_f64();
-        let c = Instant::now();
-        let silhouettes = r.render_silhouettes(&s, 3)?;
-        t_sil += c.elapsed().as_secs_f64();
         let item = rendered(k, s, frame, silhouettes);
         let c = Instant::now();
         let vis = frame::visibility_of(&ctx, &item)?;
@@ -470,20 +466,16 @@ fn bench_one(
     }
     let ms = |s: f64| 1e3 * s / n_prof as f64;
     let mut profile = vec![(
-        "render (colour, depth, ids, normals)".to_string(),
+        "render_with_silhouettes (colour, depth, ids, normals, 3x silhouettes)".to_string(),
         ms(t_render),
     )];
     let phases = r.take_phase_times();
-    let (frame_p, sil_p): (Vec<_>, Vec<_>) = phases
-        .phases
-        .iter()
-        .partition(|(n, _)| !n.starts_with("silhouettes"));
-    profile.extend(frame_p.iter().map(|(n, s)| (format!("  {n}"), ms(*s))));
-    profile.push((
-        "render_silhouettes (3x canvas, all objects)".into(),
-        ms(t_sil),
-    ));
-    profile.extend(sil_p.iter().map(|(n, s)| (format!("  {n}"), ms(*s))));
+    profile.extend(
+        phases
+            .phases
+            .iter()
+            .map(|(n, s)| (format!("  {n}"), ms(*s))),
+    );
     profile.push(("visibility (masks, scene_gt_info)".into(), ms(t_vis)));
     profile.push((
         "PNG encoding alone (rgb, depth, 2 masks/object; 1 thread)".into(),

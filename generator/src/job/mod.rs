@@ -677,10 +677,9 @@ fn render_frame(
             .collect();
         let mut scene = composed.render_scene(&ctx.camera);
         scene.normals = needs_normals;
-        let frame = renderer.render(&scene)?;
+        let (frame, silhouettes) = renderer.render_with_silhouettes(&scene, n, 3)?;
         let mut annot_scene = scene;
         annot_scene.objects.truncate(n);
-        let silhouettes = renderer.render_silhouettes(&annot_scene, 3)?;
         let mut r = Rendered {
             k,
             scene_id: (k / fps) as u32,

@@ -41,9 +41,11 @@ fn compare(
     meshes: &[Mesh],
 ) -> Agreement {
     let fc = cpu.render(scene).unwrap();
-    let fg = gpu.render(scene).unwrap();
     let sc = cpu.render_silhouettes(scene, 3).unwrap();
-    let sg = gpu.render_silhouettes(scene, 3).unwrap();
+    // The job's call: frame and silhouettes in one submission (folded where inside the image).
+    let (fg, sg) = gpu
+        .render_with_silhouettes(scene, scene.objects.len(), 3)
+        .unwrap();
     let mut a = Agreement::default();
     let (mut ids, mut dz_ok, mut col, mut ang) = (0usize, 0usize, 0f64, 0f64);
     let nc = fc.normals.as_ref().unwrap();
@@ -237,6 +239,103 @@ fn wgpu_matches_cpu_on_built_in_shapes() {
     scene.objects[0].pose.t = Vec3::new(-0.2, 0.05, 0.6);
     let a = compare(&mut cpu, &mut gpu, &scene, &meshes);
     assert_agreement("truncated", &a);
+}
+
+/// Largest differences between two silhouette lists of one scene.
+#[derive(Debug, Default)]
+struct SilhouetteDiff {
+    /// Largest |Δ px_count_all| relative to the larger count.
+    count_rel: f64,
+    /// Largest difference of a bbox coordinate, pixels.
+    bbox: i64,
+    /// Pixels inside one in-image mask but not the other, over all objects.
+    mask_px: u64,
+    /// Largest |Δz| where both masks are set, metres.
+    depth: f64,
+}
+
+fn silhouette_diff(a: &[Silhouette], b: &[Silhouette]) -> SilhouetteDiff {
+    assert_eq!(a.len(), b.len());
+    let mut d = SilhouetteDiff::default();
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!((x.object, x.instance_id), (y.object, y.instance_id));
+        let (p, q) = (x.px_count_all as f64, y.px_count_all as f64);
+        if p.max(q) > 0.0 {
+            d.count_rel = d.count_rel.max((p - q).abs() / p.max(q));
+        }
+        match (x.bbox, y.bbox) {
+            (Some(u), Some(v)) => {
+                for c in 0..4 {
+                    d.bbox = d.bbox.max((u[c] - v[c]).abs());
+                }
+            }
+            (None, None) => {}
+            _ => d.bbox = i64::MAX,
+        }
+        for (&za, &zb) in x.depth.data.iter().zip(&y.depth.data) {
+            match (za > 0.0, zb > 0.0) {
+                (true, true) => d.depth = d.depth.max((za - zb).abs() as f64),
+                (false, false) => {}
+                _ => d.mask_px += 1,
+            }
+        }
+    }
+    d
+}
+
+/// The wgpu backend's one-call path (main pass + folded silhouettes + atlas for the rest) gives
+/// the frame of `render` bit for bit and the silhouettes of `render_silhouettes` (the atlas
+/// alone), truncated and unannotated objects included.
+#[test]
+fn wgpu_folded_silhouettes_match_the_atlas() {
+    let Some(mut gpu) = gpu_or_skip() else { return };
+    eprintln!("folds silhouettes: {}", gpu.folds_silhouettes());
+    let meshes = shape_meshes();
+    gpu.set_meshes(&meshes).unwrap();
+    let k = Intrinsics::new(410.0, 445.0, 171.3, 107.8, 320, 224).unwrap();
+    let mut folded_any = false;
+    for seed in 1..=4u64 {
+        let mut scene = random_scene(k, meshes.len(), 9, seed);
+        // One object leaves the image (atlas path), one is a distractor (no silhouette).
+        scene.objects[0].pose.t = Vec3::new(-0.25, 0.05, 0.6);
+        let annotated = 8;
+        let frame = gpu.render(&scene).unwrap();
+        let mut annot = scene.clone();
+        annot.objects.truncate(annotated);
+        let atlas = gpu.render_silhouettes(&annot, 3).unwrap();
+        let (f2, folded) = gpu.render_with_silhouettes(&scene, annotated, 3).unwrap();
+        assert!(frame == f2, "seed {seed}: the frame differs from render()");
+        assert_eq!(folded.len(), annotated);
+        // Object 0 is cut by the image border: its canvas box reaches outside the image.
+        let b0 = atlas[0].bbox.expect("object 0 is in front of the camera");
+        assert!(b0[0] < 0, "seed {seed}: object 0 is not truncated: {b0:?}");
+        let inside = (0..annotated)
+            .filter(|&i| {
+                let o = &scene.objects[i];
+                let prep = &gpu_prep(&meshes[o.mesh_index]);
+                region_inside_image(&k, prep, &o.pose, gpu::NEAR).is_some()
+            })
+            .count();
+        folded_any |= inside > 0;
+        let d = silhouette_diff(&atlas, &folded);
+        eprintln!("seed {seed}: {inside} of {annotated} inside the image; {d:?}");
+        assert!(d.count_rel <= 0.002, "seed {seed}: {d:?}");
+        assert!(d.bbox <= 1, "seed {seed}: {d:?}");
+        let total: u64 = atlas.iter().map(|s| s.px_count_in_image()).sum();
+        assert!(
+            d.mask_px as f64 <= 0.002 * total as f64,
+            "seed {seed}: {d:?}"
+        );
+        assert!(d.depth <= 1e-4, "seed {seed}: {d:?}");
+    }
+    assert!(
+        folded_any,
+        "no object was inside the image: the fold path went untested"
+    );
+}
+
+fn gpu_prep(m: &Mesh) -> PreparedMesh {
+    prepare_mesh(0, m).unwrap()
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -1,30 +1,45 @@
 //! The wgpu backend: headless, no window, one device per renderer. Pipelines are built once in
 //! [`WgpuRenderer::new`], meshes are uploaded once per scene in `set_meshes`, render targets are
-//! cached by size, so a frame costs uniform writes, one render pass and the readback.
+//! cached by size, so a frame costs uniform writes, ONE submission and ONE mapped readback.
 //!
-//! Silhouettes: every object's region of the enlarged canvas is shelf-packed into one atlas
-//! target; all objects are drawn in ONE pass (each with its own viewport, scissor and
-//! region projection; regions are disjoint, so one depth buffer serves all), copied into one
-//! readback buffer and mapped once. The atlas and its readback buffer only grow, so a steady
-//! run allocates no GPU memory per frame.
+//! Main pass (MSAA off, so masks are exact): one `Rgba32Uint` target whose texel packs the
+//! 8-bit sRGB colour (encoded in the shader, the formula of `linear_to_srgb`), the bits of the
+//! f32 planar z, the instance id and the octahedral normal (2×16 snorm), plus a reverse-z
+//! `Depth32Float` depth test (infinite far plane). One target means one clear, one copy and one
+//! readback; the unpacking into a [`Frame`] runs on rayon over rows, straight from the mapped
+//! buffer. The projection is built exactly from the intrinsics with pixel centres at integer
+//! (u, v).
 //!
-//! Targets (MSAA off, so masks are exact): `Rgba8UnormSrgb` colour, planar z as the bits of an
-//! f32 in an `R32Uint` target (the GL backend can neither copy a depth texture nor render to
-//! `R32Float`; on Vulkan this is bit-identical), an `R32Uint` instance id, normals octahedral-
-//! packed in an `R32Uint`, and a reverse-z `Depth32Float` depth test (infinite far plane).
-//! The projection is built exactly from the intrinsics with pixel centres at integer (u, v).
+//! Silhouettes, two paths with the same results:
+//! - **Fold** ([`Renderer::render_with_silhouettes`] only): an object whose projected bounding
+//!   box (one pixel of margin, every corner in front of the near plane) lies wholly inside the
+//!   image has its whole amodal silhouette inside the image. In the main render pass, after the
+//!   scene, each such object is drawn again with a pipeline that has no depth test and writes
+//!   no target: its fragment shader min-reduces planar z with an atomic into the object's own
+//!   region of a storage buffer (regions packed one after the other). Fragment shaders with
+//!   storage writes run for occluded fragments too, so each object's unoccluded silhouette
+//!   depth comes out of the one pass. Used when the adapter can write storage buffers from
+//!   fragment shaders (`FRAGMENT_WRITABLE_STORAGE`), else everything takes the atlas path.
+//! - **Atlas** (every other object, and [`Renderer::render_silhouettes`]): each object's region
+//!   of the enlarged canvas is shelf-packed into one atlas target; all objects of a page are
+//!   drawn in one pass (each with its own viewport, scissor and region projection; regions are
+//!   disjoint, so one depth buffer serves all). Pages are encoded into the same submission.
+//!
+//! The atlas, the storage buffer and the readback buffer only grow, so a steady run allocates
+//! no GPU memory per frame.
 //!
 //! This module must never decide visibility on its own: it only rasterises; `visibility` reads
 //! the buffers.
 
 use super::{
-    canvas, object_region, oct_decode, prepare_mesh, silhouette_from_region, srgb_to_linear,
+    canvas, object_region, oct_decode, prepare_mesh, region_inside_image, silhouette_from_region,
     validate_scene, Frame, Light, PreparedMesh, Region, RenderError, RenderScene, Renderer,
     Silhouette, MAX_LIGHTS,
 };
 use bico_dataset::{DepthMap, Intrinsics};
 use bytemuck::{Pod, Zeroable};
 use glam::{Mat4, Vec3};
+use rayon::prelude::*;
 use std::collections::HashMap;
 use std::num::NonZeroU64;
 
@@ -32,7 +47,11 @@ use std::num::NonZeroU64;
 pub const NEAR: f32 = 0.01;
 
 const OBJECT_STRIDE: u64 = 256;
-const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
+/// The main target: sRGB colour, z bits, instance id, normal per texel.
+const MAIN_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
+/// Bytes per texel of [`MAIN_FORMAT`].
+const MAIN_TEXEL: u32 = 16;
+/// The silhouette atlas: planar z bits.
 const UINT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
@@ -58,6 +77,7 @@ struct ObjectU {
     nm: [f32; 16],
     info: [u32; 4],
     proj: [f32; 4],
+    fold: [u32; 4],
 }
 
 #[repr(C)]
@@ -80,13 +100,9 @@ struct GpuMesh {
 
 /// Render targets of one size.
 struct Targets {
-    colour: wgpu::TextureView,
-    z: wgpu::TextureView,
-    id: wgpu::TextureView,
-    n: wgpu::TextureView,
+    texture: wgpu::Texture,
+    main: wgpu::TextureView,
     depth: wgpu::TextureView,
-    textures: [wgpu::Texture; 4], // colour, z, id, n
-    readback: [wgpu::Buffer; 4],
 }
 
 /// The silhouette atlas (planar z as u32 bits, and the depth test), grown on demand.
@@ -149,6 +165,36 @@ fn shelf_pack(sizes: &[(u32, u32)], page_w: u32, max_h: u32) -> (Vec<Placement>,
     (out, pages)
 }
 
+/// Phase names of one submission (`PhaseTimes` wants static strings).
+struct PhaseNames {
+    plan: &'static str,
+    encode: &'static str,
+    wait: &'static str,
+    unpack: &'static str,
+}
+
+const FRAME_PHASES: PhaseNames = PhaseNames {
+    plan: "render: plan + uniforms",
+    encode: "render: encode + submit",
+    wait: "render: GPU wait (raster, fold, atlas, copies)",
+    unpack: "render: unpack frame + silhouettes (rayon)",
+};
+
+const SIL_PHASES: PhaseNames = PhaseNames {
+    plan: "silhouettes: regions + pack + uniforms",
+    encode: "silhouettes: encode + submit",
+    wait: "silhouettes: GPU wait (raster + copy)",
+    unpack: "silhouettes: crop to image + count + bbox (rayon)",
+};
+
+/// The uniforms of one draw: which scene object, its projection and (fold pass) its image
+/// region and the region's first word in the fold buffer.
+struct Slot {
+    object: usize,
+    proj: [f32; 4],
+    fold: Option<(Region, u32)>,
+}
+
 /// The wgpu renderer.
 pub struct WgpuRenderer {
     device: wgpu::Device,
@@ -156,6 +202,11 @@ pub struct WgpuRenderer {
     name: String,
     pipeline: wgpu::RenderPipeline,
     silhouette_pipeline: wgpu::RenderPipeline,
+    /// `None` when the adapter cannot write storage buffers from fragment shaders.
+    fold_pipeline: Option<wgpu::RenderPipeline>,
+    fold_layout: wgpu::BindGroupLayout,
+    /// The fold storage buffer, its bind group and its size in bytes (grown on demand).
+    fold: Option<(wgpu::Buffer, wgpu::BindGroup, u64)>,
     frame_buf: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
     object_layout: wgpu::BindGroupLayout,
@@ -167,12 +218,17 @@ pub struct WgpuRenderer {
     meshes: Vec<GpuMesh>,
     targets: HashMap<(u32, u32), Targets>,
     atlas: Option<Atlas>,
-    sil_readback: Option<(wgpu::Buffer, u64)>,
+    /// The one readback buffer of a submission and its size in bytes (grown on demand).
+    readback: Option<(wgpu::Buffer, u64)>,
     times: super::PhaseTimes,
 }
 
 fn padded_row(bytes: u32) -> u32 {
     bytes.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT
+}
+
+fn align256(x: u64) -> u64 {
+    x.div_ceil(256) * 256
 }
 
 impl WgpuRenderer {
@@ -205,6 +261,11 @@ impl WgpuRenderer {
         };
         let info = adapter.get_info();
         let name = format!("wgpu ({}, {:?})", info.name, info.backend);
+        let fold_ok = adapter
+            .get_downlevel_capabilities()
+            .flags
+            .contains(wgpu::DownlevelFlags::FRAGMENT_WRITABLE_STORAGE)
+            && adapter.limits().max_storage_buffers_per_shader_stage >= 1;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("bico renderer"),
             required_features: wgpu::Features::empty(),
@@ -256,24 +317,40 @@ impl WgpuRenderer {
                 },
             ],
         });
-        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("bico layout"),
-            bind_group_layouts: &[
-                Some(&frame_layout),
-                Some(&object_layout),
-                Some(&texture_layout),
-            ],
-            immediate_size: 0,
+        let fold_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("fold"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 2,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage { read_only: false },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            }],
         });
+        let pipeline_layout = |group2: &wgpu::BindGroupLayout| {
+            device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("bico layout"),
+                bind_group_layouts: &[Some(&frame_layout), Some(&object_layout), Some(group2)],
+                immediate_size: 0,
+            })
+        };
+        let layout = pipeline_layout(&texture_layout);
         let vertex_layout = wgpu::VertexBufferLayout {
             array_stride: std::mem::size_of::<Vertex>() as u64,
             step_mode: wgpu::VertexStepMode::Vertex,
             attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x3, 3 => Float32x2],
         };
-        let make = |entry: &str, targets: &[Option<wgpu::ColorTargetState>]| {
+        // `depth_test`: reverse-z Greater with writes; otherwise Always without writes.
+        let make = |entry: &str,
+                    layout: &wgpu::PipelineLayout,
+                    target: wgpu::ColorTargetState,
+                    depth_test: bool| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(entry),
-                layout: Some(&layout),
+                layout: Some(layout),
                 vertex: wgpu::VertexState {
                     module: &shader,
                     entry_point: Some("vs"),
@@ -287,8 +364,12 @@ impl WgpuRenderer {
                 },
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Greater),
+                    depth_write_enabled: Some(depth_test),
+                    depth_compare: Some(if depth_test {
+                        wgpu::CompareFunction::Greater
+                    } else {
+                        wgpu::CompareFunction::Always
+                    }),
                     stencil: Default::default(),
                     bias: Default::default(),
                 }),
@@ -297,31 +378,40 @@ impl WgpuRenderer {
                     module: &shader,
                     entry_point: Some(entry),
                     compilation_options: Default::default(),
-                    targets,
+                    targets: &[Some(target)],
                 }),
                 multiview_mask: None,
                 cache: None,
             })
         };
-        let uint_target = Some(wgpu::ColorTargetState {
-            format: UINT_FORMAT,
+        let target = |format, write_mask| wgpu::ColorTargetState {
+            format,
             blend: None,
-            write_mask: wgpu::ColorWrites::ALL,
-        });
+            write_mask,
+        };
         let pipeline = make(
             "fs",
-            &[
-                Some(wgpu::ColorTargetState {
-                    format: COLOUR_FORMAT,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::ALL,
-                }),
-                uint_target.clone(),
-                uint_target.clone(),
-                uint_target.clone(),
-            ],
+            &layout,
+            target(MAIN_FORMAT, wgpu::ColorWrites::ALL),
+            true,
         );
-        let silhouette_pipeline = make("fs_depth", &[uint_target]);
+        let silhouette_pipeline = make(
+            "fs_depth",
+            &layout,
+            target(UINT_FORMAT, wgpu::ColorWrites::ALL),
+            true,
+        );
+        let fold_pipeline = fold_ok.then(|| {
+            make(
+                "fs_fold",
+                &pipeline_layout(&fold_layout),
+                target(MAIN_FORMAT, wgpu::ColorWrites::empty()),
+                false,
+            )
+        });
+        if fold_pipeline.is_none() {
+            tracing::info!("{name}: no fragment-shader storage writes; silhouettes use the atlas");
+        }
         let frame_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame uniforms"),
             size: std::mem::size_of::<FrameU>() as u64,
@@ -344,27 +434,37 @@ impl WgpuRenderer {
             min_filter: wgpu::FilterMode::Linear,
             ..Default::default()
         });
-        let (object_buf, object_group) = Self::object_buffer(&device, &object_layout, 16);
+        let (object_buf, object_group) = Self::object_buffer(&device, &object_layout, 32);
         Ok(Self {
             device,
             queue,
             name,
             pipeline,
             silhouette_pipeline,
+            fold_pipeline,
+            fold_layout,
+            fold: None,
             frame_buf,
             frame_group,
             object_layout,
             object_buf,
             object_group,
-            object_capacity: 16,
+            object_capacity: 32,
             texture_layout,
             sampler,
             meshes: Vec::new(),
             targets: HashMap::new(),
             atlas: None,
-            sil_readback: None,
+            readback: None,
             times: Default::default(),
         })
+    }
+
+    /// Whether [`Renderer::render_with_silhouettes`] folds the silhouettes of objects wholly
+    /// inside the image into the main pass (the adapter writes storage buffers from fragment
+    /// shaders); when false every silhouette takes the atlas path.
+    pub fn folds_silhouettes(&self) -> bool {
+        self.fold_pipeline.is_some()
     }
 
     fn object_buffer(
@@ -454,31 +554,15 @@ impl WgpuRenderer {
             )));
         }
         let make = |format, usage| texture_2d(&self.device, "target", w, h, format, usage);
-        let rw = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let textures = [
-            make(COLOUR_FORMAT, rw),
-            make(UINT_FORMAT, rw),
-            make(UINT_FORMAT, rw),
-            make(UINT_FORMAT, rw),
-        ];
+        let texture = make(
+            MAIN_FORMAT,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
         let depth = make(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
-        let readback = std::array::from_fn(|_| {
-            self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("readback"),
-                size: padded_row(4 * w) as u64 * h as u64,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            })
-        });
-        let view = |t: &wgpu::Texture| t.create_view(&Default::default());
         let t = Targets {
-            colour: view(&textures[0]),
-            z: view(&textures[1]),
-            id: view(&textures[2]),
-            n: view(&textures[3]),
-            depth: view(&depth),
-            textures,
-            readback,
+            main: texture.create_view(&Default::default()),
+            depth: depth.create_view(&Default::default()),
+            texture,
         };
         self.targets.insert((w, h), t);
         Ok(())
@@ -527,9 +611,9 @@ impl WgpuRenderer {
             .write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(&u));
     }
 
-    /// Writes the object uniforms of `scene`, object `i` with projection `projs[i]`.
-    fn write_object_uniforms(&mut self, scene: &RenderScene, projs: &[[f32; 4]]) {
-        let n = scene.objects.len() as u64;
+    /// Writes one object uniform block per slot (slot `j` at dynamic offset `j·OBJECT_STRIDE`).
+    fn write_object_uniforms(&mut self, scene: &RenderScene, slots: &[Slot]) {
+        let n = slots.len() as u64;
         if n > self.object_capacity {
             let cap = n.next_power_of_two();
             let (b, g) = Self::object_buffer(&self.device, &self.object_layout, cap);
@@ -538,7 +622,8 @@ impl WgpuRenderer {
             self.object_capacity = cap;
         }
         let mut bytes = vec![0u8; (n * OBJECT_STRIDE) as usize];
-        for (i, o) in scene.objects.iter().enumerate() {
+        for (j, slot) in slots.iter().enumerate() {
+            let o = &scene.objects[slot.object];
             let r = o.pose.r;
             let mv = Mat4::from_cols(
                 r.x_axis.extend(0.0),
@@ -547,18 +632,23 @@ impl WgpuRenderer {
                 o.pose.t.extend(1.0),
             );
             let nm = Mat4::from_mat3(r.inverse().transpose());
+            let (fold, fold_h) = match slot.fold {
+                Some((g, base)) => ([g.x0, g.y0, g.w, base], g.h),
+                None => ([0; 4], 0),
+            };
             let u = ObjectU {
                 mv: mv.to_cols_array(),
                 nm: nm.to_cols_array(),
                 info: [
                     o.instance_id,
                     self.meshes[o.mesh_index].has_texture as u32,
-                    0,
+                    fold_h,
                     0,
                 ],
-                proj: projs[i],
+                proj: slot.proj,
+                fold,
             };
-            let off = i * OBJECT_STRIDE as usize;
+            let off = j * OBJECT_STRIDE as usize;
             bytes[off..off + std::mem::size_of::<ObjectU>()]
                 .copy_from_slice(bytemuck::bytes_of(&u));
         }
@@ -594,98 +684,178 @@ impl WgpuRenderer {
         });
     }
 
-    /// Grows the silhouette readback buffer to at least `len` bytes (it never shrinks).
-    fn ensure_sil_readback(&mut self, len: u64) {
-        if self.sil_readback.as_ref().is_some_and(|(_, l)| *l >= len) {
+    /// Grows the readback buffer to at least `len` bytes (it never shrinks).
+    fn ensure_readback(&mut self, len: u64) {
+        if self.readback.as_ref().is_some_and(|(_, l)| *l >= len) {
             return;
         }
         let len = len.next_power_of_two().max(1 << 16);
         let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("silhouette readback"),
+            label: Some("readback"),
             size: len,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        self.sil_readback = Some((buf, len));
+        self.readback = Some((buf, len));
     }
 
-    /// Encodes the main pass over all objects into the `(w, h)` targets and reads back the
-    /// listed targets (0 colour, 1 z, 2 id, 3 normals), tightly packed.
-    fn draw_frame(
+    /// Grows the fold storage buffer to at least `len` bytes (it never shrinks).
+    fn ensure_fold(&mut self, len: u64) {
+        if self.fold.as_ref().is_some_and(|(_, _, l)| *l >= len) {
+            return;
+        }
+        let len = len.next_power_of_two().max(1 << 16);
+        let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("silhouette fold"),
+            size: len,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("silhouette fold"),
+            layout: &self.fold_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 2,
+                resource: buf.as_entire_binding(),
+            }],
+        });
+        self.fold = Some((buf, group, len));
+    }
+
+    /// One submission: the main pass of the whole scene (when `want_frame`), and the
+    /// silhouettes of the first `n_sil` objects on a `canvas_scale` canvas, folded into the
+    /// main pass where `fold` allows and the object lies wholly inside the image, through the
+    /// atlas otherwise. Everything is copied into one readback buffer, mapped once and
+    /// unpacked on rayon.
+    fn render_impl(
         &mut self,
         scene: &RenderScene,
-        (w, h): (u32, u32),
-        read: &[usize],
-    ) -> Result<Vec<Vec<u8>>, RenderError> {
+        want_frame: bool,
+        n_sil: usize,
+        canvas_scale: u32,
+        fold: bool,
+    ) -> Result<(Option<Frame>, Vec<Silhouette>), RenderError> {
+        let names = if want_frame {
+            &FRAME_PHASES
+        } else {
+            &SIL_PHASES
+        };
         let mut clock = std::time::Instant::now();
-        let t = &self.targets[&(w, h)];
+        validate_scene(scene, self.meshes.len())?;
+        let k = scene.camera;
+        let (w, h) = (k.width, k.height);
+        let n = scene.objects.len();
+        let n_sil = n_sil.min(n);
+        let limit = self.device.limits().max_texture_dimension_2d;
+        if want_frame {
+            self.ensure_targets(w, h)?;
+        }
+        let (ck, ox, oy) = canvas(&k, canvas_scale)?;
+        if n_sil > 0 && (ck.width > limit || ck.height > limit) {
+            return Err(RenderError::BadScene(format!(
+                "silhouette canvas {}×{} exceeds the adapter's limit {limit}",
+                ck.width, ck.height
+            )));
+        }
+        // Fold where the object's silhouette lies wholly inside the image, else the atlas.
+        let fold = fold && want_frame && self.fold_pipeline.is_some();
+        let mut folded: Vec<Option<(Region, u32)>> = vec![None; n_sil];
+        let mut regions: Vec<Option<Region>> = vec![None; n_sil];
+        let mut fold_words = 0u64;
+        for i in 0..n_sil {
+            let o = &scene.objects[i];
+            let prep = &self.meshes[o.mesh_index].prep;
+            match fold
+                .then(|| region_inside_image(&k, prep, &o.pose, NEAR))
+                .flatten()
+            {
+                Some(r) => {
+                    folded[i] = Some((r, fold_words as u32));
+                    fold_words += r.w as u64 * r.h as u64;
+                }
+                None => regions[i] = object_region(&ck, prep, &o.pose),
+            }
+        }
+        let sizes: Vec<(u32, u32)> = regions
+            .iter()
+            .map(|r| r.map_or((0, 0), |r| (r.w, r.h)))
+            .collect();
+        let on_atlas = regions.iter().any(|r| r.is_some());
+        let (places, pages) = if on_atlas {
+            // A narrow atlas keeps the per-frame clear small; once grown, its width is used
+            // whole.
+            let widest = sizes.iter().map(|s| s.0).max().unwrap_or(0);
+            let page_w = widest
+                .max(512)
+                .max(self.atlas.as_ref().map_or(0, |a| a.w))
+                .min(limit);
+            let (places, pages) = shelf_pack(&sizes, page_w, limit);
+            let tallest = pages.iter().copied().max().unwrap_or(1).max(1);
+            // Round the atlas up so that a run's varying scenes settle on one size.
+            self.ensure_atlas(page_w, (tallest.div_ceil(256) * 256).min(limit));
+            (places, pages)
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        // Readback layout: [main target rows | fold words | atlas regions], 256-aligned.
+        let pitch = padded_row(MAIN_TEXEL * w);
+        let frame_len = if want_frame {
+            pitch as u64 * h as u64
+        } else {
+            0
+        };
+        let fold_off = align256(frame_len);
+        let atlas_off = align256(fold_off + 4 * fold_words);
+        let mut offsets = vec![0u64; n_sil];
+        let mut total = atlas_off;
+        for (i, r) in regions.iter().enumerate() {
+            if let Some(r) = r {
+                offsets[i] = total;
+                total = align256(total + padded_row(4 * r.w) as u64 * r.h as u64);
+            }
+        }
+        let total = total.max(256);
+        self.ensure_readback(total);
+        if fold_words > 0 {
+            self.ensure_fold(4 * fold_words);
+        }
+        // Slots 0..n: the main pass (image projection, fold regions); n + i: atlas object i.
+        let image_proj = projection(&k, 0, 0, w, h);
+        let mut slots: Vec<Slot> = (0..n)
+            .map(|i| Slot {
+                object: i,
+                proj: image_proj,
+                fold: folded.get(i).copied().flatten(),
+            })
+            .collect();
+        slots.extend((0..n_sil).map(|i| Slot {
+            object: i,
+            proj: regions[i].map_or([0.0; 4], |r| projection(&ck, r.x0, r.y0, r.w, r.h)),
+            fold: None,
+        }));
+        self.write_object_uniforms(scene, &slots);
+        self.write_frame_uniforms(scene);
+        self.times.lap(names.plan, &mut clock);
+
+        let (readback, _) = self.readback.as_ref().expect("ensured above");
         let mut enc = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("frame"),
             });
-        {
-            let bg = scene.background;
-            let clear_colour = wgpu::Color {
-                r: srgb_to_linear(bg[0]) as f64,
-                g: srgb_to_linear(bg[1]) as f64,
-                b: srgb_to_linear(bg[2]) as f64,
-                a: 1.0,
-            };
-            let att = |view, c| {
-                Some(wgpu::RenderPassColorAttachment {
-                    view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(c),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })
-            };
-            let colour_attachments = [
-                att(&t.colour, clear_colour),
-                att(&t.z, wgpu::Color::TRANSPARENT),
-                att(&t.id, wgpu::Color::TRANSPARENT),
-                att(&t.n, wgpu::Color::TRANSPARENT),
-            ];
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("frame pass"),
-                color_attachments: &colour_attachments,
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &t.depth,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(0.0),
-                        store: wgpu::StoreOp::Store,
-                    }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, &self.frame_group, &[]);
-            for (i, o) in scene.objects.iter().enumerate() {
-                let m = &self.meshes[o.mesh_index];
-                pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
-                pass.set_bind_group(2, &m.texture_group, &[]);
-                pass.set_vertex_buffer(0, m.vertices.slice(..));
-                pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
-                pass.draw_indexed(0..m.index_count, 0, 0..1);
-            }
+        if fold_words > 0 {
+            let (buf, _, _) = self.fold.as_ref().expect("ensured above");
+            enc.clear_buffer(buf, 0, Some(4 * fold_words));
         }
-        let pitch = padded_row(4 * w);
-        for &k in read {
+        if want_frame {
+            let t = &self.targets[&(w, h)];
+            self.encode_main_pass(&mut enc, scene, t, &folded);
             enc.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &t.textures[k],
-                    mip_level: 0,
-                    origin: wgpu::Origin3d::ZERO,
-                    aspect: wgpu::TextureAspect::All,
-                },
+                t.texture.as_image_copy(),
                 wgpu::TexelCopyBufferInfo {
-                    buffer: &t.readback[k],
+                    buffer: readback,
                     layout: wgpu::TexelCopyBufferLayout {
                         offset: 0,
                         bytes_per_row: Some(pitch),
@@ -699,67 +869,143 @@ impl WgpuRenderer {
                 },
             );
         }
-        self.queue.submit([enc.finish()]);
-        let len = pitch as u64 * h as u64;
-        for &k in read {
-            t.readback[k].map_async(wgpu::MapMode::Read, 0..len, |_| {});
+        if fold_words > 0 {
+            let (buf, _, _) = self.fold.as_ref().expect("ensured above");
+            enc.copy_buffer_to_buffer(buf, 0, readback, fold_off, 4 * fold_words);
         }
-        self.times.lap("frame: encode + submit", &mut clock);
+        for page in 0..pages.len() {
+            self.encode_atlas_page(&mut enc, scene, &regions, &places, page, n, &offsets);
+        }
+        self.queue.submit([enc.finish()]);
+        readback.map_async(wgpu::MapMode::Read, 0..total, |_| {});
+        self.times.lap(names.encode, &mut clock);
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Gpu(e.to_string()))?;
-        self.times
-            .lap("frame: GPU wait (raster + copy)", &mut clock);
-        let mut out = Vec::with_capacity(read.len());
-        for &k in read {
-            let buf = &t.readback[k];
-            {
-                let view = buf
-                    .get_mapped_range(0..len)
-                    .map_err(|e| RenderError::Gpu(e.to_string()))?;
-                let mut tight = Vec::with_capacity((4 * w * h) as usize);
-                for row in view.chunks_exact(pitch as usize) {
-                    tight.extend_from_slice(&row[..(4 * w) as usize]);
+        self.times.lap(names.wait, &mut clock);
+
+        let (frame, sils) = {
+            let view = readback
+                .get_mapped_range(0..total)
+                .map_err(|e| RenderError::Gpu(e.to_string()))?;
+            let bytes: &[u8] = &view;
+            let sil = |i: usize| -> Silhouette {
+                let id = scene.objects[i].instance_id;
+                if let Some((r, base)) = folded[i] {
+                    let start = (fold_off + 4 * base as u64) as usize;
+                    let zs: Vec<f32> = words(&bytes[start..][..4 * (r.w * r.h) as usize])
+                        .map(|v| if v == 0 { 0.0 } else { f32::from_bits(!v) })
+                        .collect();
+                    silhouette_from_region(i, id, &k, Some(r), &zs, 0, 0)
+                } else if let Some(r) = regions[i] {
+                    let rp = padded_row(4 * r.w) as usize;
+                    let start = offsets[i] as usize;
+                    let mut zs = Vec::with_capacity((r.w * r.h) as usize);
+                    for y in 0..r.h as usize {
+                        let row = &bytes[start + y * rp..][..4 * r.w as usize];
+                        zs.extend(words(row).map(f32::from_bits));
+                    }
+                    silhouette_from_region(i, id, &k, Some(r), &zs, ox, oy)
+                } else {
+                    silhouette_from_region(i, id, &k, None, &[], ox, oy)
                 }
-                out.push(tight);
-            }
-            buf.unmap();
-        }
-        self.times.lap("frame: map + copy out", &mut clock);
-        Ok(out)
+            };
+            rayon::join(
+                || {
+                    want_frame
+                        .then(|| unpack_frame(&bytes[..frame_len as usize], scene, pitch as usize))
+                },
+                || (0..n_sil).into_par_iter().map(sil).collect::<Vec<_>>(),
+            )
+        };
+        readback.unmap();
+        self.times.lap(names.unpack, &mut clock);
+        Ok((frame, sils))
     }
 
-    /// Draws the objects of atlas page `page` (each alone in its region, one pass), copies
-    /// each region into the readback buffer and returns each drawn object's planar depths
-    /// (row-major `region.w × region.h`) as `(object, depths)`.
-    fn draw_silhouette_page(
-        &mut self,
+    /// Encodes the main pass: every object with the shading pipeline, then (fold) each object
+    /// of `folded` again with the fold pipeline.
+    fn encode_main_pass(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &RenderScene,
+        t: &Targets,
+        folded: &[Option<(Region, u32)>],
+    ) {
+        let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("frame pass"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &t.main,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &t.depth,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(0.0),
+                    store: wgpu::StoreOp::Discard,
+                }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.frame_group, &[]);
+        for (i, o) in scene.objects.iter().enumerate() {
+            let m = &self.meshes[o.mesh_index];
+            pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
+            pass.set_bind_group(2, &m.texture_group, &[]);
+            pass.set_vertex_buffer(0, m.vertices.slice(..));
+            pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
+            pass.draw_indexed(0..m.index_count, 0, 0..1);
+        }
+        let (Some(fold_pipeline), Some((_, fold_group, _))) = (&self.fold_pipeline, &self.fold)
+        else {
+            return;
+        };
+        if folded.iter().all(|f| f.is_none()) {
+            return;
+        }
+        pass.set_pipeline(fold_pipeline);
+        pass.set_bind_group(0, &self.frame_group, &[]);
+        pass.set_bind_group(2, fold_group, &[]);
+        for (i, f) in folded.iter().enumerate() {
+            if f.is_none() {
+                continue;
+            }
+            let m = &self.meshes[scene.objects[i].mesh_index];
+            pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
+            pass.set_vertex_buffer(0, m.vertices.slice(..));
+            pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
+            pass.draw_indexed(0..m.index_count, 0, 0..1);
+        }
+    }
+
+    /// Encodes atlas page `page`: the objects placed on it, each alone in its region (uniform
+    /// slot `slot0 + i`), then the copy of each region into the readback buffer at
+    /// `offsets[i]`.
+    #[allow(clippy::too_many_arguments)]
+    fn encode_atlas_page(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
         scene: &RenderScene,
         regions: &[Option<Region>],
         places: &[Placement],
         page: usize,
-    ) -> Result<Vec<(usize, Vec<f32>)>, RenderError> {
-        let mut clock = std::time::Instant::now();
+        slot0: usize,
+        offsets: &[u64],
+    ) {
         let on_page: Vec<usize> = (0..regions.len())
             .filter(|&i| regions[i].is_some() && places[i].page == page)
             .collect();
-        // Byte offset of each object's rows in the readback buffer (256-aligned).
-        let mut offsets = Vec::with_capacity(on_page.len());
-        let mut total = 0u64;
-        for &i in &on_page {
-            let r = regions[i].expect("filtered");
-            offsets.push(total);
-            let len = padded_row(4 * r.w) as u64 * r.h as u64;
-            total += len.div_ceil(256) * 256;
-        }
-        self.ensure_sil_readback(total.max(256));
         let atlas = self.atlas.as_ref().expect("ensured by the caller");
-        let (readback, _) = self.sil_readback.as_ref().expect("ensured above");
-        let mut enc = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("silhouettes"),
-            });
+        let (readback, _) = self.readback.as_ref().expect("ensured by the caller");
         {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("silhouette pass"),
@@ -776,7 +1022,7 @@ impl WgpuRenderer {
                     view: &atlas.depth,
                     depth_ops: Some(wgpu::Operations {
                         load: wgpu::LoadOp::Clear(0.0),
-                        store: wgpu::StoreOp::Store,
+                        store: wgpu::StoreOp::Discard,
                     }),
                     stencil_ops: None,
                 }),
@@ -789,16 +1035,17 @@ impl WgpuRenderer {
             for &i in &on_page {
                 let (r, p) = (regions[i].expect("filtered"), places[i]);
                 let m = &self.meshes[scene.objects[i].mesh_index];
+                let slot = (slot0 + i) as u64 * OBJECT_STRIDE;
                 pass.set_viewport(p.x as f32, p.y as f32, r.w as f32, r.h as f32, 0.0, 1.0);
                 pass.set_scissor_rect(p.x, p.y, r.w, r.h);
-                pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
+                pass.set_bind_group(1, &self.object_group, &[slot as u32]);
                 pass.set_bind_group(2, &m.texture_group, &[]);
                 pass.set_vertex_buffer(0, m.vertices.slice(..));
                 pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
                 pass.draw_indexed(0..m.index_count, 0, 0..1);
             }
         }
-        for (&i, &off) in on_page.iter().zip(&offsets) {
+        for &i in &on_page {
             let (r, p) = (regions[i].expect("filtered"), places[i]);
             enc.copy_texture_to_buffer(
                 wgpu::TexelCopyTextureInfo {
@@ -814,7 +1061,7 @@ impl WgpuRenderer {
                 wgpu::TexelCopyBufferInfo {
                     buffer: readback,
                     layout: wgpu::TexelCopyBufferLayout {
-                        offset: off,
+                        offset: offsets[i],
                         bytes_per_row: Some(padded_row(4 * r.w)),
                         rows_per_image: Some(r.h),
                     },
@@ -826,34 +1073,6 @@ impl WgpuRenderer {
                 },
             );
         }
-        self.queue.submit([enc.finish()]);
-        let total = total.max(256);
-        readback.map_async(wgpu::MapMode::Read, 0..total, |_| {});
-        self.times.lap("silhouettes: encode + submit", &mut clock);
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| RenderError::Gpu(e.to_string()))?;
-        self.times
-            .lap("silhouettes: GPU wait (raster + copy)", &mut clock);
-        let mut out = Vec::with_capacity(on_page.len());
-        {
-            let view = readback
-                .get_mapped_range(0..total)
-                .map_err(|e| RenderError::Gpu(e.to_string()))?;
-            for (&i, &off) in on_page.iter().zip(&offsets) {
-                let r = regions[i].expect("filtered");
-                let pitch = padded_row(4 * r.w) as usize;
-                let mut zs = Vec::with_capacity((r.w * r.h) as usize);
-                for y in 0..r.h as usize {
-                    let row = &view[off as usize + y * pitch..][..4 * r.w as usize];
-                    zs.extend(words(row).map(f32::from_bits));
-                }
-                out.push((i, zs));
-            }
-        }
-        readback.unmap();
-        self.times.lap("silhouettes: map + copy out", &mut clock);
-        Ok(out)
     }
 }
 
@@ -877,6 +1096,78 @@ fn words(bytes: &[u8]) -> impl Iterator<Item = u32> + '_ {
     bytes
         .chunks_exact(4)
         .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+}
+
+/// Unpacks one row of main-target texels (`MAIN_FORMAT`, see `shader.wgsl`'s `fs`).
+fn unpack_row(
+    texels: &[u8],
+    background: [u8; 3],
+    rgb: &mut [u8],
+    depth: &mut [f32],
+    instance: &mut [u32],
+    mut normals: Option<&mut [Vec3]>,
+) {
+    for (x, t) in texels.chunks_exact(MAIN_TEXEL as usize).enumerate() {
+        let word =
+            |j: usize| u32::from_le_bytes([t[4 * j], t[4 * j + 1], t[4 * j + 2], t[4 * j + 3]]);
+        let id = word(2);
+        instance[x] = id;
+        depth[x] = f32::from_bits(word(1));
+        let c = if id == 0 {
+            background
+        } else {
+            let p = word(0);
+            [p as u8, (p >> 8) as u8, (p >> 16) as u8]
+        };
+        rgb[3 * x..3 * x + 3].copy_from_slice(&c);
+        if let Some(n) = normals.as_deref_mut() {
+            if id != 0 {
+                n[x] = oct_decode(word(3));
+            }
+        }
+    }
+}
+
+/// The [`Frame`] of the mapped main target (`pitch` bytes per row), rows unpacked on rayon.
+/// Background pixels get the scene's background colour, depth 0 and a zero normal.
+fn unpack_frame(bytes: &[u8], scene: &RenderScene, pitch: usize) -> Frame {
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    let (wu, n) = (w as usize, w as usize * h as usize);
+    let bg = scene.background;
+    let mut rgb = vec![0u8; 3 * n];
+    let mut depth = vec![0f32; n];
+    let mut instance = vec![0u32; n];
+    let mut normals = if scene.normals {
+        vec![Vec3::ZERO; n]
+    } else {
+        Vec::new()
+    };
+    let row_len = MAIN_TEXEL as usize * wu;
+    let rows = rgb
+        .par_chunks_mut(3 * wu.max(1))
+        .zip(depth.par_chunks_mut(wu.max(1)))
+        .zip(instance.par_chunks_mut(wu.max(1)))
+        .enumerate();
+    if scene.normals {
+        rows.zip(normals.par_chunks_mut(wu.max(1)))
+            .for_each(|((y, ((c, z), id)), nr)| {
+                unpack_row(&bytes[y * pitch..][..row_len], bg, c, z, id, Some(nr));
+            });
+    } else {
+        rows.for_each(|(y, ((c, z), id))| {
+            unpack_row(&bytes[y * pitch..][..row_len], bg, c, z, id, None);
+        });
+    }
+    Frame {
+        rgb: image::RgbImage::from_raw(w, h, rgb).expect("w*h*3 bytes"),
+        depth: DepthMap {
+            width: w,
+            height: h,
+            data: depth,
+        },
+        instance,
+        normals: scene.normals.then_some(normals),
+    }
 }
 
 impl Renderer for WgpuRenderer {
@@ -926,50 +1217,8 @@ impl Renderer for WgpuRenderer {
     }
 
     fn render(&mut self, scene: &RenderScene) -> Result<Frame, RenderError> {
-        let mut clock = std::time::Instant::now();
-        validate_scene(scene, self.meshes.len())?;
-        let k = scene.camera;
-        let (w, h) = (k.width, k.height);
-        self.ensure_targets(w, h)?;
-        let proj = projection(&k, 0, 0, w, h);
-        self.write_object_uniforms(scene, &vec![proj; scene.objects.len()]);
-        self.write_frame_uniforms(scene);
-        let read: &[usize] = if scene.normals {
-            &[0, 1, 2, 3]
-        } else {
-            &[0, 1, 2]
-        };
-        self.times.lap("frame: uniforms", &mut clock);
-        let bufs = self.draw_frame(scene, (w, h), read)?;
-        clock = std::time::Instant::now();
-        let instance: Vec<u32> = words(&bufs[2]).collect();
-        let depth: Vec<f32> = words(&bufs[1]).map(f32::from_bits).collect();
-        let bg = scene.background;
-        let mut rgb = Vec::with_capacity((w * h * 3) as usize);
-        for (px, &id) in bufs[0].chunks_exact(4).zip(&instance) {
-            if id == 0 {
-                rgb.extend_from_slice(&bg);
-            } else {
-                rgb.extend_from_slice(&px[..3]);
-            }
-        }
-        let normals = scene.normals.then(|| {
-            words(&bufs[3])
-                .zip(&instance)
-                .map(|(p, &id)| if id == 0 { Vec3::ZERO } else { oct_decode(p) })
-                .collect()
-        });
-        self.times.lap("frame: unpack", &mut clock);
-        Ok(Frame {
-            rgb: image::RgbImage::from_raw(w, h, rgb).expect("w*h*3 bytes"),
-            depth: DepthMap {
-                width: w,
-                height: h,
-                data: depth,
-            },
-            instance,
-            normals,
-        })
+        let (frame, _) = self.render_impl(scene, true, 0, 1, false)?;
+        Ok(frame.expect("asked for a frame"))
     }
 
     fn render_silhouettes(
@@ -977,69 +1226,18 @@ impl Renderer for WgpuRenderer {
         scene: &RenderScene,
         canvas_scale: u32,
     ) -> Result<Vec<Silhouette>, RenderError> {
-        let mut clock = std::time::Instant::now();
-        validate_scene(scene, self.meshes.len())?;
-        let (ck, ox, oy) = canvas(&scene.camera, canvas_scale)?;
-        let limit = self.device.limits().max_texture_dimension_2d;
-        if ck.width > limit || ck.height > limit {
-            return Err(RenderError::BadScene(format!(
-                "silhouette canvas {}×{} exceeds the adapter's limit {limit}",
-                ck.width, ck.height
-            )));
-        }
-        let regions: Vec<Option<Region>> = scene
-            .objects
-            .iter()
-            .map(|o| object_region(&ck, &self.meshes[o.mesh_index].prep, &o.pose))
-            .collect();
-        let sizes: Vec<(u32, u32)> = regions
-            .iter()
-            .map(|r| r.map_or((0, 0), |r| (r.w, r.h)))
-            .collect();
-        // A narrow atlas keeps the per-frame clear small; once grown, its width is used whole.
-        let widest = sizes.iter().map(|s| s.0).max().unwrap_or(0);
-        let page_w = widest
-            .max(512)
-            .max(self.atlas.as_ref().map_or(0, |a| a.w))
-            .min(limit);
-        let (places, pages) = shelf_pack(&sizes, page_w, limit);
-        let tallest = pages.iter().copied().max().unwrap_or(1).max(1);
-        // Round the atlas up so that a run's varying scenes settle on one size.
-        self.ensure_atlas(page_w, (tallest.div_ceil(256) * 256).min(limit));
-        let projs: Vec<[f32; 4]> = regions
-            .iter()
-            .map(|r| r.map_or([0.0; 4], |r| projection(&ck, r.x0, r.y0, r.w, r.h)))
-            .collect();
-        self.write_object_uniforms(scene, &projs);
-        self.write_frame_uniforms(scene);
-        self.times
-            .lap("silhouettes: regions + pack + uniforms", &mut clock);
-        let mut depths: Vec<Vec<f32>> = vec![Vec::new(); scene.objects.len()];
-        for page in 0..pages.len() {
-            for (i, zs) in self.draw_silhouette_page(scene, &regions, &places, page)? {
-                depths[i] = zs;
-            }
-        }
-        clock = std::time::Instant::now();
-        let out = scene
-            .objects
-            .iter()
-            .enumerate()
-            .map(|(i, o)| {
-                silhouette_from_region(
-                    i,
-                    o.instance_id,
-                    &scene.camera,
-                    regions[i],
-                    &depths[i],
-                    ox,
-                    oy,
-                )
-            })
-            .collect();
-        self.times
-            .lap("silhouettes: crop to image + count + bbox", &mut clock);
-        Ok(out)
+        let n = scene.objects.len();
+        Ok(self.render_impl(scene, false, n, canvas_scale, false)?.1)
+    }
+
+    fn render_with_silhouettes(
+        &mut self,
+        scene: &RenderScene,
+        silhouettes_of: usize,
+        canvas_scale: u32,
+    ) -> Result<(Frame, Vec<Silhouette>), RenderError> {
+        let (frame, sils) = self.render_impl(scene, true, silhouettes_of, canvas_scale, true)?;
+        Ok((frame.expect("asked for a frame"), sils))
     }
 
     fn take_phase_times(&mut self) -> super::PhaseTimes {

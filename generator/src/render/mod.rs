@@ -203,6 +203,25 @@ pub trait Renderer: Send {
         scene: &RenderScene,
         canvas_scale: u32,
     ) -> Result<Vec<Silhouette>, RenderError>;
+    /// [`render`](Renderer::render) of the whole scene and
+    /// [`render_silhouettes`](Renderer::render_silhouettes) of its first `silhouettes_of`
+    /// objects (all of them when it exceeds their number), in one call: what the generator's
+    /// render thread needs per frame (its annotated objects come first, distractors after).
+    /// The results are those of the two calls. The default makes the two calls; the wgpu
+    /// backend does it in one submission and derives the silhouettes of objects that project
+    /// wholly inside the image from the main pass.
+    fn render_with_silhouettes(
+        &mut self,
+        scene: &RenderScene,
+        silhouettes_of: usize,
+        canvas_scale: u32,
+    ) -> Result<(Frame, Vec<Silhouette>), RenderError> {
+        let frame = self.render(scene)?;
+        let mut annotated = scene.clone();
+        annotated.objects.truncate(silhouettes_of);
+        let silhouettes = self.render_silhouettes(&annotated, canvas_scale)?;
+        Ok((frame, silhouettes))
+    }
     /// Seconds spent in each internal phase since the last call (then reset), in a fixed
     /// order; for profiling only (`bico bench render`). The default reports nothing.
     fn take_phase_times(&mut self) -> PhaseTimes {
@@ -514,6 +533,51 @@ pub(crate) fn object_region(
     })
 }
 
+/// The region of `camera`'s image that holds the whole silhouette of the mesh under `pose`,
+/// when there is one: the projected bounding box (8 corners, one pixel of margin), provided
+/// every corner lies more than 1e-4 m in front of the near plane `near` (metres, planar z) and
+/// the box lies wholly inside the image. `None` otherwise (the silhouette may leave the image,
+/// or reach behind the near plane). Then the silhouette on any enlarged canvas is this region's
+/// silhouette, shifted: its pixel count and box need no canvas.
+pub(crate) fn region_inside_image(
+    camera: &Intrinsics,
+    mesh: &PreparedMesh,
+    pose: &Pose32,
+    near: f32,
+) -> Option<Region> {
+    let (mut umin, mut vmin, mut umax, mut vmax) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for i in 0..8 {
+        let c = Vec3::new(
+            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
+            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
+            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
+        );
+        let p: DVec3 = pose.apply(c).as_dvec3();
+        if !(p.z > near as f64 + 1e-4) {
+            return None;
+        }
+        let uv = camera.project(p)?;
+        umin = umin.min(uv.x);
+        vmin = vmin.min(uv.y);
+        umax = umax.max(uv.x);
+        vmax = vmax.max(uv.y);
+    }
+    let x0 = (umin - 1.0).floor();
+    let y0 = (vmin - 1.0).floor();
+    let x1 = (umax + 1.0).ceil();
+    let y1 = (vmax + 1.0).ceil();
+    let inside = x0 >= 0.0
+        && y0 >= 0.0
+        && x1 <= camera.width as f64 - 1.0
+        && y1 <= camera.height as f64 - 1.0;
+    inside.then(|| Region {
+        x0: x0 as u32,
+        y0: y0 as u32,
+        w: (x1 - x0) as u32 + 1,
+        h: (y1 - y0) as u32 + 1,
+    })
+}
+
 /// Crops a silhouette rendered on a canvas region into a [`Silhouette`].
 /// `zs` holds the region's planar depths (row-major `region.w × region.h`).
 pub(crate) fn silhouette_from_region(
@@ -671,6 +735,51 @@ mod tests {
         let one = 32767u32;
         assert!((oct_decode(one | (one << 16)) + Vec3::Z).length() < 1e-4);
         assert!((oct_decode(one) - Vec3::X).length() < 1e-4);
+    }
+
+    proptest::proptest! {
+        /// When a region is given, it lies in the image and holds every vertex's projection
+        /// with at least half a pixel to spare.
+        #[test]
+        fn region_inside_image_holds_every_vertex(
+            x in -0.4f32..0.4, y in -0.3f32..0.3, z in 0.05f32..1.5,
+            ax in -1.0f32..1.0, ay in -1.0f32..1.0, az in -1.0f32..1.0, angle in 0.0f32..6.3,
+        ) {
+            let k = Intrinsics::new(300.0, 310.0, 80.5, 60.2, 160, 120).unwrap();
+            let mesh = crate::shapes::cuboid(Vec3::new(0.06, 0.03, 0.1));
+            let prep = prepare_mesh(0, &mesh).unwrap();
+            let axis = Vec3::new(ax, ay, az).normalize_or(Vec3::X);
+            let pose = Pose32::new(glam::Mat3::from_axis_angle(axis, angle), Vec3::new(x, y, z));
+            if let Some(r) = region_inside_image(&k, &prep, &pose, 0.01) {
+                proptest::prop_assert!(r.x0 + r.w <= k.width && r.y0 + r.h <= k.height);
+                for p in &prep.positions {
+                    let uv = k.project(pose.apply(*p).as_dvec3()).unwrap();
+                    proptest::prop_assert!(uv.x >= r.x0 as f64 + 0.5);
+                    proptest::prop_assert!(uv.y >= r.y0 as f64 + 0.5);
+                    proptest::prop_assert!(uv.x <= (r.x0 + r.w - 1) as f64 - 0.5);
+                    proptest::prop_assert!(uv.y <= (r.y0 + r.h - 1) as f64 - 0.5);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn region_inside_image_declines_truncated_and_near_objects() {
+        let k = Intrinsics::new(300.0, 310.0, 80.5, 60.2, 160, 120).unwrap();
+        let prep = prepare_mesh(0, &crate::shapes::cuboid(Vec3::splat(0.05))).unwrap();
+        let at = |t: Vec3| Pose32::new(glam::Mat3::IDENTITY, t);
+        let centred = region_inside_image(&k, &prep, &at(Vec3::new(0.0, 0.0, 0.8)), 0.01);
+        let r = centred.expect("a small centred cube is inside the image");
+        // 0.05 m at 0.8 m is 18.75 px wide; plus the margin and rounding.
+        assert!((19..=25).contains(&r.w), "{r:?}");
+        // Crossing the left border, behind the camera, or through the near plane.
+        for t in [
+            Vec3::new(-0.22, 0.0, 0.8),
+            Vec3::new(0.0, 0.0, -0.8),
+            Vec3::new(0.0, 0.0, 0.02),
+        ] {
+            assert_eq!(region_inside_image(&k, &prep, &at(t), 0.01), None, "{t}");
+        }
     }
 
     #[test]

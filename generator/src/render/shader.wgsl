@@ -1,5 +1,8 @@
-// bico renderer: exact pinhole projection from cam_K, planar z and instance ids as integer
-// targets, Blinn-Phong in linear light. The shading mirrors `render::shade` (mod.rs) line by line.
+// bico renderer: exact pinhole projection from cam_K, one packed integer target per frame
+// (sRGB colour, planar z bits, instance id, octahedral normal), Blinn-Phong in linear light.
+// The shading mirrors `render::shade` and the sRGB encoding `render::linear_to_srgb` (mod.rs)
+// line by line. The fold pass (`fs_fold`) writes each object's own nearest planar z into its
+// image region of a storage buffer with an atomic, occluded fragments included.
 
 struct LightU {
     // xyz: position (w = 1, point light) or travel direction (w = 0, directional), camera frame.
@@ -18,17 +21,22 @@ struct FrameU {
 struct ObjectU {
     mv: mat4x4<f32>,
     nm: mat4x4<f32>,
-    // instance id, has texture, unused, unused.
+    // instance id, has texture, fold region height (fold pass only), unused.
     info: vec4<u32>,
     // x_clip = proj.x * x + proj.y * z; y_clip = proj.z * y + proj.w * z (OpenCV camera frame),
     // per object so that each silhouette can have its own viewport region.
     proj: vec4<f32>,
+    // Fold pass only: image region x0, y0, width, and the region's first word in `fold`.
+    fold: vec4<u32>,
 };
 
 @group(0) @binding(0) var<uniform> fr: FrameU;
 @group(1) @binding(0) var<uniform> ob: ObjectU;
 @group(2) @binding(0) var tex: texture_2d<f32>;
 @group(2) @binding(1) var samp: sampler;
+// Fold pass only (its own layout's group 2): per object region, !bits(z) of the nearest
+// fragment (atomicMax of the complement = min z; 0 = no fragment).
+@group(2) @binding(2) var<storage, read_write> fold: array<atomic<u32>>;
 
 struct VIn {
     @location(0) pos: vec3<f32>,
@@ -76,15 +84,22 @@ fn oct_encode(n: vec3<f32>) -> u32 {
     return pack2x16snorm(p);
 }
 
-struct FOut {
-    @location(0) colour: vec4<f32>,
-    @location(1) z: u32,
-    @location(2) id: u32,
-    @location(3) n: u32,
-};
+// Linear to 8-bit sRGB, clamped, rounded to nearest: `render::linear_to_srgb`.
+fn srgb8(c: f32) -> u32 {
+    let x = clamp(c, 0.0, 1.0);
+    var s: f32;
+    if x <= 0.0031308 {
+        s = x * 12.92;
+    } else {
+        s = 1.055 * pow(x, 1.0 / 2.4) - 0.055;
+    }
+    return u32(clamp(floor(s * 255.0 + 0.5), 0.0, 255.0));
+}
 
+// The packed texel: x = sRGB r | g << 8 | b << 16, y = planar z bits, z = instance id,
+// w = octahedral normal.
 @fragment
-fn fs(i: VOut) -> FOut {
+fn fs(i: VOut) -> @location(0) vec4<u32> {
     var n = normalize(i.n);
     if dot(n, -i.pc) < 0.0 {
         n = -n;
@@ -112,12 +127,22 @@ fn fs(i: VOut) -> FOut {
             spec += lt.c.rgb * pow(max(dot(n, h), 0.0), fr.params.z);
         }
     }
-    var o: FOut;
-    o.colour = vec4<f32>(albedo * diffuse + spec * fr.params.y, 1.0);
-    o.z = bitcast<u32>(i.pc.z);
-    o.id = ob.info.x;
-    o.n = oct_encode(n);
-    return o;
+    let c = albedo * diffuse + spec * fr.params.y;
+    let rgb = srgb8(c.r) | (srgb8(c.g) << 8u) | (srgb8(c.b) << 16u);
+    return vec4<u32>(rgb, bitcast<u32>(i.pc.z), ob.info.x, oct_encode(n));
+}
+
+// Fold pass: no depth test, nothing written to the target (its write mask is empty); every
+// fragment of the object min-reduces its planar z into the object's region.
+@fragment
+fn fs_fold(i: VOut) -> @location(0) vec4<u32> {
+    let px = u32(i.clip.x);
+    let py = u32(i.clip.y);
+    let r = ob.fold;
+    if px >= r.x && py >= r.y && px - r.x < r.z && py - r.y < ob.info.z {
+        atomicMax(&fold[r.w + (py - r.y) * r.z + (px - r.x)], ~bitcast<u32>(i.pc.z));
+    }
+    return vec4<u32>(0u);
 }
 
 // Silhouette pass: planar z only.
