@@ -149,23 +149,40 @@ pub fn compute_visibility(
     let mut out = Vec::with_capacity(silhouettes.len());
     for (i, sil) in silhouettes.iter().enumerate() {
         let obj = &scene.objects[i];
-        if sil.depth.data.len() != n {
+        let [wx0, wy0, ww, wh] = sil.window;
+        if sil.image_size != [w, h]
+            || wx0 as u64 + ww as u64 > w as u64
+            || wy0 as u64 + wh as u64 > h as u64
+            || sil.depth.data.len() != ww as usize * wh as usize
+        {
             return Err(VisibilityError::Mismatch(format!(
-                "silhouette {i} is not {w}×{h}"
+                "silhouette {i} is not of a {w}×{h} image or its window is inconsistent"
             )));
         }
         let mut mask = vec![0u8; n];
         let mut vis = vec![0u8; n];
         let mut vis_bop = vec![0u8; n];
         let mut valid = 0u64;
-        // Every in-image silhouette pixel lies in the canvas box clipped to the image: only
-        // that box is scanned (the result is the same as scanning the whole image).
-        let window = in_image_box(sil.bbox, w, h);
+        // Every in-image silhouette pixel lies in the canvas box clipped to the image and in
+        // the silhouette's window: only their intersection is scanned (the result is the same
+        // as scanning the whole image).
+        let window = in_image_box(sil.bbox, w, h).and_then(|[x0, y0, x1, y1]| {
+            let (wx0, wy0) = (wx0 as usize, wy0 as usize);
+            let (wx1, wy1) = (wx0 + ww as usize, wy0 + wh as usize);
+            let b = [
+                x0.max(wx0),
+                y0.max(wy0),
+                x1.min(wx1.max(1) - 1),
+                y1.min(wy1.max(1) - 1),
+            ];
+            (ww > 0 && wh > 0 && b[0] <= b[2] && b[1] <= b[3]).then_some(b)
+        });
         if let Some([x0, y0, x1, y1]) = window {
             for y in y0..=y1 {
+                let srow = &sil.depth.data[(y - wy0 as usize) * ww as usize..][..ww as usize];
                 for x in x0..=x1 {
                     let p = y * w as usize + x;
-                    let zs = sil.depth.data[p];
+                    let zs = srow[x - wx0 as usize];
                     if zs <= 0.0 {
                         continue;
                     }
@@ -451,7 +468,7 @@ mod tests {
         let hidden = &v[2];
         let in_band = (50..60)
             .flat_map(|y| (0..w as u32).map(move |x| (x, y)))
-            .filter(|&(x, y)| sil[2].depth.get(x, y) > 0.0)
+            .filter(|&(x, y)| sil[2].depth_at(x, y) > 0.0)
             .count() as u64;
         assert!(in_band > 0);
         assert_eq!(hidden.gt_info_bop.px_count_visib, in_band);

@@ -272,7 +272,8 @@ fn silhouette_diff(a: &[Silhouette], b: &[Silhouette]) -> SilhouetteDiff {
             (None, None) => {}
             _ => d.bbox = i64::MAX,
         }
-        for (&za, &zb) in x.depth.data.iter().zip(&y.depth.data) {
+        let (dx, dy) = (x.image_depth(), y.image_depth());
+        for (&za, &zb) in dx.data.iter().zip(&dy.data) {
             match (za > 0.0, zb > 0.0) {
                 (true, true) => d.depth = d.depth.max((za - zb).abs() as f64),
                 (false, false) => {}

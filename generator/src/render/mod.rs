@@ -152,6 +152,10 @@ pub struct Frame {
 }
 
 /// One object's full (amodal) silhouette, rendered alone on an enlarged canvas.
+///
+/// The in-image depth is kept only over [`window`](Silhouette::window), a rectangle of the image
+/// that holds every in-image silhouette pixel (an object covers a small part of the image: a
+/// full-image map per object would cost more to allocate and clear than to render).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Silhouette {
     /// Position of the object in `RenderScene::objects`.
@@ -163,21 +167,51 @@ pub struct Silhouette {
     /// Inclusive `[x_min, y_min, x_max, y_max]` of the canvas silhouette, shifted back to image
     /// pixel coordinates; not clipped (may be negative or past the image). `None` when empty.
     pub bbox: Option<[i64; 4]>,
-    /// The in-image part: planar z in metres of the object alone, 0 outside its silhouette.
+    /// Image size `[W, H]`, pixels.
+    pub image_size: [u32; 2],
+    /// `[x0, y0, w, h]`: the image pixels `[x0, x0 + w) × [y0, y0 + h)` that [`depth`] covers;
+    /// every in-image silhouette pixel lies inside (w = h = 0 when none does).
+    ///
+    /// [`depth`]: Silhouette::depth
+    pub window: [u32; 4],
+    /// Planar z in metres of the object alone over `window` (`w × h`), 0 outside its
+    /// silhouette.
     pub depth: DepthMap,
 }
 
 impl Silhouette {
-    /// The in-image amodal mask, 255 inside, 0 outside.
+    /// Planar z of the object alone at image pixel `(u, v)`, metres; 0 outside its silhouette.
+    pub fn depth_at(&self, u: u32, v: u32) -> f32 {
+        let [x0, y0, w, h] = self.window;
+        if u < x0 || v < y0 || u - x0 >= w || v - y0 >= h {
+            return 0.0;
+        }
+        self.depth.data[((v - y0) * w + (u - x0)) as usize]
+    }
+
+    /// The in-image depth as a full `W × H` map (0 outside the silhouette).
+    pub fn image_depth(&self) -> DepthMap {
+        let [iw, ih] = self.image_size;
+        let [x0, y0, w, _] = self.window;
+        let mut out = DepthMap::zeros(iw, ih);
+        if w > 0 {
+            for (r, row) in self.depth.data.chunks_exact(w as usize).enumerate() {
+                let start = (y0 as usize + r) * iw as usize + x0 as usize;
+                out.data[start..start + w as usize].copy_from_slice(row);
+            }
+        }
+        out
+    }
+
+    /// The in-image amodal mask (`W × H`), 255 inside, 0 outside.
     pub fn mask(&self) -> image::GrayImage {
-        let data = self
-            .depth
+        let d = self.image_depth();
+        let data = d
             .data
             .iter()
             .map(|&z| if z > 0.0 { 255 } else { 0 })
             .collect();
-        image::GrayImage::from_raw(self.depth.width, self.depth.height, data)
-            .expect("depth has width*height values")
+        image::GrayImage::from_raw(d.width, d.height, data).expect("depth has width*height values")
     }
 
     /// Number of silhouette pixels inside the image.
@@ -579,7 +613,8 @@ pub(crate) fn region_inside_image(
 }
 
 /// Crops a silhouette rendered on a canvas region into a [`Silhouette`].
-/// `zs` holds the region's planar depths (row-major `region.w × region.h`).
+/// `zs` holds the region's planar depths (row-major `region.w × region.h`); the canvas pixel
+/// `(x, y)` is the image pixel `(x − ox, y − oy)`. The window is the region clipped to the image.
 pub(crate) fn silhouette_from_region(
     object: usize,
     instance_id: u32,
@@ -589,7 +624,19 @@ pub(crate) fn silhouette_from_region(
     ox: u32,
     oy: u32,
 ) -> Silhouette {
-    let mut depth = DepthMap::zeros(camera.width, camera.height);
+    let (iw, ih) = (camera.width as i64, camera.height as i64);
+    let mut window = [0u32; 4];
+    if let Some(r) = region {
+        let x0 = (r.x0 as i64 - ox as i64).max(0);
+        let y0 = (r.y0 as i64 - oy as i64).max(0);
+        let x1 = (r.x0 as i64 + r.w as i64 - ox as i64).min(iw);
+        let y1 = (r.y0 as i64 + r.h as i64 - oy as i64).min(ih);
+        if x1 > x0 && y1 > y0 {
+            window = [x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32];
+        }
+    }
+    let [wx0, wy0, ww, wh] = window.map(|c| c as i64);
+    let mut depth = DepthMap::zeros(ww as u32, wh as u32);
     let mut count = 0u64;
     let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
     if let Some(r) = region {
@@ -606,8 +653,8 @@ pub(crate) fn silhouette_from_region(
                 y0 = y0.min(v);
                 x1 = x1.max(u);
                 y1 = y1.max(v);
-                if u >= 0 && v >= 0 && u < camera.width as i64 && v < camera.height as i64 {
-                    depth.set(u as u32, v as u32, z);
+                if u >= wx0 && v >= wy0 && u < wx0 + ww && v < wy0 + wh {
+                    depth.set((u - wx0) as u32, (v - wy0) as u32, z);
                 }
             }
         }
@@ -617,6 +664,8 @@ pub(crate) fn silhouette_from_region(
         instance_id,
         px_count_all: count,
         bbox: (count > 0).then_some([x0, y0, x1, y1]),
+        image_size: [camera.width, camera.height],
+        window,
         depth,
     }
 }
@@ -780,6 +829,43 @@ mod tests {
         ] {
             assert_eq!(region_inside_image(&k, &prep, &at(t), 0.01), None, "{t}");
         }
+    }
+
+    #[test]
+    fn silhouette_window_is_the_region_clipped_to_the_image() {
+        // A 6×4 image on a 3× canvas (offset 6, 4); a 5×3 region straddling the left border.
+        let k = Intrinsics::new(10.0, 10.0, 3.0, 2.0, 6, 4).unwrap();
+        let r = Region {
+            x0: 3,
+            y0: 5,
+            w: 5,
+            h: 3,
+        };
+        // Silhouette pixels: canvas (4, 5) (outside the image) and (7, 6), (6, 7) (inside).
+        let mut zs = vec![0.0f32; 15];
+        zs[1] = 0.5; // (4, 5) → image (−2, 1)
+        zs[5 + 4] = 0.7; // (7, 6) → image (1, 2)
+        zs[10 + 3] = 0.9; // (6, 7) → image (0, 3)
+        let s = silhouette_from_region(2, 3, &k, Some(r), &zs, 6, 4);
+        assert_eq!(s.window, [0, 1, 2, 3]);
+        assert_eq!((s.depth.width, s.depth.height), (2, 3));
+        assert_eq!(s.px_count_all, 3);
+        assert_eq!(s.px_count_in_image(), 2);
+        assert_eq!(s.bbox, Some([-2, 1, 1, 3]));
+        assert_eq!(
+            (s.depth_at(1, 2), s.depth_at(0, 3), s.depth_at(0, 1)),
+            (0.7, 0.9, 0.0)
+        );
+        assert_eq!(s.depth_at(5, 3), 0.0);
+        let full = s.image_depth();
+        assert_eq!((full.width, full.height), (6, 4));
+        assert_eq!((full.get(1, 2), full.get(0, 3)), (0.7, 0.9));
+        assert_eq!(full.data.iter().filter(|&&z| z > 0.0).count(), 2);
+        assert_eq!(s.mask().get_pixel(1, 2).0, [255]);
+        // No region: an empty window.
+        let e = silhouette_from_region(0, 1, &k, None, &[], 6, 4);
+        assert_eq!((e.window, e.px_count_all, e.bbox), ([0; 4], 0, None));
+        assert_eq!(e.image_depth().data, vec![0.0; 24]);
     }
 
     #[test]
