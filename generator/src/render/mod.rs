@@ -587,7 +587,7 @@ pub(crate) fn region_inside_image(
             if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
         );
         let p: DVec3 = pose.apply(c).as_dvec3();
-        if !(p.z > near as f64 + 1e-4) {
+        if !p.z.is_finite() || p.z <= near as f64 + 1e-4 {
             return None;
         }
         let uv = camera.project(p)?;
