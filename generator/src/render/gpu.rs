@@ -13,13 +13,15 @@
 //! Silhouettes, two paths with the same results:
 //! - **Fold** ([`Renderer::render_with_silhouettes`] only): an object whose projected bounding
 //!   box (one pixel of margin, every corner in front of the near plane) lies wholly inside the
-//!   image has its whole amodal silhouette inside the image. In the main render pass, after the
-//!   scene, each such object is drawn again with a pipeline that has no depth test and writes
-//!   no target: its fragment shader min-reduces planar z with an atomic into the object's own
-//!   region of a storage buffer (regions packed one after the other). Fragment shaders with
-//!   storage writes run for occluded fragments too, so each object's unoccluded silhouette
-//!   depth comes out of the one pass. Used when the adapter can write storage buffers from
-//!   fragment shaders (`FRAGMENT_WRITABLE_STORAGE`), else everything takes the atlas path.
+//!   image has its whole amodal silhouette inside the image. The main pass draws such an object
+//!   with a second pipeline whose fragment shader shades as usual and also min-reduces planar
+//!   z with an atomic into the object's own region of a storage buffer (regions packed one
+//!   after the other). A fragment shader with storage writes runs before the depth test, for
+//!   occluded fragments too, so each object's unoccluded silhouette depth comes out of the one
+//!   pass with no second geometry pass (on llvmpipe this beat drawing the folded objects again
+//!   with a depth-test-free atomic-only pipeline, and the atlas, on both bench scenes). Used
+//!   when the adapter writes storage buffers from fragment shaders
+//!   (`FRAGMENT_WRITABLE_STORAGE`); else everything takes the atlas path.
 //! - **Atlas** (every other object, and [`Renderer::render_silhouettes`]): each object's region
 //!   of the enlarged canvas is shelf-packed into one atlas target; all objects of a page are
 //!   drawn in one pass (each with its own viewport, scissor and region projection; regions are
@@ -320,7 +322,7 @@ impl WgpuRenderer {
         let fold_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("fold"),
             entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 2,
+                binding: 0,
                 visibility: wgpu::ShaderStages::FRAGMENT,
                 ty: wgpu::BindingType::Buffer {
                     ty: wgpu::BufferBindingType::Storage { read_only: false },
@@ -330,24 +332,25 @@ impl WgpuRenderer {
                 count: None,
             }],
         });
-        let pipeline_layout = |group2: &wgpu::BindGroupLayout| {
+        let pipeline_layout = |group3: Option<&wgpu::BindGroupLayout>| {
             device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: Some("bico layout"),
-                bind_group_layouts: &[Some(&frame_layout), Some(&object_layout), Some(group2)],
+                bind_group_layouts: &[
+                    Some(&frame_layout),
+                    Some(&object_layout),
+                    Some(&texture_layout),
+                    group3,
+                ],
                 immediate_size: 0,
             })
         };
-        let layout = pipeline_layout(&texture_layout);
+        let layout = pipeline_layout(None);
         let vertex_layout = wgpu::VertexBufferLayout {
             array_stride: std::mem::size_of::<Vertex>() as u64,
             step_mode: wgpu::VertexStepMode::Vertex,
             attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x3, 3 => Float32x2],
         };
-        // `depth_test`: reverse-z Greater with writes; otherwise Always without writes.
-        let make = |entry: &str,
-                    layout: &wgpu::PipelineLayout,
-                    target: wgpu::ColorTargetState,
-                    depth_test: bool| {
+        let make = |entry: &str, layout: &wgpu::PipelineLayout, target: wgpu::ColorTargetState| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(entry),
                 layout: Some(layout),
@@ -364,12 +367,8 @@ impl WgpuRenderer {
                 },
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(depth_test),
-                    depth_compare: Some(if depth_test {
-                        wgpu::CompareFunction::Greater
-                    } else {
-                        wgpu::CompareFunction::Always
-                    }),
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Greater),
                     stencil: Default::default(),
                     bias: Default::default(),
                 }),
@@ -389,24 +388,17 @@ impl WgpuRenderer {
             blend: None,
             write_mask,
         };
-        let pipeline = make(
-            "fs",
-            &layout,
-            target(MAIN_FORMAT, wgpu::ColorWrites::ALL),
-            true,
-        );
+        let pipeline = make("fs", &layout, target(MAIN_FORMAT, wgpu::ColorWrites::ALL));
         let silhouette_pipeline = make(
             "fs_depth",
             &layout,
             target(UINT_FORMAT, wgpu::ColorWrites::ALL),
-            true,
         );
         let fold_pipeline = fold_ok.then(|| {
             make(
-                "fs_fold",
-                &pipeline_layout(&fold_layout),
-                target(MAIN_FORMAT, wgpu::ColorWrites::empty()),
-                false,
+                "fs_shade_fold",
+                &pipeline_layout(Some(&fold_layout)),
+                target(MAIN_FORMAT, wgpu::ColorWrites::ALL),
             )
         });
         if fold_pipeline.is_none() {
@@ -717,7 +709,7 @@ impl WgpuRenderer {
             label: Some("silhouette fold"),
             layout: &self.fold_layout,
             entries: &[wgpu::BindGroupEntry {
-                binding: 2,
+                binding: 0,
                 resource: buf.as_entire_binding(),
             }],
         });
@@ -923,8 +915,8 @@ impl WgpuRenderer {
         Ok((frame, sils))
     }
 
-    /// Encodes the main pass: every object with the shading pipeline, then (fold) each object
-    /// of `folded` again with the fold pipeline.
+    /// Encodes the main pass: every object, those of `folded` with the fold pipeline (shading
+    /// plus the atomic silhouette write), the others with the plain one.
     fn encode_main_pass(
         &self,
         enc: &mut wgpu::CommandEncoder,
@@ -955,32 +947,29 @@ impl WgpuRenderer {
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        pass.set_pipeline(&self.pipeline);
+        // Folded objects are drawn with the fold pipeline, the others with the plain one, in
+        // scene order (the order decides depth ties, so the frame equals `render`'s).
+        let shade_fold = match (&self.fold_pipeline, &self.fold) {
+            (Some(p), Some((_, g, _))) if folded.iter().any(|f| f.is_some()) => {
+                pass.set_bind_group(3, g, &[]);
+                Some(p)
+            }
+            _ => None,
+        };
         pass.set_bind_group(0, &self.frame_group, &[]);
+        let mut current = None;
         for (i, o) in scene.objects.iter().enumerate() {
+            let fold_it = shade_fold.is_some() && folded.get(i).is_some_and(|f| f.is_some());
+            if current != Some(fold_it) {
+                pass.set_pipeline(match shade_fold {
+                    Some(p) if fold_it => p,
+                    _ => &self.pipeline,
+                });
+                current = Some(fold_it);
+            }
             let m = &self.meshes[o.mesh_index];
             pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
             pass.set_bind_group(2, &m.texture_group, &[]);
-            pass.set_vertex_buffer(0, m.vertices.slice(..));
-            pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
-            pass.draw_indexed(0..m.index_count, 0, 0..1);
-        }
-        let (Some(fold_pipeline), Some((_, fold_group, _))) = (&self.fold_pipeline, &self.fold)
-        else {
-            return;
-        };
-        if folded.iter().all(|f| f.is_none()) {
-            return;
-        }
-        pass.set_pipeline(fold_pipeline);
-        pass.set_bind_group(0, &self.frame_group, &[]);
-        pass.set_bind_group(2, fold_group, &[]);
-        for (i, f) in folded.iter().enumerate() {
-            if f.is_none() {
-                continue;
-            }
-            let m = &self.meshes[scene.objects[i].mesh_index];
-            pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
             pass.set_vertex_buffer(0, m.vertices.slice(..));
             pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
             pass.draw_indexed(0..m.index_count, 0, 0..1);

@@ -1,8 +1,9 @@
 // bico renderer: exact pinhole projection from cam_K, one packed integer target per frame
 // (sRGB colour, planar z bits, instance id, octahedral normal), Blinn-Phong in linear light.
 // The shading mirrors `render::shade` and the sRGB encoding `render::linear_to_srgb` (mod.rs)
-// line by line. The fold pass (`fs_fold`) writes each object's own nearest planar z into its
-// image region of a storage buffer with an atomic, occluded fragments included.
+// line by line. For a folded object (`fs_shade_fold`) the main pass also writes the object's
+// own nearest planar z into its image region of a storage buffer with an atomic, occluded
+// fragments included.
 
 struct LightU {
     // xyz: position (w = 1, point light) or travel direction (w = 0, directional), camera frame.
@@ -21,12 +22,12 @@ struct FrameU {
 struct ObjectU {
     mv: mat4x4<f32>,
     nm: mat4x4<f32>,
-    // instance id, has texture, fold region height (fold pass only), unused.
+    // instance id, has texture, fold region height (0: not folded), unused.
     info: vec4<u32>,
     // x_clip = proj.x * x + proj.y * z; y_clip = proj.z * y + proj.w * z (OpenCV camera frame),
     // per object so that each silhouette can have its own viewport region.
     proj: vec4<f32>,
-    // Fold pass only: image region x0, y0, width, and the region's first word in `fold`.
+    // Folded objects only: image region x0, y0, width, and the region's first word in `fold`.
     fold: vec4<u32>,
 };
 
@@ -34,9 +35,9 @@ struct ObjectU {
 @group(1) @binding(0) var<uniform> ob: ObjectU;
 @group(2) @binding(0) var tex: texture_2d<f32>;
 @group(2) @binding(1) var samp: sampler;
-// Fold pass only (its own layout's group 2): per object region, !bits(z) of the nearest
-// fragment (atomicMax of the complement = min z; 0 = no fragment).
-@group(2) @binding(2) var<storage, read_write> fold: array<atomic<u32>>;
+// Fold pipelines only (group 3): per object region, !bits(z) of the nearest fragment
+// (atomicMax of the complement = min z; 0 = no fragment).
+@group(3) @binding(0) var<storage, read_write> fold: array<atomic<u32>>;
 
 struct VIn {
     @location(0) pos: vec3<f32>,
@@ -98,8 +99,7 @@ fn srgb8(c: f32) -> u32 {
 
 // The packed texel: x = sRGB r | g << 8 | b << 16, y = planar z bits, z = instance id,
 // w = octahedral normal.
-@fragment
-fn fs(i: VOut) -> @location(0) vec4<u32> {
+fn shade_texel(i: VOut) -> vec4<u32> {
     var n = normalize(i.n);
     if dot(n, -i.pc) < 0.0 {
         n = -n;
@@ -132,17 +132,27 @@ fn fs(i: VOut) -> @location(0) vec4<u32> {
     return vec4<u32>(rgb, bitcast<u32>(i.pc.z), ob.info.x, oct_encode(n));
 }
 
-// Fold pass: no depth test, nothing written to the target (its write mask is empty); every
-// fragment of the object min-reduces its planar z into the object's region.
 @fragment
-fn fs_fold(i: VOut) -> @location(0) vec4<u32> {
+fn fs(i: VOut) -> @location(0) vec4<u32> {
+    return shade_texel(i);
+}
+
+// Min-reduces the fragment's planar z into the object's fold region (height 0: no region).
+fn fold_min(i: VOut) {
     let px = u32(i.clip.x);
     let py = u32(i.clip.y);
     let r = ob.fold;
     if px >= r.x && py >= r.y && px - r.x < r.z && py - r.y < ob.info.z {
         atomicMax(&fold[r.w + (py - r.y) * r.z + (px - r.x)], ~bitcast<u32>(i.pc.z));
     }
-    return vec4<u32>(0u);
+}
+
+// The main pass for a folded object: shading, and (the storage write turns the early depth
+// test off, so occluded fragments run too) the object's own nearest z into its region.
+@fragment
+fn fs_shade_fold(i: VOut) -> @location(0) vec4<u32> {
+    fold_min(i);
+    return shade_texel(i);
 }
 
 // Silhouette pass: planar z only.
