@@ -152,6 +152,10 @@ pub struct Frame {
 }
 
 /// One object's full (amodal) silhouette, rendered alone on an enlarged canvas.
+///
+/// The in-image depth is kept only over [`window`](Silhouette::window), a rectangle of the image
+/// that holds every in-image silhouette pixel (an object covers a small part of the image: a
+/// full-image map per object would cost more to allocate and clear than to render).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Silhouette {
     /// Position of the object in `RenderScene::objects`.
@@ -163,21 +167,51 @@ pub struct Silhouette {
     /// Inclusive `[x_min, y_min, x_max, y_max]` of the canvas silhouette, shifted back to image
     /// pixel coordinates; not clipped (may be negative or past the image). `None` when empty.
     pub bbox: Option<[i64; 4]>,
-    /// The in-image part: planar z in metres of the object alone, 0 outside its silhouette.
+    /// Image size `[W, H]`, pixels.
+    pub image_size: [u32; 2],
+    /// `[x0, y0, w, h]`: the image pixels `[x0, x0 + w) × [y0, y0 + h)` that [`depth`] covers;
+    /// every in-image silhouette pixel lies inside (w = h = 0 when none does).
+    ///
+    /// [`depth`]: Silhouette::depth
+    pub window: [u32; 4],
+    /// Planar z in metres of the object alone over `window` (`w × h`), 0 outside its
+    /// silhouette.
     pub depth: DepthMap,
 }
 
 impl Silhouette {
-    /// The in-image amodal mask, 255 inside, 0 outside.
+    /// Planar z of the object alone at image pixel `(u, v)`, metres; 0 outside its silhouette.
+    pub fn depth_at(&self, u: u32, v: u32) -> f32 {
+        let [x0, y0, w, h] = self.window;
+        if u < x0 || v < y0 || u - x0 >= w || v - y0 >= h {
+            return 0.0;
+        }
+        self.depth.data[((v - y0) * w + (u - x0)) as usize]
+    }
+
+    /// The in-image depth as a full `W × H` map (0 outside the silhouette).
+    pub fn image_depth(&self) -> DepthMap {
+        let [iw, ih] = self.image_size;
+        let [x0, y0, w, _] = self.window;
+        let mut out = DepthMap::zeros(iw, ih);
+        if w > 0 {
+            for (r, row) in self.depth.data.chunks_exact(w as usize).enumerate() {
+                let start = (y0 as usize + r) * iw as usize + x0 as usize;
+                out.data[start..start + w as usize].copy_from_slice(row);
+            }
+        }
+        out
+    }
+
+    /// The in-image amodal mask (`W × H`), 255 inside, 0 outside.
     pub fn mask(&self) -> image::GrayImage {
-        let data = self
-            .depth
+        let d = self.image_depth();
+        let data = d
             .data
             .iter()
             .map(|&z| if z > 0.0 { 255 } else { 0 })
             .collect();
-        image::GrayImage::from_raw(self.depth.width, self.depth.height, data)
-            .expect("depth has width*height values")
+        image::GrayImage::from_raw(d.width, d.height, data).expect("depth has width*height values")
     }
 
     /// Number of silhouette pixels inside the image.
@@ -203,6 +237,25 @@ pub trait Renderer: Send {
         scene: &RenderScene,
         canvas_scale: u32,
     ) -> Result<Vec<Silhouette>, RenderError>;
+    /// [`render`](Renderer::render) of the whole scene and
+    /// [`render_silhouettes`](Renderer::render_silhouettes) of its first `silhouettes_of`
+    /// objects (all of them when it exceeds their number), in one call: what the generator's
+    /// render thread needs per frame (its annotated objects come first, distractors after).
+    /// The results are those of the two calls. The default makes the two calls; the wgpu
+    /// backend does it in one submission and derives the silhouettes of objects that project
+    /// wholly inside the image from the main pass.
+    fn render_with_silhouettes(
+        &mut self,
+        scene: &RenderScene,
+        silhouettes_of: usize,
+        canvas_scale: u32,
+    ) -> Result<(Frame, Vec<Silhouette>), RenderError> {
+        let frame = self.render(scene)?;
+        let mut annotated = scene.clone();
+        annotated.objects.truncate(silhouettes_of);
+        let silhouettes = self.render_silhouettes(&annotated, canvas_scale)?;
+        Ok((frame, silhouettes))
+    }
     /// Seconds spent in each internal phase since the last call (then reset), in a fixed
     /// order; for profiling only (`bico bench render`). The default reports nothing.
     fn take_phase_times(&mut self) -> PhaseTimes {
@@ -514,8 +567,54 @@ pub(crate) fn object_region(
     })
 }
 
+/// The region of `camera`'s image that holds the whole silhouette of the mesh under `pose`,
+/// when there is one: the projected bounding box (8 corners, one pixel of margin), provided
+/// every corner lies more than 1e-4 m in front of the near plane `near` (metres, planar z) and
+/// the box lies wholly inside the image. `None` otherwise (the silhouette may leave the image,
+/// or reach behind the near plane). Then the silhouette on any enlarged canvas is this region's
+/// silhouette, shifted: its pixel count and box need no canvas.
+pub(crate) fn region_inside_image(
+    camera: &Intrinsics,
+    mesh: &PreparedMesh,
+    pose: &Pose32,
+    near: f32,
+) -> Option<Region> {
+    let (mut umin, mut vmin, mut umax, mut vmax) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for i in 0..8 {
+        let c = Vec3::new(
+            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
+            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
+            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
+        );
+        let p: DVec3 = pose.apply(c).as_dvec3();
+        if !p.z.is_finite() || p.z <= near as f64 + 1e-4 {
+            return None;
+        }
+        let uv = camera.project(p)?;
+        umin = umin.min(uv.x);
+        vmin = vmin.min(uv.y);
+        umax = umax.max(uv.x);
+        vmax = vmax.max(uv.y);
+    }
+    let x0 = (umin - 1.0).floor();
+    let y0 = (vmin - 1.0).floor();
+    let x1 = (umax + 1.0).ceil();
+    let y1 = (vmax + 1.0).ceil();
+    let inside = x0 >= 0.0
+        && y0 >= 0.0
+        && x1 <= camera.width as f64 - 1.0
+        && y1 <= camera.height as f64 - 1.0;
+    inside.then(|| Region {
+        x0: x0 as u32,
+        y0: y0 as u32,
+        w: (x1 - x0) as u32 + 1,
+        h: (y1 - y0) as u32 + 1,
+    })
+}
+
 /// Crops a silhouette rendered on a canvas region into a [`Silhouette`].
-/// `zs` holds the region's planar depths (row-major `region.w × region.h`).
+/// `zs` holds the region's planar depths (row-major `region.w × region.h`); the canvas pixel
+/// `(x, y)` is the image pixel `(x − ox, y − oy)`. The window is the region clipped to the image.
 pub(crate) fn silhouette_from_region(
     object: usize,
     instance_id: u32,
@@ -525,7 +624,19 @@ pub(crate) fn silhouette_from_region(
     ox: u32,
     oy: u32,
 ) -> Silhouette {
-    let mut depth = DepthMap::zeros(camera.width, camera.height);
+    let (iw, ih) = (camera.width as i64, camera.height as i64);
+    let mut window = [0u32; 4];
+    if let Some(r) = region {
+        let x0 = (r.x0 as i64 - ox as i64).max(0);
+        let y0 = (r.y0 as i64 - oy as i64).max(0);
+        let x1 = (r.x0 as i64 + r.w as i64 - ox as i64).min(iw);
+        let y1 = (r.y0 as i64 + r.h as i64 - oy as i64).min(ih);
+        if x1 > x0 && y1 > y0 {
+            window = [x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32];
+        }
+    }
+    let [wx0, wy0, ww, wh] = window.map(|c| c as i64);
+    let mut depth = DepthMap::zeros(ww as u32, wh as u32);
     let mut count = 0u64;
     let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
     if let Some(r) = region {
@@ -542,8 +653,8 @@ pub(crate) fn silhouette_from_region(
                 y0 = y0.min(v);
                 x1 = x1.max(u);
                 y1 = y1.max(v);
-                if u >= 0 && v >= 0 && u < camera.width as i64 && v < camera.height as i64 {
-                    depth.set(u as u32, v as u32, z);
+                if u >= wx0 && v >= wy0 && u < wx0 + ww && v < wy0 + wh {
+                    depth.set((u - wx0) as u32, (v - wy0) as u32, z);
                 }
             }
         }
@@ -553,6 +664,8 @@ pub(crate) fn silhouette_from_region(
         instance_id,
         px_count_all: count,
         bbox: (count > 0).then_some([x0, y0, x1, y1]),
+        image_size: [camera.width, camera.height],
+        window,
         depth,
     }
 }
@@ -671,6 +784,88 @@ mod tests {
         let one = 32767u32;
         assert!((oct_decode(one | (one << 16)) + Vec3::Z).length() < 1e-4);
         assert!((oct_decode(one) - Vec3::X).length() < 1e-4);
+    }
+
+    proptest::proptest! {
+        /// When a region is given, it lies in the image and holds every vertex's projection
+        /// with at least half a pixel to spare.
+        #[test]
+        fn region_inside_image_holds_every_vertex(
+            x in -0.4f32..0.4, y in -0.3f32..0.3, z in 0.05f32..1.5,
+            ax in -1.0f32..1.0, ay in -1.0f32..1.0, az in -1.0f32..1.0, angle in 0.0f32..6.3,
+        ) {
+            let k = Intrinsics::new(300.0, 310.0, 80.5, 60.2, 160, 120).unwrap();
+            let mesh = crate::shapes::cuboid(Vec3::new(0.06, 0.03, 0.1));
+            let prep = prepare_mesh(0, &mesh).unwrap();
+            let axis = Vec3::new(ax, ay, az).normalize_or(Vec3::X);
+            let pose = Pose32::new(glam::Mat3::from_axis_angle(axis, angle), Vec3::new(x, y, z));
+            if let Some(r) = region_inside_image(&k, &prep, &pose, 0.01) {
+                proptest::prop_assert!(r.x0 + r.w <= k.width && r.y0 + r.h <= k.height);
+                for p in &prep.positions {
+                    let uv = k.project(pose.apply(*p).as_dvec3()).unwrap();
+                    proptest::prop_assert!(uv.x >= r.x0 as f64 + 0.5);
+                    proptest::prop_assert!(uv.y >= r.y0 as f64 + 0.5);
+                    proptest::prop_assert!(uv.x <= (r.x0 + r.w - 1) as f64 - 0.5);
+                    proptest::prop_assert!(uv.y <= (r.y0 + r.h - 1) as f64 - 0.5);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn region_inside_image_declines_truncated_and_near_objects() {
+        let k = Intrinsics::new(300.0, 310.0, 80.5, 60.2, 160, 120).unwrap();
+        let prep = prepare_mesh(0, &crate::shapes::cuboid(Vec3::splat(0.05))).unwrap();
+        let at = |t: Vec3| Pose32::new(glam::Mat3::IDENTITY, t);
+        let centred = region_inside_image(&k, &prep, &at(Vec3::new(0.0, 0.0, 0.8)), 0.01);
+        let r = centred.expect("a small centred cube is inside the image");
+        // 0.05 m at 0.8 m is 18.75 px wide; plus the margin and rounding.
+        assert!((19..=25).contains(&r.w), "{r:?}");
+        // Crossing the left border, behind the camera, or through the near plane.
+        for t in [
+            Vec3::new(-0.22, 0.0, 0.8),
+            Vec3::new(0.0, 0.0, -0.8),
+            Vec3::new(0.0, 0.0, 0.02),
+        ] {
+            assert_eq!(region_inside_image(&k, &prep, &at(t), 0.01), None, "{t}");
+        }
+    }
+
+    #[test]
+    fn silhouette_window_is_the_region_clipped_to_the_image() {
+        // A 6×4 image on a 3× canvas (offset 6, 4); a 5×3 region straddling the left border.
+        let k = Intrinsics::new(10.0, 10.0, 3.0, 2.0, 6, 4).unwrap();
+        let r = Region {
+            x0: 3,
+            y0: 5,
+            w: 5,
+            h: 3,
+        };
+        // Silhouette pixels: canvas (4, 5) (outside the image) and (7, 6), (6, 7) (inside).
+        let mut zs = vec![0.0f32; 15];
+        zs[1] = 0.5; // (4, 5) → image (−2, 1)
+        zs[5 + 4] = 0.7; // (7, 6) → image (1, 2)
+        zs[10 + 3] = 0.9; // (6, 7) → image (0, 3)
+        let s = silhouette_from_region(2, 3, &k, Some(r), &zs, 6, 4);
+        assert_eq!(s.window, [0, 1, 2, 3]);
+        assert_eq!((s.depth.width, s.depth.height), (2, 3));
+        assert_eq!(s.px_count_all, 3);
+        assert_eq!(s.px_count_in_image(), 2);
+        assert_eq!(s.bbox, Some([-2, 1, 1, 3]));
+        assert_eq!(
+            (s.depth_at(1, 2), s.depth_at(0, 3), s.depth_at(0, 1)),
+            (0.7, 0.9, 0.0)
+        );
+        assert_eq!(s.depth_at(5, 3), 0.0);
+        let full = s.image_depth();
+        assert_eq!((full.width, full.height), (6, 4));
+        assert_eq!((full.get(1, 2), full.get(0, 3)), (0.7, 0.9));
+        assert_eq!(full.data.iter().filter(|&&z| z > 0.0).count(), 2);
+        assert_eq!(s.mask().get_pixel(1, 2).0, [255]);
+        // No region: an empty window.
+        let e = silhouette_from_region(0, 1, &k, None, &[], 6, 4);
+        assert_eq!((e.window, e.px_count_all, e.bbox), ([0; 4], 0, None));
+        assert_eq!(e.image_depth().data, vec![0.0; 24]);
     }
 
     #[test]
