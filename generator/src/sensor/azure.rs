@@ -76,22 +76,27 @@ impl DepthNoise for AzureKinect {
         }
         let l = self.level;
         let shift = l * self.shift_sigma_px;
+        let m = self.clone(); // by value into the per-pixel closures
         // Steps 1 and 2 in one sweep, steps 3 and 4 in another.
         shift_then_noise(
             depth,
             seed,
             |_, _| {},
-            |_| shift,
-            |_, z, n| z + l * self.sigma_m(z) * n.normal(),
+            move |_| shift,
+            move |_, z, g| z + l * m.sigma_m(z) * g,
         );
         let thr = l * self.dark_grey_threshold;
         let rgb = input.rgb().map(|im| im.as_raw().as_slice());
-        drop_discontinuities_or(depth, self.discontinuity_m / l, |i| {
-            rgb.is_some_and(|px| {
-                let (r, g, b) = (px[3 * i], px[3 * i + 1], px[3 * i + 2]);
-                let grey = 0.299 * r as f32 + 0.587 * g as f32 + 0.114 * b as f32;
-                grey < thr
-            })
+        let w = depth.width as usize;
+        drop_discontinuities_or(depth, self.discontinuity_m / l, |v, row| {
+            let Some(px) = rgb else {
+                return;
+            };
+            let thr = thr;
+            for (z, p) in row.iter_mut().zip(px[3 * w * v..3 * w * (v + 1)].chunks_exact(3)) {
+                let grey = 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
+                *z = if grey < thr { 0.0 } else { *z };
+            }
         });
     }
 }

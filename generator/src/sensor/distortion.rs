@@ -9,7 +9,7 @@
 //! `field_seed` set it is the same for every frame (one "sensor"), otherwise it follows the
 //! frame seed. It never creates readings; a reading pushed to ≤ 0 is dropped.
 
-use super::{mix_seed, off, sanitize, valid, DepthNoise, Normals, SensorInput};
+use super::{mix_seed, off, sanitize, where_valid, DepthNoise, Normals, SensorInput};
 use bico_dataset::DepthMap;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -145,13 +145,10 @@ impl DepthNoise for LowFrequencyDistortion {
             .for_each_init(
                 || vec![0.0f32; w],
                 |f, (v, row)| {
+                    let a = a;
                     t.row(v, f);
                     for (z, fv) in row.iter_mut().zip(f.iter()) {
-                        *z = if valid(*z) {
-                            sanitize(*z * (1.0 + a * fv))
-                        } else {
-                            0.0
-                        };
+                        *z = where_valid(*z, sanitize(*z * (1.0 + a * fv)));
                     }
                 },
             );

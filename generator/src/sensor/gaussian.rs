@@ -45,7 +45,7 @@ impl DepthNoise for Gaussian {
             return;
         }
         let s = self.level * self.sigma_m;
-        per_pixel(depth, seed, |_, _, z, n| z + s * n.normal());
+        per_pixel(depth, seed, move |z, g| z + s * g);
     }
 }
 

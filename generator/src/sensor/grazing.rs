@@ -71,19 +71,21 @@ impl DepthNoise for GrazingDropout {
         }
         let c2 = cos_thr * cos_thr;
         let w = depth.width as usize;
+        // x/z of each column's ray, once (the rows share them); the loop is branch-free.
+        let rxs: Vec<f32> = (0..w).map(|u| input.ray_at(u, 0).0).collect();
         depth
             .data
             .par_chunks_mut(w.max(1))
             .enumerate()
             .for_each(|(v, row)| {
+                let c2 = c2;
                 let (_, ry) = input.ray_at(0, v);
-                for (u, (z, n)) in row.iter_mut().zip(&normals[v * w..]).enumerate() {
-                    let ray = Vec3::new(input.ray_at(u, v).0, ry, 1.0);
+                for ((z, n), rx) in row.iter_mut().zip(&normals[v * w..]).zip(&rxs) {
+                    let ray = Vec3::new(*rx, ry, 1.0);
                     let nn = n.length_squared() * ray.length_squared();
                     let d = n.dot(ray);
-                    if nn > 1e-24 && nn.is_finite() && d * d < c2 * nn {
-                        *z = 0.0;
-                    }
+                    let drop = (nn > 1e-24) & (nn < f32::INFINITY) & (d * d < c2 * nn);
+                    *z = if drop { 0.0 } else { *z };
                 }
             });
     }

@@ -79,12 +79,16 @@ impl KinectV1 {
     pub fn axial_sigma_m(&self, z_m: f32, theta_rad: f32) -> f32 {
         let t = self.clamp_theta(theta_rad);
         let dz = z_m - self.axial_offset_m;
-        let mut s = self.axial_base_m + self.axial_quadratic_per_m * dz * dz;
+        let s = self.axial_base_m + self.axial_quadratic_per_m * dz * dz;
+        // Both branches are cheap and finite (g ≥ 1e-3): computed always, selected, so row
+        // loops stay branch-free.
+        let g = FRAC_PI_2 - t;
+        let steep = self.axial_angle_m * t * t / (z_m.max(1e-6).sqrt() * g * g);
         if t > std::f32::consts::FRAC_PI_3 {
-            let g = FRAC_PI_2 - t;
-            s += self.axial_angle_m * t * t / (z_m.max(1e-6).sqrt() * g * g);
+            s + steep
+        } else {
+            s
         }
-        s
     }
 }
 
@@ -97,6 +101,8 @@ impl DepthNoise for KinectV1 {
             return;
         }
         let l = self.level;
+        // A by-value copy for the per-pixel closures, so that they are self-contained.
+        let (m, m2) = (self.clone(), self.clone());
         // One sweep: per row, θ from the normals (fast acos, error < 1e-4 rad; 0 without
         // normals), then per pixel the lateral shift and the axial noise at the shifted depth.
         shift_then_noise(
@@ -108,8 +114,8 @@ impl DepthNoise for KinectV1 {
                     *t = self.clamp_theta(fast_acos(*t));
                 }
             },
-            |theta| l * self.lateral_sigma_px(theta),
-            |theta, z, n| z + l * self.axial_sigma_m(z, theta) * n.normal(),
+            move |theta| l * m.lateral_sigma_px(theta),
+            move |theta, z, g| z + l * m2.axial_sigma_m(z, theta) * g,
         );
     }
 }

@@ -19,7 +19,7 @@
 //! resampling models move existing readings); output depths are finite and `>= 0` (a reading
 //! pushed to `<= 0` by noise is dropped to 0); the result is a pure function of the inputs and
 //! the seed, whatever the number of rayon threads (random numbers come from per-row SplitMix64
-//! streams keyed by `(seed, row)`, see `Normals`). This module never renders, never writes files and never
+//! streams keyed by `(seed, row)`, see `rng`). This module never renders, never writes files and never
 //! decides which model a study uses.
 
 use bico_dataset::{DepthMap, Intrinsics};
@@ -37,6 +37,7 @@ mod kinect_v1;
 mod multiplicative;
 mod quantisation;
 mod rgb;
+mod rng;
 mod shadow;
 
 pub use azure::AzureKinect;
@@ -53,6 +54,7 @@ pub use rgb::{
     WhiteBalanceJitter,
 };
 pub use shadow::ProjectorShadow;
+pub(crate) use rng::{mix_seed, Normals, RowNormals};
 
 /// Errors building a [`SensorInput`]: an image whose size differs from the camera's.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -223,15 +225,17 @@ impl<'a> SensorInput<'a> {
 }
 
 /// |cos| of the angle between `n` and the ray `(rx, ry, 1)`, in `[0, 1]`; 1 for a zero or
-/// non-finite normal.
-#[inline]
+/// non-finite normal. Branch-free (a select), so row loops vectorise.
+#[inline(always)]
 fn cos_to_ray(n: Vec3, rx: f32, ry: f32) -> f32 {
     let ray = Vec3::new(rx, ry, 1.0);
     let nn = n.length_squared() * ray.length_squared();
-    if !(nn > 1e-24 && nn.is_finite()) {
-        return 1.0;
+    let c = (n.dot(ray).abs() / nn.sqrt()).min(1.0);
+    if nn > 1e-24 && nn.is_finite() {
+        c
+    } else {
+        1.0
     }
-    (n.dot(ray).abs() / nn.sqrt()).clamp(0.0, 1.0)
 }
 
 /// acos on `[0, 1]`, Abramowitz & Stegun 4.4.45 (absolute error below 1e-4 rad): for noise
@@ -391,9 +395,7 @@ impl NoiseChain {
     pub fn apply(&self, input: &SensorInput<'_>, seed: u64) -> DepthMap {
         let mut depth = input.clean_depth().clone();
         for z in &mut depth.data {
-            if !(z.is_finite() && *z > 0.0) {
-                *z = 0.0;
-            }
+            *z = sanitize(*z);
         }
         for (i, m) in self.models.iter().enumerate() {
             m.apply(input, &mut depth, mix_seed(seed, i as u64 + 1));
@@ -405,187 +407,24 @@ impl NoiseChain {
 // ---------------------------------------------------------------------------------------------
 // Shared helpers.
 
-/// SplitMix64 of `seed` combined with `salt`: decorrelated sub-seeds.
-pub(crate) fn mix_seed(seed: u64, salt: u64) -> u64 {
-    let mut z = seed ^ salt.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// Standard normal samples (ziggurat) and uniforms from one SplitMix64 stream (Steele, Lea &
-/// Flood 2014: a Weyl sequence through a 64-bit finaliser; passes BigCrush). The stream of
-/// image row `row` under `seed` starts from `mix_seed(seed, row)`, so every row is
-/// independent of the others and of the thread that processes it. It costs about a
-/// nanosecond per draw, a fraction of ChaCha8's, which matters at 10^6 draws per frame.
-pub(crate) struct Normals {
-    state: u64,
-    zig: &'static Ziggurat,
-}
-
-/// Weyl increment of SplitMix64 (the golden ratio in 64 bits).
-const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
-
-impl Normals {
-    /// The stream started from `seed` (any value).
-    pub(crate) fn from_seed(seed: u64) -> Self {
-        Self {
-            state: mix_seed(seed, 0x5EED),
-            zig: ziggurat(),
-        }
-    }
-
-    /// The stream of image row `row` under `seed`.
-    pub(crate) fn for_row(seed: u64, row: u32) -> Self {
-        Self {
-            state: mix_seed(seed, 0x1_0000_0000 + row as u64),
-            zig: ziggurat(),
-        }
-    }
-
-    /// The next 64 random bits.
-    #[inline(always)]
-    pub(crate) fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(GOLDEN);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`, 53 bits.
-    #[inline]
-    pub(crate) fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// One N(0, 1) sample.
-    #[inline]
-    pub(crate) fn normal(&mut self) -> f32 {
-        let x = self.next_u64() as u32;
-        self.normal_from(x)
-    }
-
-    /// Two independent N(0, 1) samples from one 64-bit draw (one per 32-bit half).
-    #[inline]
-    pub(crate) fn normal_pair(&mut self) -> (f32, f32) {
-        let x = self.next_u64();
-        let a = self.normal_from(x as u32);
-        let b = self.normal_from((x >> 32) as u32);
-        (a, b)
-    }
-
-    /// The ziggurat of Marsaglia & Tsang (2000), 128 layers, on a 32-bit word: the layer index
-    /// from its low 7 bits and a signed 25-bit value from the other 25 (disjoint bits, avoiding
-    /// the original's index/value correlation). The fast path (about 99 % of draws) is inlined;
-    /// the rest goes to [`Self::normal_slow`].
-    #[inline(always)]
-    fn normal_from(&mut self, x: u32) -> f32 {
-        let t = self.zig;
-        let hz = (x as i32) >> 7;
-        let iz = (x & 127) as usize;
-        if hz.unsigned_abs() < t.k[iz] {
-            return hz as f32 * t.w32[iz];
-        }
-        self.normal_slow(hz, iz)
-    }
-
-    /// The ziggurat's wedge and tail tests for a draw `(hz, iz)` outside the layer's
-    /// rectangle, with fresh 64-bit draws after a rejection. The tail beyond r = 3.4426 uses
-    /// Marsaglia's exponential rejection.
-    #[cold]
-    #[inline(never)]
-    fn normal_slow(&mut self, hz: i32, iz: usize) -> f32 {
-        let t = self.zig;
-        let (mut hz, mut iz) = (hz, iz);
-        loop {
-            if hz.unsigned_abs() < t.k[iz] {
-                return hz as f32 * t.w32[iz];
-            }
-            let v = hz as f64 * t.w[iz];
-            if iz == 0 {
-                // Tail: x > r with density ∝ exp(−x²/2).
-                loop {
-                    let a = -(1.0 - self.uniform()).ln() / ZIG_R;
-                    let b = -(1.0 - self.uniform()).ln();
-                    if b + b >= a * a {
-                        let s = ZIG_R + a;
-                        return if hz > 0 { s as f32 } else { -s as f32 };
-                    }
-                }
-            }
-            let y = t.f[iz] + self.uniform() * (t.f[iz - 1] - t.f[iz]);
-            if y < (-0.5 * v * v).exp() {
-                return v as f32;
-            }
-            let x = self.next_u64() as u32;
-            hz = (x as i32) >> 7;
-            iz = (x & 127) as usize;
-        }
-    }
-}
-
-/// Start of the ziggurat's tail (128 layers).
-const ZIG_R: f64 = 3.442_619_855_899;
-
-/// Ziggurat tables for a signed 25-bit value hz: `k` acceptance bounds on |hz|, `w` scale
-/// from hz to x (and its f32 copy `w32`), `f` density at each layer's edge.
-struct Ziggurat {
-    k: [u32; 128],
-    w: [f64; 128],
-    w32: [f32; 128],
-    f: [f64; 128],
-}
-
-fn ziggurat() -> &'static Ziggurat {
-    static T: std::sync::OnceLock<Ziggurat> = std::sync::OnceLock::new();
-    T.get_or_init(|| {
-        let m1 = 16_777_216.0f64; // 2^24: |hz| < 2^24
-        let vn = 9.912_563_035_262_17e-3; // area of each layer
-        let mut dn = ZIG_R;
-        let mut tn = dn;
-        let q = vn / (-0.5 * dn * dn).exp();
-        let mut t = Ziggurat {
-            k: [0; 128],
-            w: [0.0; 128],
-            w32: [0.0; 128],
-            f: [0.0; 128],
-        };
-        t.k[0] = ((dn / q) * m1) as u32;
-        t.k[1] = 0;
-        t.w[0] = q / m1;
-        t.w[127] = dn / m1;
-        t.f[0] = 1.0;
-        t.f[127] = (-0.5 * dn * dn).exp();
-        for i in (1..=126).rev() {
-            dn = (-2.0 * (vn / dn + (-0.5 * dn * dn).exp()).ln()).sqrt();
-            t.k[i + 1] = ((dn / tn) * m1) as u32;
-            tn = dn;
-            t.f[i] = (-0.5 * dn * dn).exp();
-            t.w[i] = dn / m1;
-        }
-        for i in 0..128 {
-            t.w32[i] = t.w[i] as f32;
-        }
-        t
-    })
-}
-
-/// True for a depth reading (finite and > 0).
-#[inline]
+/// True for a depth reading (finite and > 0): the bit patterns 1 ..= 0x7F7F_FFFF. One integer
+/// compare and no branch, so loops over rows vectorise.
+#[inline(always)]
 pub(crate) fn valid(z: f32) -> bool {
-    z.is_finite() && z > 0.0
+    z.to_bits().wrapping_sub(1) < 0x7F7F_FFFF
+}
+
+/// `value` where `z` is a reading ([`valid`]), else 0, as a bit mask (no branch).
+#[inline(always)]
+pub(crate) fn where_valid(z: f32, value: f32) -> f32 {
+    let keep = (valid(z) as u32).wrapping_neg();
+    f32::from_bits(value.to_bits() & keep)
 }
 
 /// `z` if it is a valid reading, else 0 (noise never produces NaN or negative depth).
-#[inline]
+#[inline(always)]
 pub(crate) fn sanitize(z: f32) -> f32 {
-    if valid(z) {
-        z
-    } else {
-        0.0
-    }
+    where_valid(z, z)
 }
 
 /// True when a level knob switches its model off (0, negative or NaN).
@@ -627,12 +466,14 @@ pub(crate) fn sample_depth(src: &DepthMap, x: f32, y: f32) -> f32 {
 
 /// Per-pixel Gaussian lateral shift followed by per-pixel noise, in one sweep: output pixel
 /// `(u, v)` first takes the value of the current depth at `(u + σ·n_u, v + σ·n_v)` (see
-/// [`sample_depth`]) with `σ = sigma_px(u, v)` pixels and `n_u, n_v ~ N(0, 1)`, then, if that
-/// is a reading `z`, becomes `noise(u, v, z, normals)` (sanitised). All draws come from row
-/// `v`'s stream of `seed`, two for the shift, then whatever `noise` takes. Reads a snapshot of
-/// the depth, so shifts do not cascade. `row_setup(v, buf)` fills a per-row buffer of `width`
-/// values (a per-pixel quantity both closures may read, e.g. the incidence angle) before the
-/// row is processed.
+/// [`sample_depth`]) with `σ = sigma_px(q)` pixels and `n_u, n_v ~ N(0, 1)`, then, if that is
+/// a reading `z`, becomes `noise(q, z, g)` (sanitised) with `g ~ N(0, 1)`. `q` is a per-pixel
+/// quantity (e.g. the incidence angle) that `row_setup(v, buf)` writes for the `width` pixels
+/// of row `v` before the row is processed. All draws come from row `v`'s stream of `seed`: a
+/// pair per pixel for the shift, then one normal per pixel for the noise (pixels without a
+/// reading draw theirs too, so every draw sits at a fixed place). Reads a snapshot of the
+/// depth, so shifts do not cascade. Each stage of a row is its own loop over row buffers; all
+/// but the resampling vectorise.
 pub(crate) fn shift_then_noise<R, S, N>(
     depth: &mut DepthMap,
     seed: u64,
@@ -641,83 +482,95 @@ pub(crate) fn shift_then_noise<R, S, N>(
     noise: N,
 ) where
     R: Fn(usize, &mut [f32]) + Sync,
-    S: Fn(f32) -> f32 + Sync,
-    N: Fn(f32, f32, &mut Normals) -> f32 + Sync,
+    S: Fn(f32) -> f32 + Sync + Clone,
+    N: Fn(f32, f32, f32) -> f32 + Sync + Clone,
 {
     use rayon::prelude::*;
+    let w = depth.width as usize;
+    if w == 0 || depth.height == 0 {
+        return;
+    }
     let src = depth.clone();
+    depth.data.par_chunks_mut(w).enumerate().for_each_init(
+        || vec![0.0f32; 4 * w],
+        |buf, (v, row)| {
+            // Local copies: what they capture then lives in registers, not behind a pointer
+            // the row stores might alias, and the loops vectorise.
+            let (sigma_px, noise) = (sigma_px.clone(), noise.clone());
+            let (aux, rest) = buf.split_at_mut(w);
+            let (du, rest) = rest.split_at_mut(w);
+            let (dv, g) = rest.split_at_mut(w);
+            row_setup(v, aux);
+            let mut n = RowNormals::for_row(seed, v as u32);
+            n.fill_pairs(du, dv);
+            for (q, (a, b)) in aux.iter().zip(du.iter_mut().zip(dv.iter_mut())) {
+                let s = sigma_px(*q);
+                *a *= s;
+                *b *= s;
+            }
+            let y = v as f32;
+            for (u, (out, (a, b))) in row.iter_mut().zip(du.iter().zip(dv.iter())).enumerate() {
+                *out = sample_depth(&src, u as f32 + a, y + b);
+            }
+            n.fill(g);
+            for (out, (q, g)) in row.iter_mut().zip(aux.iter().zip(g.iter())) {
+                let z = *out;
+                *out = where_valid(z, sanitize(noise(*q, z, *g)));
+            }
+        },
+    );
+}
+
+/// Replaces every valid pixel `z` by `f(z, g)` (sanitised: ≤ 0 or NaN becomes 0), `g ~ N(0, 1)`
+/// from row `v`'s stream of `seed`, one per pixel (at its column's place in the stream, whether
+/// or not the pixel holds a reading), in parallel over rows. Pixels without a reading become 0.
+/// `f` should be branch-free arithmetic: the row loop then vectorises.
+pub(crate) fn per_pixel<F>(depth: &mut DepthMap, seed: u64, f: F)
+where
+    F: Fn(f32, f32) -> f32 + Sync + Clone,
+{
+    use rayon::prelude::*;
     let w = depth.width as usize;
     if w == 0 {
         return;
     }
     depth.data.par_chunks_mut(w).enumerate().for_each_init(
         || vec![0.0f32; w],
-        |buf, (v, row)| {
-            row_setup(v, buf);
-            let mut n = Normals::for_row(seed, v as u32);
-            for (u, (out, q)) in row.iter_mut().zip(buf.iter()).enumerate() {
-                let s = sigma_px(*q);
-                let (du, dv) = n.normal_pair();
-                let z = sample_depth(&src, u as f32 + s * du, v as f32 + s * dv);
-                *out = if valid(z) {
-                    sanitize(noise(*q, z, &mut n))
-                } else {
-                    0.0
-                };
+        |g, (v, row)| {
+            let f = f.clone(); // see shift_then_noise
+            RowNormals::for_row(seed, v as u32).fill(g);
+            for (z, g) in row.iter_mut().zip(g.iter()) {
+                *z = where_valid(*z, sanitize(f(*z, *g)));
             }
         },
     );
-}
-
-/// Applies `f(u, v, z, normals)` to every valid pixel, in parallel over rows, with row `v`'s
-/// normal stream of `seed`; `f` returns the new depth (sanitised: ≤ 0 or NaN becomes 0).
-/// Pixels without a reading are left at 0 and consume no random numbers.
-pub(crate) fn per_pixel<F>(depth: &mut DepthMap, seed: u64, f: F)
-where
-    F: Fn(u32, u32, f32, &mut Normals) -> f32 + Sync,
-{
-    use rayon::prelude::*;
-    let w = depth.width as usize;
-    depth
-        .data
-        .par_chunks_mut(w)
-        .enumerate()
-        .for_each(|(v, row)| {
-            let mut n = Normals::for_row(seed, v as u32);
-            for (u, z) in row.iter_mut().enumerate() {
-                if valid(*z) {
-                    *z = sanitize(f(u as u32, v as u32, *z, &mut n));
-                } else {
-                    *z = 0.0;
-                }
-            }
-        });
 }
 
 /// Sets to 0 every valid pixel whose 3×3 neighbourhood (valid readings only, centre included,
 /// clamped at the border) spans more than `threshold_m` metres (max − min), judged on the
 /// depth as it is before any pixel is dropped.
 pub(crate) fn drop_discontinuities(depth: &mut DepthMap, threshold_m: f32) {
-    drop_discontinuities_or(depth, threshold_m, |_| false);
+    drop_discontinuities_or(depth, threshold_m, |_, _| {});
 }
 
-/// [`drop_discontinuities`], also dropping every pixel `i` (row-major index) with `extra(i)`.
-/// Two sweeps: a drop mask from the untouched depth (per row, vertical then horizontal 3-tap
-/// min/max, branch-free so it vectorises), then the mask applied.
+/// [`drop_discontinuities`], then `extra(v, row)` on each output row `v` (it may set more
+/// pixels to 0). One parallel sweep over rows from the untouched depth into a new buffer: per
+/// row a vertical then a horizontal 3-tap min/max, branch-free so it vectorises.
 pub(crate) fn drop_discontinuities_or<F>(depth: &mut DepthMap, threshold_m: f32, extra: F)
 where
-    F: Fn(usize) -> bool + Sync,
+    F: Fn(usize, &mut [f32]) + Sync,
 {
     use rayon::prelude::*;
     let (w, h) = (depth.width as usize, depth.height as usize);
-    if w == 0 || h == 0 {
+    if w == 0 || h == 0 || depth.data.len() != w * h {
         return;
     }
-    let src = &depth.data;
-    let mut drop = vec![false; w * h];
-    drop.par_chunks_mut(w).enumerate().for_each_init(
+    let src = std::mem::take(&mut depth.data);
+    let mut dst = vec![0.0f32; w * h];
+    dst.par_chunks_mut(w).enumerate().for_each_init(
         || (vec![0.0f32; w], vec![0.0f32; w]),
         |(lo, hi), (v, out)| {
+            let threshold_m = threshold_m; // a register, not a load per pixel
             let r0 = &src[v.saturating_sub(1) * w..][..w];
             let r1 = &src[v * w..][..w];
             let r2 = &src[(v + 1).min(h - 1) * w..][..w];
@@ -732,34 +585,36 @@ where
                 *l = low(*a).min(low(*b)).min(low(*c));
                 *hv = high(*a).max(high(*b)).max(high(*c));
             }
-            // Column u spans u − 1 ..= u + 1, clamped: the ends by hand, the interior by windows.
-            let judge = |u: usize, mn: f32, mx: f32| {
-                (valid(r1[u]) && mx - mn > threshold_m) || extra(v * w + u)
+            let judge = |z: f32, mn: f32, mx: f32| {
+                let keep = (!(valid(z) & (mx - mn > threshold_m)) as u32).wrapping_neg();
+                f32::from_bits(z.to_bits() & keep)
             };
+            // Column u spans u − 1 ..= u + 1, clamped: the ends by hand, the interior by
+            // three shifted slices.
             if w == 1 {
-                out[0] = judge(0, lo[0], hi[0]);
-                return;
-            }
-            out[0] = judge(0, lo[0].min(lo[1]), hi[0].max(hi[1]));
-            out[w - 1] = judge(w - 1, lo[w - 2].min(lo[w - 1]), hi[w - 2].max(hi[w - 1]));
-            for (u, (o, (l3, h3))) in out[1..w - 1]
-                .iter_mut()
-                .zip(lo.windows(3).zip(hi.windows(3)))
-                .enumerate()
-            {
-                *o = judge(
-                    u + 1,
-                    l3[0].min(l3[1]).min(l3[2]),
-                    h3[0].max(h3[1]).max(h3[2]),
+                out[0] = judge(r1[0], lo[0], hi[0]);
+            } else {
+                out[0] = judge(r1[0], lo[0].min(lo[1]), hi[0].max(hi[1]));
+                out[w - 1] = judge(
+                    r1[w - 1],
+                    lo[w - 2].min(lo[w - 1]),
+                    hi[w - 2].max(hi[w - 1]),
                 );
+                let n = w - 2;
+                let (l0, l1, l2) = (&lo[..n], &lo[1..n + 1], &lo[2..]);
+                let (h0, h1, h2) = (&hi[..n], &hi[1..n + 1], &hi[2..]);
+                for (u, o) in out[1..w - 1].iter_mut().enumerate() {
+                    *o = judge(
+                        r1[u + 1],
+                        l0[u].min(l1[u]).min(l2[u]),
+                        h0[u].max(h1[u]).max(h2[u]),
+                    );
+                }
             }
+            extra(v, out);
         },
     );
-    for (z, d) in depth.data.iter_mut().zip(drop) {
-        if d {
-            *z = 0.0;
-        }
-    }
+    depth.data = dst;
 }
 
 #[cfg(test)]
@@ -960,15 +815,24 @@ mod tests {
         assert_eq!(without.incidence_angle(0, 0), 0.0);
     }
 
-    /// 10^6 ziggurat samples (half of them from `normal_pair`): mean 0, variance 1, kurtosis 3, and the two-sided tail
-    /// probabilities at 1, 2 and 3.5 σ (the last exercises the tail branch).
+    /// 10^6 Box–Muller samples (a quarter from `normal`, a quarter from `normal_pair`, half
+    /// from the bulk row streams of 250 rows): mean 0, variance 1, kurtosis 3, and the two-sided tail
+    /// probabilities at 1, 2 and 3.5 σ.
     #[test]
     fn normal_sampler_moments_and_tails() {
         let mut n = Normals::for_row(123, 4);
-        let mut xs: Vec<f64> = (0..500_000).map(|_| n.normal() as f64).collect();
-        for _ in 0..250_000 {
+        let mut xs: Vec<f64> = (0..250_000).map(|_| n.normal() as f64).collect();
+        for _ in 0..125_000 {
             let (a, b) = n.normal_pair();
             xs.extend([a as f64, b as f64]);
+        }
+        let (mut a, mut b) = (vec![0.0f32; 500], vec![0.0f32; 500]);
+        let mut row = vec![0.0f32; 1000];
+        for r in 0..250 {
+            let mut bulk = RowNormals::for_row(124, r);
+            bulk.fill_pairs(&mut a, &mut b);
+            bulk.fill(&mut row);
+            xs.extend(a.iter().chain(&b).chain(&row).map(|x| *x as f64));
         }
         let len = xs.len() as f64;
         let m = xs.iter().sum::<f64>() / len;

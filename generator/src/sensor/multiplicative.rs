@@ -44,7 +44,7 @@ impl DepthNoise for Multiplicative {
             return;
         }
         let s = self.level * self.sigma_rel;
-        per_pixel(depth, seed, |_, _, z, n| z * (1.0 + s * n.normal()));
+        per_pixel(depth, seed, move |z, g| z * (1.0 + s * g));
     }
 }
 

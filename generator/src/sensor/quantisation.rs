@@ -5,7 +5,7 @@
 //! (spec (d) 3), off by default. A disparity that rounds to ≤ 0 (beyond the sensor's range) is
 //! dropped to "no reading".
 
-use super::{off, per_pixel, sanitize, valid, DepthNoise, SensorInput};
+use super::{off, per_pixel, sanitize, where_valid, DepthNoise, SensorInput};
 use bico_dataset::DepthMap;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -82,34 +82,34 @@ impl DepthNoise for DisparityQuantisation {
         let step = self.subpixel_px * self.level as f64;
         let inv_step = 1.0 / step;
         let sigma = self.disparity_sigma_px * self.level as f64;
-        // round() for x ≥ 0 without a libm call; x ≤ 0 gives dq ≤ 0 (no reading) anyway.
+        // round() for x > 0 as floor(x + 0.5) without a libm call or an integer conversion
+        // (both scalar on baseline x86-64): adding and removing 2^52 rounds to an integer, one
+        // compare turns that into the floor (exact below 2^52; larger x saturate). x ≤ 0 gives
+        // no reading. Branch-free, so the row loop vectorises.
+        const TWO_52: f64 = 4_503_599_627_370_496.0;
         let quantise = move |d: f64| {
             let x = d * inv_step;
-            let dq = if x > 0.0 {
-                (x + 0.5) as u64 as f64 * step
-            } else {
-                0.0
-            };
-            if dq > 0.0 {
-                (fb / dq) as f32
+            let y = (x + 0.5).min(0.5 * TWO_52);
+            let r = (y + TWO_52) - TWO_52;
+            let dq = (if r > y { r - 1.0 } else { r }) * step;
+            let zq = (fb / dq) as f32;
+            if x > 0.0 && dq > 0.0 {
+                zq
             } else {
                 0.0
             }
         };
         if sigma > 0.0 {
-            per_pixel(depth, seed, |_, _, z, n| {
-                quantise(fb / z as f64 + sigma * n.normal() as f64)
+            per_pixel(depth, seed, move |z, g| {
+                quantise(fb / z as f64 + sigma * g as f64)
             });
         } else {
             // No randomness: a plain sweep the compiler can keep branch-light.
             let w = depth.width as usize;
             depth.data.par_chunks_mut(w.max(1)).for_each(|row| {
+                let quantise = quantise; // captures in registers (see `shift_then_noise`)
                 for z in row.iter_mut() {
-                    *z = if valid(*z) {
-                        sanitize(quantise(fb / *z as f64))
-                    } else {
-                        0.0
-                    };
+                    *z = where_valid(*z, sanitize(quantise(fb / *z as f64)));
                 }
             });
         }

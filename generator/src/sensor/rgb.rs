@@ -5,7 +5,7 @@
 //! on the 8-bit values. Outputs are always rounded and clamped to 0..=255. No literature fixes
 //! these defaults; they are moderate values for 8-bit RGB-D cameras. Never changes the size.
 
-use super::{mix_seed, off, Normals};
+use super::{mix_seed, off, Normals, RowNormals};
 use crate::render::{linear_to_srgb, srgb_to_linear};
 use image::RgbImage;
 use rayon::prelude::*;
@@ -130,23 +130,20 @@ impl RgbNoise for ShotNoise {
         }
         let k = self.variance_per_level.max(0.0);
         let l = self.level;
-        // σ per 8-bit value, tabulated.
-        let sigma: Vec<f32> = (0..256).map(|i| l * (k * i as f32).sqrt()).collect();
         let stride = rgb.width() as usize * 3;
-        rgb.par_chunks_mut(stride).enumerate().for_each(|(v, row)| {
-            let mut n = Normals::for_row(seed, v as u32);
-            // x ≥ −0.5 after the clamp, so truncating x + 0.5 rounds half up without libm.
-            let noisy = |c: u8, g: f32| (c as f32 + sigma[c as usize] * g).clamp(0.0, 255.0);
-            let mut pairs = row.chunks_exact_mut(2);
-            for p in &mut pairs {
-                let (a, b) = n.normal_pair();
-                p[0] = (noisy(p[0], a) + 0.5) as u8;
-                p[1] = (noisy(p[1], b) + 0.5) as u8;
-            }
-            for c in pairs.into_remainder() {
-                *c = (noisy(*c, n.normal()) + 0.5) as u8;
-            }
-        });
+        rgb.par_chunks_mut(stride).enumerate().for_each_init(
+            || vec![0.0f32; stride],
+            |g, (v, row)| {
+                let (k, l) = (k, l);
+                RowNormals::for_row(seed, v as u32).fill(g);
+                for (c, g) in row.iter_mut().zip(g.iter()) {
+                    let x = *c as f32;
+                    let noisy = (x + l * (k * x).sqrt() * g).clamp(0.0, 255.0);
+                    // In [0.5, 255.5]: truncation rounds half up.
+                    *c = (noisy + 0.5) as i32 as u8;
+                }
+            },
+        );
     }
 }
 
