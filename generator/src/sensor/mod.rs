@@ -553,9 +553,15 @@ pub(crate) fn drop_discontinuities(depth: &mut DepthMap, threshold_m: f32) {
     drop_discontinuities_or(depth, threshold_m, |_, _| {});
 }
 
+/// Rows per parallel task of [`drop_discontinuities_or`].
+const EDGE_BLOCK_ROWS: usize = 16;
+
 /// [`drop_discontinuities`], then `extra(v, row)` on each output row `v` (it may set more
-/// pixels to 0). One parallel sweep over rows from the untouched depth into a new buffer: per
-/// row a vertical then a horizontal 3-tap min/max, branch-free so it vectorises.
+/// pixels to 0). In place, without a copy of the frame: rows go in blocks of
+/// [`EDGE_BLOCK_ROWS`] to parallel tasks, each task walks its rows top to bottom keeping the
+/// untouched copy of the row above, and the rows just outside each block are copied before any
+/// task starts. Per row a vertical then a horizontal 3-tap min/max, branch-free so it
+/// vectorises.
 pub(crate) fn drop_discontinuities_or<F>(depth: &mut DepthMap, threshold_m: f32, extra: F)
 where
     F: Fn(usize, &mut [f32]) + Sync,
@@ -565,56 +571,102 @@ where
     if w == 0 || h == 0 || depth.data.len() != w * h {
         return;
     }
-    let src = std::mem::take(&mut depth.data);
-    let mut dst = vec![0.0f32; w * h];
-    dst.par_chunks_mut(w).enumerate().for_each_init(
-        || (vec![0.0f32; w], vec![0.0f32; w]),
-        |(lo, hi), (v, out)| {
-            let threshold_m = threshold_m; // a register, not a load per pixel
-            let r0 = &src[v.saturating_sub(1) * w..][..w];
-            let r1 = &src[v * w..][..w];
-            let r2 = &src[(v + 1).min(h - 1) * w..][..w];
-            let low = |z: f32| if valid(z) { z } else { f32::INFINITY };
-            let high = |z: f32| if valid(z) { z } else { f32::NEG_INFINITY };
-            for (((l, hv), a), (b, c)) in lo
-                .iter_mut()
-                .zip(hi.iter_mut())
-                .zip(r0)
-                .zip(r1.iter().zip(r2))
-            {
-                *l = low(*a).min(low(*b)).min(low(*c));
-                *hv = high(*a).max(high(*b)).max(high(*c));
-            }
-            let judge = |z: f32, mn: f32, mx: f32| {
-                let keep = (!(valid(z) & (mx - mn > threshold_m)) as u32).wrapping_neg();
-                f32::from_bits(z.to_bits() & keep)
-            };
-            // Column u spans u − 1 ..= u + 1, clamped: the ends by hand, the interior by
-            // three shifted slices.
-            if w == 1 {
-                out[0] = judge(r1[0], lo[0], hi[0]);
-            } else {
-                out[0] = judge(r1[0], lo[0].min(lo[1]), hi[0].max(hi[1]));
-                out[w - 1] = judge(
-                    r1[w - 1],
-                    lo[w - 2].min(lo[w - 1]),
-                    hi[w - 2].max(hi[w - 1]),
-                );
-                let n = w - 2;
-                let (l0, l1, l2) = (&lo[..n], &lo[1..n + 1], &lo[2..]);
-                let (h0, h1, h2) = (&hi[..n], &hi[1..n + 1], &hi[2..]);
-                for (u, o) in out[1..w - 1].iter_mut().enumerate() {
-                    *o = judge(
-                        r1[u + 1],
-                        l0[u].min(l1[u]).min(l2[u]),
-                        h0[u].max(h1[u]).max(h2[u]),
-                    );
+    let block = EDGE_BLOCK_ROWS;
+    // halo[2b] / halo[2b + 1]: the untouched rows just above / below block b (clamped).
+    let blocks = h.div_ceil(block);
+    let mut halo = vec![0.0f32; 2 * blocks * w];
+    for (b, two) in halo.chunks_exact_mut(2 * w).enumerate() {
+        let above = (b * block).saturating_sub(1);
+        let below = ((b + 1) * block).min(h - 1);
+        two[..w].copy_from_slice(&depth.data[above * w..][..w]);
+        two[w..].copy_from_slice(&depth.data[below * w..][..w]);
+    }
+    depth
+        .data
+        .par_chunks_mut(block * w)
+        .zip(halo.par_chunks(2 * w))
+        .enumerate()
+        .for_each_init(
+            || vec![0.0f32; 4 * w],
+            |buf, (b, (rows, two))| {
+                let threshold_m = threshold_m; // a register, not a load per pixel
+                let (prev, rest) = buf.split_at_mut(w);
+                let (cur, rest) = rest.split_at_mut(w);
+                let (lo, hi) = rest.split_at_mut(w);
+                prev.copy_from_slice(&two[..w]);
+                let n = rows.len() / w;
+                for r in 0..n {
+                    let v = b * block + r;
+                    let (this, below) = rows[r * w..].split_at_mut(w);
+                    cur.copy_from_slice(this);
+                    // The row below: untouched yet inside the block, else the halo copy (the
+                    // last image row is its own neighbour).
+                    let next: &[f32] = if r + 1 < n {
+                        &below[..w]
+                    } else if v + 1 < h {
+                        &two[w..]
+                    } else {
+                        &cur[..]
+                    };
+                    let above: &[f32] = if v == 0 { &cur[..] } else { &prev[..] };
+                    discontinuity_row(above, cur, next, lo, hi, threshold_m, this);
+                    extra(v, &mut rows[r * w..][..w]);
+                    prev.copy_from_slice(cur);
                 }
-            }
-            extra(v, out);
-        },
+            },
+        );
+}
+
+/// One output row of [`drop_discontinuities_or`] from the untouched rows above (`r0`), at
+/// (`r1`) and below (`r2`), with scratch rows `lo`, `hi`.
+#[inline(always)]
+fn discontinuity_row(
+    r0: &[f32],
+    r1: &[f32],
+    r2: &[f32],
+    lo: &mut [f32],
+    hi: &mut [f32],
+    threshold_m: f32,
+    out: &mut [f32],
+) {
+    let w = r1.len();
+    let low = |z: f32| if valid(z) { z } else { f32::INFINITY };
+    let high = |z: f32| if valid(z) { z } else { f32::NEG_INFINITY };
+    for (((l, hv), a), (b, c)) in lo
+        .iter_mut()
+        .zip(hi.iter_mut())
+        .zip(r0)
+        .zip(r1.iter().zip(r2))
+    {
+        *l = low(*a).min(low(*b)).min(low(*c));
+        *hv = high(*a).max(high(*b)).max(high(*c));
+    }
+    let judge = |z: f32, mn: f32, mx: f32| {
+        let keep = (!(valid(z) & (mx - mn > threshold_m)) as u32).wrapping_neg();
+        f32::from_bits(z.to_bits() & keep)
+    };
+    // Column u spans u − 1 ..= u + 1, clamped: the ends by hand, the interior by three shifted
+    // slices.
+    if w == 1 {
+        out[0] = judge(r1[0], lo[0], hi[0]);
+        return;
+    }
+    out[0] = judge(r1[0], lo[0].min(lo[1]), hi[0].max(hi[1]));
+    out[w - 1] = judge(
+        r1[w - 1],
+        lo[w - 2].min(lo[w - 1]),
+        hi[w - 2].max(hi[w - 1]),
     );
-    depth.data = dst;
+    let n = w - 2;
+    let (l0, l1, l2) = (&lo[..n], &lo[1..n + 1], &lo[2..]);
+    let (h0, h1, h2) = (&hi[..n], &hi[1..n + 1], &hi[2..]);
+    for (u, o) in out[1..w - 1].iter_mut().enumerate() {
+        *o = judge(
+            r1[u + 1],
+            l0[u].min(l1[u]).min(l2[u]),
+            h0[u].max(h1[u]).max(h2[u]),
+        );
+    }
 }
 
 #[cfg(test)]

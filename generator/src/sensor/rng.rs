@@ -5,7 +5,7 @@
 //!
 //! [`Normals`] is the scalar stream: draw `j` (counting from 1) of a stream with key `k` is the
 //! SplitMix64 finaliser (Steele, Lea & Flood 2014; passes BigCrush) of `k + j·φ` (φ the 64-bit
-//! golden ratio). [`RowNormals`] is the bulk stream of one row: eight interleaved xoshiro128**
+//! golden ratio). [`RowNormals`] is the bulk stream of one row: sixteen interleaved xoshiro128**
 //! generators (Blackman & Vigna 2018; shifts, rotations, xors and additions only, which SSE2
 //! runs four lanes at a time) seeded from the row's SplitMix64 stream. Both turn 63 random bits
 //! into a pair of normals by the Box–Muller transform (Box & Muller 1958), with branch-free f32
@@ -83,7 +83,7 @@ impl Normals {
 }
 
 /// Lanes of [`RowNormals`].
-const LANES: usize = 8;
+const LANES: usize = 16;
 
 /// The bulk normal stream of one image row (see the module doc): blocks of [`LANES`] pairs.
 pub(crate) struct RowNormals {
@@ -298,32 +298,33 @@ mod tests {
     /// blocks; partial blocks are drawn whole.
     #[test]
     fn row_streams_are_keyed_and_blocked() {
-        let take = |seed, row| {
+        const L: usize = LANES;
+        let take = |seed, row, len| {
             let mut n = RowNormals::for_row(seed, row);
-            let mut out = vec![0.0f32; 40];
+            let mut out = vec![0.0f32; len];
             n.fill(&mut out);
             out
         };
-        assert_eq!(take(9, 3), take(9, 3));
-        assert_ne!(take(9, 3), take(9, 4));
-        assert_ne!(take(9, 3), take(10, 3));
+        assert_eq!(take(9, 3, 5 * L), take(9, 3, 5 * L));
+        assert_ne!(take(9, 3, 5 * L), take(9, 4, 5 * L));
+        assert_ne!(take(9, 3, 5 * L), take(10, 3, 5 * L));
         let mut p = RowNormals::for_row(9, 3);
-        let (mut a, mut b) = (vec![0.0f32; 21], vec![0.0f32; 21]);
+        let (mut a, mut b) = (vec![0.0f32; 2 * L + 5], vec![0.0f32; 2 * L + 5]);
         p.fill_pairs(&mut a, &mut b);
-        let all = take(9, 3);
-        for blk in 0..2 {
-            assert_eq!(a[blk * 8..blk * 8 + 8], all[blk * 16..blk * 16 + 8]);
-            assert_eq!(b[blk * 8..blk * 8 + 8], all[blk * 16 + 8..blk * 16 + 16]);
+        let all = take(9, 3, 6 * L);
+        for blk in 0..3 {
+            let n = if blk < 2 { L } else { 5 };
+            let (x, y) = (blk * L, 2 * blk * L);
+            assert_eq!(a[x..x + n], all[y..y + n]);
+            assert_eq!(b[x..x + n], all[y + L..y + L + n]);
         }
-        assert_eq!(a[16..21], all[32..37]);
         // The partial third block was drawn whole: the next block is the fourth.
-        let mut q = RowNormals::for_row(9, 3);
-        let mut skip = vec![0.0f32; 48];
-        q.fill(&mut skip);
-        let mut next = vec![0.0f32; 16];
+        let mut next = vec![0.0f32; 2 * L];
         p.fill(&mut next);
-        let mut want = vec![0.0f32; 16];
-        q.fill(&mut want);
-        assert_eq!(next, want);
+        assert_eq!(next, take(9, 3, 8 * L)[6 * L..]);
+        // A partial `fill` takes the cosine half first.
+        let odd = take(9, 3, L + 3);
+        assert_eq!(odd[..L], all[..L]);
+        assert_eq!(odd[L..], all[L..L + 3]);
     }
 }
