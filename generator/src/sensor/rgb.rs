@@ -138,9 +138,7 @@ impl RgbNoise for ShotNoise {
                 RowNormals::for_row(seed, v as u32).fill(g);
                 for (c, g) in row.iter_mut().zip(g.iter()) {
                     let x = *c as f32;
-                    let noisy = (x + l * (k * x).sqrt() * g).clamp(0.0, 255.0);
-                    // In [0.5, 255.5]: truncation rounds half up.
-                    *c = (noisy + 0.5) as i32 as u8;
+                    *c = round_u8(x + l * (k * x).sqrt() * g);
                 }
             },
         );
@@ -164,45 +162,107 @@ impl RgbNoise for GaussianBlur {
         kernel.iter_mut().for_each(|x| *x /= total);
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
         let r = r as usize;
-        let raw = rgb.as_raw();
-        // Horizontal pass on a clamp-padded copy of each row (interleaved RGB, f32).
-        let mut tmp = vec![0.0f32; w * h * 3];
-        tmp.par_chunks_mut(w * 3).enumerate().for_each_init(
-            || vec![0.0f32; (w + 2 * r) * 3],
-            |pad, (v, out)| {
-                let src = &raw[v * w * 3..(v + 1) * w * 3];
-                for (x, p) in pad.chunks_exact_mut(3).enumerate() {
-                    let sx = x.saturating_sub(r).min(w - 1);
-                    for ch in 0..3 {
-                        p[ch] = src[sx * 3 + ch] as f32;
-                    }
-                }
-                for (j, kv) in kernel.iter().enumerate() {
-                    let shifted = &pad[j * 3..j * 3 + w * 3];
-                    for (o, p) in out.iter_mut().zip(shifted) {
-                        *o += kv * p;
-                    }
-                }
+        let stride = 3 * w;
+        // Blocks of output rows; each task blurs the rows its block needs (clamped, r above and
+        // below) horizontally into its own buffer, then blurs that vertically into the image,
+        // in place: the r rows outside each block are copied before any task starts.
+        let block = BLUR_BLOCK_ROWS;
+        let blocks = h.div_ceil(block);
+        let mut halo = vec![0u8; blocks * 2 * r * stride];
+        for (b, hb) in halo.chunks_exact_mut((2 * r * stride).max(1)).enumerate() {
+            let (v0, n) = (b * block, block.min(h - b * block));
+            for (i, row) in hb.chunks_exact_mut(stride).enumerate() {
+                let y = if i < r {
+                    (v0 + i).saturating_sub(r)
+                } else {
+                    (v0 + n + i - r).min(h - 1)
+                };
+                row.copy_from_slice(&rgb.as_raw()[y * stride..][..stride]);
+            }
+        }
+        let halo = &halo;
+        rgb.par_chunks_mut(block * stride).enumerate().for_each_init(
+            || {
+                (
+                    vec![0.0f32; (w + 2 * r) * 3],
+                    vec![0.0f32; (block + 2 * r) * stride],
+                    vec![0.0f32; stride],
+                )
             },
-        );
-        // Vertical pass: weighted sum of clamped rows, into the image.
-        rgb.par_chunks_mut(w * 3).enumerate().for_each_init(
-            || vec![0.0f32; w * 3],
-            |acc, (v, out)| {
-                acc.fill(0.0);
-                for (j, kv) in kernel.iter().enumerate() {
-                    let y = (v + j).saturating_sub(r).min(h - 1);
-                    let src = &tmp[y * w * 3..(y + 1) * w * 3];
-                    for (a, p) in acc.iter_mut().zip(src) {
-                        *a += kv * p;
+            |(pad, hrows, acc), (b, out)| {
+                let n = out.len() / stride;
+                let hb = &halo[b * 2 * r * stride..][..2 * r * stride];
+                // Horizontal pass: band row i is image row v0 + i − r, clamped (the block's
+                // own rows are still untouched here).
+                for (i, hrow) in hrows.chunks_exact_mut(stride).take(n + 2 * r).enumerate() {
+                    let row: &[u8] = if i < r {
+                        &hb[i * stride..][..stride]
+                    } else if i < n + r {
+                        &out[(i - r) * stride..][..stride]
+                    } else {
+                        &hb[(i - n) * stride..][..stride]
+                    };
+                    let (left, rest) = pad.split_at_mut(3 * r);
+                    let (mid, right) = rest.split_at_mut(stride);
+                    for (p, c) in mid.iter_mut().zip(row) {
+                        *p = *c as f32;
+                    }
+                    for (l, rr) in left.chunks_exact_mut(3).zip(right.chunks_exact_mut(3)) {
+                        for ch in 0..3 {
+                            l[ch] = row[ch] as f32;
+                            rr[ch] = row[stride - 3 + ch] as f32;
+                        }
+                    }
+                    hrow.fill(0.0);
+                    for (j, kv) in kernel.iter().enumerate() {
+                        let kv = *kv;
+                        for (o, p) in hrow.iter_mut().zip(&pad[j * 3..j * 3 + stride]) {
+                            *o += kv * p;
+                        }
                     }
                 }
-                for (o, a) in out.iter_mut().zip(acc.iter()) {
-                    *o = (a.clamp(0.0, 255.0) + 0.5) as u8;
+                // Vertical pass, one output row at a time.
+                for (i, o) in out.chunks_exact_mut(stride).enumerate() {
+                    let rows = &hrows[i * stride..(i + 2 * r + 1) * stride];
+                    vertical_row(rows, &kernel, acc, o);
                 }
             },
         );
     }
+}
+
+/// Rows per parallel task of [`GaussianBlur`].
+const BLUR_BLOCK_ROWS: usize = 32;
+
+/// One output row of the vertical blur: `rows` holds the `kernel.len()` horizontally blurred
+/// rows centred on it (each `out.len()` values); the weighted sum (accumulated in `acc`, one
+/// row of scratch) is rounded and clamped to 0..=255.
+#[inline]
+fn vertical_row(rows: &[f32], kernel: &[f32], acc: &mut [f32], out: &mut [u8]) {
+    let stride = out.len();
+    let acc = &mut acc[..stride];
+    acc.fill(0.0);
+    for (j, kv) in kernel.iter().enumerate() {
+        let kv = *kv;
+        for (a, p) in acc.iter_mut().zip(&rows[j * stride..][..stride]) {
+            *a += kv * p;
+        }
+    }
+    for (o, a) in out.iter_mut().zip(acc.iter()) {
+        *o = round_u8(*a);
+    }
+}
+
+/// `x` clamped to 0..=255 and rounded half up, without a float-to-int conversion (scalar
+/// and slow on baseline x86-64): adding 2²³ leaves the integer nearest `x + 0.5` in the low
+/// mantissa bits; one compare turns that into the floor of `x + 0.5`. Branch-free.
+#[inline(always)]
+fn round_u8(x: f32) -> u8 {
+    const TWO_23: f32 = 8_388_608.0;
+    let y = x.clamp(0.0, 255.0) + 0.5; // [0.5, 255.5]
+    let t = y + TWO_23;
+    let floor = t.to_bits().wrapping_sub((t - TWO_23 > y) as u32);
+    floor as u8
 }
 
 /// Multiplies channel `c` by `gains[c]` in linear light, through a 256-entry table per channel.
@@ -400,6 +460,18 @@ mod tests {
                 "I {i}: var {var} vs {want}"
             );
             assert!((m - i as f64).abs() < 0.1);
+        }
+    }
+
+    #[test]
+    fn round_u8_is_clamped_round_half_up() {
+        for i in -4000..=30000 {
+            let x = i as f32 * 0.01;
+            let want = (x.clamp(0.0, 255.0) + 0.5).floor() as u8;
+            assert_eq!(round_u8(x), want, "{x}");
+        }
+        for (x, want) in [(254.5f32, 255u8), (0.5, 1), (1e9, 255), (-1e9, 0)] {
+            assert_eq!(round_u8(x), want, "{x}");
         }
     }
 
