@@ -433,40 +433,68 @@ pub(crate) fn off(level: f32) -> bool {
     !(level > 0.0 && level.is_finite())
 }
 
-/// Samples `src` at the sub-pixel position `(x, y)`, clamped to the image: bilinear when all
-/// four neighbours hold readings, otherwise the nearest pixel (so resampling never blends a
-/// surface with "no reading" and never invents a reading between holes).
-#[inline(always)]
-pub(crate) fn sample_depth(src: &DepthMap, x: f32, y: f32) -> f32 {
+/// Samples `src` at the sub-pixel positions `(u + dx[u], v + dy[u])` of row `v`, clamped to
+/// the image, into `out`: bilinear when all four neighbours hold readings, otherwise the
+/// nearest pixel (so resampling never blends a surface with "no reading" and never invents a
+/// reading between holes). A vectorised pass first turns the positions into the top-left
+/// index, the right and lower neighbours' indices (in `idx`, three rows of scratch) and the
+/// fractions (written over `dx`, `dy`); the loads then run as a scalar loop. `dx`, `dy`, `out`
+/// have the row's length.
+pub(crate) fn sample_row(
+    src: &DepthMap,
+    v: usize,
+    dx: &mut [f32],
+    dy: &mut [f32],
+    idx: &mut [u32],
+    out: &mut [f32],
+) {
     let (w, h) = (src.width as usize, src.height as usize);
-    let x = x.clamp(0.0, (w - 1) as f32);
-    let y = y.clamp(0.0, (h - 1) as f32);
-    // Truncation is floor here (x, y ≥ 0) and avoids a libm call on baseline x86-64.
-    let (x0, y0) = (x as usize, y as usize);
-    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let (i00, rest) = idx.split_at_mut(w);
+    let (i01, i10) = rest.split_at_mut(w);
+    let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
+    let (wi, hi) = ((w - 1) as u32, (h - 1) as u32);
+    let vf = v as f32;
+    for (u, ((fx, fy), (a, (b, c)))) in dx
+        .iter_mut()
+        .zip(dy.iter_mut())
+        .zip(i00.iter_mut().zip(i01.iter_mut().zip(i10.iter_mut())))
+        .enumerate()
+    {
+        let x = (u as f32 + *fx).clamp(0.0, wm);
+        let y = (vf + *fy).clamp(0.0, hm);
+        // Truncation is floor here (x, y ≥ 0) and avoids a libm call on baseline x86-64.
+        let (x0, y0) = (x as i32 as u32, y as i32 as u32);
+        let (x1, y1) = ((x0 + 1).min(wi), (y0 + 1).min(hi));
+        *fx = x - x0 as f32;
+        *fy = y - y0 as f32;
+        *a = y0 * w as u32 + x0;
+        *b = y0 * w as u32 + x1;
+        *c = y1 * w as u32 + x0;
+    }
     let d = &src.data;
-    let (a, b, c, e) = (
-        d[y0 * w + x0],
-        d[y0 * w + x1],
-        d[y1 * w + x0],
-        d[y1 * w + x1],
-    );
-    // `> 0` is enough here: a non-finite value that slips through is sanitised by callers.
-    if a > 0.0 && b > 0.0 && c > 0.0 && e > 0.0 {
-        let top = a + (b - a) * fx;
-        let bot = c + (e - c) * fx;
-        top + (bot - top) * fy
-    } else {
-        let xn = if fx < 0.5 { x0 } else { x1 };
-        let yn = if fy < 0.5 { y0 } else { y1 };
-        d[yn * w + xn]
+    for ((o, (fx, fy)), (a, (b, c))) in out
+        .iter_mut()
+        .zip(dx.iter().zip(dy.iter()))
+        .zip(i00.iter().zip(i01.iter().zip(i10.iter())))
+    {
+        let (a, b, c) = (*a as usize, *b as usize, *c as usize);
+        let e = c + b - a;
+        let (za, zb, zc, ze) = (d[a], d[b], d[c], d[e]);
+        // `> 0` is enough here: a non-finite value that slips through is sanitised by callers.
+        *o = if za > 0.0 && zb > 0.0 && zc > 0.0 && ze > 0.0 {
+            let top = za + (zb - za) * fx;
+            let bot = zc + (ze - zc) * fx;
+            top + (bot - top) * fy
+        } else {
+            let row = if *fy < 0.5 { a } else { c };
+            d[if *fx < 0.5 { row } else { row + b - a }]
+        };
     }
 }
 
 /// Per-pixel Gaussian lateral shift followed by per-pixel noise, in one sweep: output pixel
 /// `(u, v)` first takes the value of the current depth at `(u + σ·n_u, v + σ·n_v)` (see
-/// [`sample_depth`]) with `σ = sigma_px(q)` pixels and `n_u, n_v ~ N(0, 1)`, then, if that is
+/// [`sample_row`]) with `σ = sigma_px(q)` pixels and `n_u, n_v ~ N(0, 1)`, then, if that is
 /// a reading `z`, becomes `noise(q, z, g)` (sanitised) with `g ~ N(0, 1)`. `q` is a per-pixel
 /// quantity (e.g. the incidence angle) that `row_setup(v, buf)` writes for the `width` pixels
 /// of row `v` before the row is processed. All draws come from row `v`'s stream of `seed`: a
@@ -492,8 +520,8 @@ pub(crate) fn shift_then_noise<R, S, N>(
     }
     let src = depth.clone();
     depth.data.par_chunks_mut(w).enumerate().for_each_init(
-        || vec![0.0f32; 4 * w],
-        |buf, (v, row)| {
+        || (vec![0.0f32; 4 * w], vec![0u32; 3 * w]),
+        |(buf, idx), (v, row)| {
             // Local copies: what they capture then lives in registers, not behind a pointer
             // the row stores might alias, and the loops vectorise.
             let (sigma_px, noise) = (sigma_px.clone(), noise.clone());
@@ -508,10 +536,7 @@ pub(crate) fn shift_then_noise<R, S, N>(
                 *a *= s;
                 *b *= s;
             }
-            let y = v as f32;
-            for (u, (out, (a, b))) in row.iter_mut().zip(du.iter().zip(dv.iter())).enumerate() {
-                *out = sample_depth(&src, u as f32 + a, y + b);
-            }
+            sample_row(&src, v, du, dv, idx, row);
             n.fill(g);
             for (out, (q, g)) in row.iter_mut().zip(aux.iter().zip(g.iter())) {
                 let z = *out;

@@ -9,7 +9,8 @@
 //! generators (Blackman & Vigna 2018; shifts, rotations, xors and additions only, which SSE2
 //! runs four lanes at a time) seeded from the row's SplitMix64 stream. Both turn 63 random bits
 //! into a pair of normals by the Box–Muller transform (Box & Muller 1958), with branch-free f32
-//! logarithm, sine and cosine (Cephes' minimax polynomials, relative error about 1e-7): no
+//! logarithm (an atanh series), sine and cosine (Cephes' minimax polynomials), relative error
+//! about 1e-7: no
 //! table and no rejection, so the compiler turns the loops into SIMD code. The radius takes 31
 //! random bits (|x| ≤ 6.66, a cut of the tail at probability 3e-11), the angle 32.
 
@@ -216,8 +217,10 @@ fn box_muller_words(hi: u32, lo: u32) -> (f32, f32) {
     (r * cos, r * sin)
 }
 
-/// ln x for x in (0, 1] (a normal f32), Cephes `logf`: x = m·2^e with m in [√½, √2), a
-/// degree-9 polynomial in m − 1. Branch-free.
+/// ln x for x in (0, 1] (a normal f32): x = m·2^e with m in [√½, √2), then
+/// ln m = 2·atanh(s) = 2s + 2s·(s²/3 + s⁴/5 + s⁶/7 + s⁸/9 + …) with s = (m − 1)/(m + 1),
+/// |s| ≤ 0.172 (the first omitted term is below 1e-8 of the sum), and e·ln 2 in two parts
+/// (Cephes' split). Branch-free.
 #[inline(always)]
 fn ln_unit(x: f32) -> f32 {
     let bits = x.to_bits();
@@ -226,22 +229,12 @@ fn ln_unit(x: f32) -> f32 {
     let m = f32::from_bits((bits & 0x007F_FFFF) | 0x3F00_0000);
     let small = m < std::f32::consts::FRAC_1_SQRT_2;
     let e = (e - small as i32) as f32;
-    let t = if small { m + m - 1.0 } else { m - 1.0 };
-    let z = t * t;
-    let mut p = 7.037_683_6e-2f32;
-    for c in [
-        -1.151_461_1e-1,
-        1.167_699_9e-1,
-        -1.242_014_1e-1,
-        1.424_932_3e-1,
-        -1.666_805_8e-1,
-        2.000_071_4e-1,
-        -2.499_999_4e-1,
-        3.333_333_1e-1,
-    ] {
-        p = p * t + c;
-    }
-    let y = p * t * z - 2.121_944_4e-4 * e - 0.5 * z;
+    let m = if small { m + m } else { m };
+    let s = (m - 1.0) / (m + 1.0);
+    let z = s * s;
+    let p = (((1.0 / 9.0) * z + 1.0 / 7.0) * z + 1.0 / 5.0) * z + 1.0 / 3.0;
+    let t = s + s;
+    let y = t * z * p - 2.121_944_4e-4 * e;
     t + y + 0.693_359_375 * e
 }
 
