@@ -77,7 +77,7 @@ impl DepthNoise for AzureKinect {
         let l = self.level;
         let shift = l * self.shift_sigma_px;
         let m = self.clone(); // by value into the per-pixel closures
-        // Steps 1 and 2 in one sweep, steps 3 and 4 in another.
+                              // Steps 1 and 2 in one sweep, steps 3 and 4 in another.
         shift_then_noise(
             depth,
             seed,
@@ -92,10 +92,13 @@ impl DepthNoise for AzureKinect {
             let Some(px) = rgb else {
                 return;
             };
-            let thr = thr;
-            for (z, p) in row.iter_mut().zip(px[3 * w * v..3 * w * (v + 1)].chunks_exact(3)) {
+            let thr_row = thr; // a register, not a load per pixel
+            for (z, p) in row
+                .iter_mut()
+                .zip(px[3 * w * v..3 * w * (v + 1)].chunks_exact(3))
+            {
                 let grey = 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
-                *z = if grey < thr { 0.0 } else { *z };
+                *z = if grey < thr_row { 0.0 } else { *z };
             }
         });
     }

@@ -145,10 +145,10 @@ impl DepthNoise for LowFrequencyDistortion {
             .for_each_init(
                 || vec![0.0f32; w],
                 |f, (v, row)| {
-                    let a = a;
+                    let amp = a; // a register, not a load per pixel
                     t.row(v, f);
                     for (z, fv) in row.iter_mut().zip(f.iter()) {
-                        *z = where_valid(*z, sanitize(*z * (1.0 + a * fv)));
+                        *z = where_valid(*z, sanitize(*z * (1.0 + amp * fv)));
                     }
                 },
             );

@@ -78,13 +78,13 @@ impl DepthNoise for GrazingDropout {
             .par_chunks_mut(w.max(1))
             .enumerate()
             .for_each(|(v, row)| {
-                let c2 = c2;
+                let c2_row = c2; // a register, not a load per pixel
                 let (_, ry) = input.ray_at(0, v);
                 for ((z, n), rx) in row.iter_mut().zip(&normals[v * w..]).zip(&rxs) {
                     let ray = Vec3::new(*rx, ry, 1.0);
                     let nn = n.length_squared() * ray.length_squared();
                     let d = n.dot(ray);
-                    let drop = (nn > 1e-24) & (nn < f32::INFINITY) & (d * d < c2 * nn);
+                    let drop = (nn > 1e-24) & (nn < f32::INFINITY) & (d * d < c2_row * nn);
                     *z = if drop { 0.0 } else { *z };
                 }
             });

@@ -53,8 +53,8 @@ pub use rgb::{
     ExposureJitter, GaussianBlur, RgbNoise, RgbNoiseChain, RgbNoiseModel, ShotNoise,
     WhiteBalanceJitter,
 };
-pub use shadow::ProjectorShadow;
 pub(crate) use rng::{mix_seed, Normals, RowNormals};
+pub use shadow::ProjectorShadow;
 
 /// Errors building a [`SensorInput`]: an image whose size differs from the camera's.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -218,8 +218,13 @@ impl<'a> SensorInput<'a> {
         };
         let row = &normals[v * w..(v + 1) * w];
         let (_, ry) = self.ray_at(0, v);
-        for (u, (c, n)) in out.iter_mut().zip(row).enumerate() {
-            *c = cos_to_ray(*n, self.ray_at(u, v).0, ry);
+        // Two loops that vectorise: the rays' x/z (as `ray_at` computes them), then the cosines.
+        let (cx, inv_fx) = (self.camera.cx, 1.0 / self.camera.fx);
+        for (u, c) in out.iter_mut().enumerate() {
+            *c = ((u as f64 - cx) * inv_fx) as f32;
+        }
+        for (c, n) in out.iter_mut().zip(row) {
+            *c = cos_to_ray(*n, *c, ry);
         }
     }
 }
@@ -614,7 +619,7 @@ where
         .for_each_init(
             || vec![0.0f32; 4 * w],
             |buf, (b, (rows, two))| {
-                let threshold_m = threshold_m; // a register, not a load per pixel
+                let thr = threshold_m; // a register, not a load per pixel
                 let (prev, rest) = buf.split_at_mut(w);
                 let (cur, rest) = rest.split_at_mut(w);
                 let (lo, hi) = rest.split_at_mut(w);
@@ -634,7 +639,7 @@ where
                         &cur[..]
                     };
                     let above: &[f32] = if v == 0 { &cur[..] } else { &prev[..] };
-                    discontinuity_row(above, cur, next, lo, hi, threshold_m, this);
+                    discontinuity_row(above, cur, next, lo, hi, thr, this);
                     extra(v, &mut rows[r * w..][..w]);
                     prev.copy_from_slice(cur);
                 }

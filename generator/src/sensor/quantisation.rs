@@ -107,9 +107,9 @@ impl DepthNoise for DisparityQuantisation {
             // No randomness: a plain sweep the compiler can keep branch-light.
             let w = depth.width as usize;
             depth.data.par_chunks_mut(w.max(1)).for_each(|row| {
-                let quantise = quantise; // captures in registers (see `shift_then_noise`)
+                let quantise_row = quantise; // captures in registers (see `shift_then_noise`)
                 for z in row.iter_mut() {
-                    *z = where_valid(*z, sanitize(quantise(fb / *z as f64)));
+                    *z = where_valid(*z, sanitize(quantise_row(fb / *z as f64)));
                 }
             });
         }

@@ -134,11 +134,11 @@ impl RgbNoise for ShotNoise {
         rgb.par_chunks_mut(stride).enumerate().for_each_init(
             || vec![0.0f32; stride],
             |g, (v, row)| {
-                let (k, l) = (k, l);
+                let (kv, lv) = (k, l); // registers, not loads per value
                 RowNormals::for_row(seed, v as u32).fill(g);
                 for (c, g) in row.iter_mut().zip(g.iter()) {
                     let x = *c as f32;
-                    *c = round_u8(x + l * (k * x).sqrt() * g);
+                    *c = round_u8(x + lv * (kv * x).sqrt() * g);
                 }
             },
         );
@@ -181,53 +181,55 @@ impl RgbNoise for GaussianBlur {
             }
         }
         let halo = &halo;
-        rgb.par_chunks_mut(block * stride).enumerate().for_each_init(
-            || {
-                (
-                    vec![0.0f32; (w + 2 * r) * 3],
-                    vec![0.0f32; (block + 2 * r) * stride],
-                    vec![0.0f32; stride],
-                )
-            },
-            |(pad, hrows, acc), (b, out)| {
-                let n = out.len() / stride;
-                let hb = &halo[b * 2 * r * stride..][..2 * r * stride];
-                // Horizontal pass: band row i is image row v0 + i − r, clamped (the block's
-                // own rows are still untouched here).
-                for (i, hrow) in hrows.chunks_exact_mut(stride).take(n + 2 * r).enumerate() {
-                    let row: &[u8] = if i < r {
-                        &hb[i * stride..][..stride]
-                    } else if i < n + r {
-                        &out[(i - r) * stride..][..stride]
-                    } else {
-                        &hb[(i - n) * stride..][..stride]
-                    };
-                    let (left, rest) = pad.split_at_mut(3 * r);
-                    let (mid, right) = rest.split_at_mut(stride);
-                    for (p, c) in mid.iter_mut().zip(row) {
-                        *p = *c as f32;
-                    }
-                    for (l, rr) in left.chunks_exact_mut(3).zip(right.chunks_exact_mut(3)) {
-                        for ch in 0..3 {
-                            l[ch] = row[ch] as f32;
-                            rr[ch] = row[stride - 3 + ch] as f32;
+        rgb.par_chunks_mut(block * stride)
+            .enumerate()
+            .for_each_init(
+                || {
+                    (
+                        vec![0.0f32; (w + 2 * r) * 3],
+                        vec![0.0f32; (block + 2 * r) * stride],
+                        vec![0.0f32; stride],
+                    )
+                },
+                |(pad, hrows, acc), (b, out)| {
+                    let n = out.len() / stride;
+                    let hb = &halo[b * 2 * r * stride..][..2 * r * stride];
+                    // Horizontal pass: band row i is image row v0 + i − r, clamped (the block's
+                    // own rows are still untouched here).
+                    for (i, hrow) in hrows.chunks_exact_mut(stride).take(n + 2 * r).enumerate() {
+                        let row: &[u8] = if i < r {
+                            &hb[i * stride..][..stride]
+                        } else if i < n + r {
+                            &out[(i - r) * stride..][..stride]
+                        } else {
+                            &hb[(i - n) * stride..][..stride]
+                        };
+                        let (left, rest) = pad.split_at_mut(3 * r);
+                        let (mid, right) = rest.split_at_mut(stride);
+                        for (p, c) in mid.iter_mut().zip(row) {
+                            *p = *c as f32;
+                        }
+                        for (l, rr) in left.chunks_exact_mut(3).zip(right.chunks_exact_mut(3)) {
+                            for ch in 0..3 {
+                                l[ch] = row[ch] as f32;
+                                rr[ch] = row[stride - 3 + ch] as f32;
+                            }
+                        }
+                        hrow.fill(0.0);
+                        for (j, kv) in kernel.iter().enumerate() {
+                            let kv = *kv;
+                            for (o, p) in hrow.iter_mut().zip(&pad[j * 3..j * 3 + stride]) {
+                                *o += kv * p;
+                            }
                         }
                     }
-                    hrow.fill(0.0);
-                    for (j, kv) in kernel.iter().enumerate() {
-                        let kv = *kv;
-                        for (o, p) in hrow.iter_mut().zip(&pad[j * 3..j * 3 + stride]) {
-                            *o += kv * p;
-                        }
+                    // Vertical pass, one output row at a time.
+                    for (i, o) in out.chunks_exact_mut(stride).enumerate() {
+                        let rows = &hrows[i * stride..(i + 2 * r + 1) * stride];
+                        vertical_row(rows, &kernel, acc, o);
                     }
-                }
-                // Vertical pass, one output row at a time.
-                for (i, o) in out.chunks_exact_mut(stride).enumerate() {
-                    let rows = &hrows[i * stride..(i + 2 * r + 1) * stride];
-                    vertical_row(rows, &kernel, acc, o);
-                }
-            },
-        );
+                },
+            );
     }
 }
 

@@ -114,14 +114,14 @@ impl RowNormals {
     }
 
     /// The next 32 bits of every lane of state `s` (xoshiro128**; the multiplications by 5
-    /// and 9 and the rotations written as shifts so that the lanes become SIMD code).
+    /// and 9 written as shifts and adds, so that the lanes become SIMD code).
     #[inline(always)]
     fn next(s: &mut [[u32; LANES]; 4]) -> [u32; LANES] {
         let [s0, s1, s2, s3] = s;
         let mut out = [0u32; LANES];
         for l in 0..LANES {
             let x = (s1[l] << 2).wrapping_add(s1[l]); // ·5
-            let x = (x << 7) | (x >> 25);
+            let x = x.rotate_left(7);
             out[l] = (x << 3).wrapping_add(x); // ·9
             let t = s1[l] << 9;
             s2[l] ^= s0[l];
@@ -129,7 +129,7 @@ impl RowNormals {
             s1[l] ^= s2[l];
             s0[l] ^= s3[l];
             s2[l] ^= t;
-            s3[l] = (s3[l] << 11) | (s3[l] >> 21);
+            s3[l] = s3[l].rotate_left(11);
         }
         out
     }
@@ -235,7 +235,7 @@ fn ln_unit(x: f32) -> f32 {
     let p = (((1.0 / 9.0) * z + 1.0 / 7.0) * z + 1.0 / 5.0) * z + 1.0 / 3.0;
     let t = s + s;
     let y = t * z * p - 2.121_944_4e-4 * e;
-    t + y + 0.693_359_375 * e
+    t + y + 0.693_359_4 * e
 }
 
 /// (sin y, cos y) for |y| ≤ π/4, Cephes `sinf`/`cosf` polynomials.
