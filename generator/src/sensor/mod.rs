@@ -398,10 +398,13 @@ impl NoiseChain {
     /// "no reading" (0) first. Model `i` draws from a stream derived from `(seed, i)`, so the
     /// result depends only on the inputs, the chain and `seed`.
     pub fn apply(&self, input: &SensorInput<'_>, seed: u64) -> DepthMap {
-        let mut depth = input.clean_depth().clone();
-        for z in &mut depth.data {
-            *z = sanitize(*z);
-        }
+        let clean = input.clean_depth();
+        let depth_data = par_map_copy(&clean.data, sanitize);
+        let mut depth = DepthMap {
+            width: clean.width,
+            height: clean.height,
+            data: depth_data,
+        };
         for (i, m) in self.models.iter().enumerate() {
             m.apply(input, &mut depth, mix_seed(seed, i as u64 + 1));
         }
@@ -411,6 +414,26 @@ impl NoiseChain {
 
 // ---------------------------------------------------------------------------------------------
 // Shared helpers.
+
+/// `f` of every element of `src` into a new vector, in parallel blocks (the copy and the page
+/// faults of a fresh frame-sized buffer then use every core).
+pub(crate) fn par_map_copy<T, F>(src: &[T], f: F) -> Vec<T>
+where
+    T: Copy + Default + Send + Sync,
+    F: Fn(T) -> T + Sync,
+{
+    use rayon::prelude::*;
+    const BLOCK: usize = 1 << 14;
+    let mut out = vec![T::default(); src.len()];
+    out.par_chunks_mut(BLOCK)
+        .zip(src.par_chunks(BLOCK))
+        .for_each(|(o, s)| {
+            for (o, s) in o.iter_mut().zip(s) {
+                *o = f(*s);
+            }
+        });
+    out
+}
 
 /// True for a depth reading (finite and > 0): the bit patterns 1 ..= 0x7F7F_FFFF. One integer
 /// compare and no branch, so loops over rows vectorise.
@@ -523,7 +546,11 @@ pub(crate) fn shift_then_noise<R, S, N>(
     if w == 0 || depth.height == 0 {
         return;
     }
-    let src = depth.clone();
+    let src = DepthMap {
+        width: depth.width,
+        height: depth.height,
+        data: par_map_copy(&depth.data, |z| z),
+    };
     depth.data.par_chunks_mut(w).enumerate().for_each_init(
         || (vec![0.0f32; 4 * w], vec![0u32; 3 * w]),
         |(buf, idx), (v, row)| {

@@ -402,7 +402,9 @@ impl RgbNoiseChain {
 
     /// The noisy copy of `rgb` (the input is untouched); model `i` draws from `(seed, i)`.
     pub fn apply(&self, rgb: &RgbImage, seed: u64) -> RgbImage {
-        let mut out = rgb.clone();
+        let copy = super::par_map_copy(rgb.as_raw(), |c| c);
+        let mut out =
+            RgbImage::from_raw(rgb.width(), rgb.height(), copy).unwrap_or_else(|| rgb.clone());
         for (i, m) in self.models.iter().enumerate() {
             m.apply(&mut out, mix_seed(seed, 0x5247_4200 + i as u64));
         }
