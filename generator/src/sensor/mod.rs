@@ -18,9 +18,9 @@
 //! copy); a pixel without a reading never gets one from additive or multiplicative noise (only
 //! resampling models move existing readings); output depths are finite and `>= 0` (a reading
 //! pushed to `<= 0` by noise is dropped to 0); the result is a pure function of the inputs and
-//! the seed, whatever the number of rayon threads (random numbers come from per-row SplitMix64
-//! streams keyed by `(seed, row)`, see `rng`). This module never renders, never writes files and never
-//! decides which model a study uses.
+//! the seed, whatever the number of rayon threads (random numbers come from per-row streams
+//! keyed by `(seed, row)`, see `rng`; parallel blocks of rows have fixed sizes). This module
+//! never renders, never writes files and never decides which model a study uses.
 
 use bico_dataset::{DepthMap, Intrinsics};
 use glam::Vec3;
