@@ -396,17 +396,7 @@ impl ImageBranch {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn max_rel_diff(a: Tensor<4>, b: Tensor<4>) -> f32 {
-        let a = a.into_data().try_into_vec::<f32>().unwrap();
-        let b = b.into_data().try_into_vec::<f32>().unwrap();
-        assert_eq!(a.len(), b.len());
-        let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
-        a.iter()
-            .zip(&b)
-            .map(|(x, y)| (x - y).abs() / scale)
-            .fold(0.0, f32::max)
-    }
+    use crate::net::resample::tests::max_rel_diff;
 
     #[test]
     fn up_blocks_equal_upsample_then_conv_on_both_paths() {

@@ -165,13 +165,15 @@ fn stacked_shifts(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use burn::tensor::module::interpolate;
     use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
     use burn::tensor::Distribution;
 
-    fn max_rel_diff(a: Tensor<4>, b: Tensor<4>) -> f32 {
+    /// Largest |a − b| over the largest |b| (floored at 1e-6), for same-shape tensors; shared
+    /// with the image branch's tests.
+    pub(crate) fn max_rel_diff(a: Tensor<4>, b: Tensor<4>) -> f32 {
         assert_eq!(a.dims(), b.dims());
         let a = a.into_data().try_into_vec::<f32>().unwrap();
         let b = b.into_data().try_into_vec::<f32>().unwrap();

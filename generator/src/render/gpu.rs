@@ -924,29 +924,7 @@ impl WgpuRenderer {
         t: &Targets,
         folded: &[Option<(Region, u32)>],
     ) {
-        let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("frame pass"),
-            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: &t.main,
-                depth_slice: None,
-                resolve_target: None,
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                    store: wgpu::StoreOp::Store,
-                },
-            })],
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &t.depth,
-                depth_ops: Some(wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(0.0),
-                    store: wgpu::StoreOp::Discard,
-                }),
-                stencil_ops: None,
-            }),
-            timestamp_writes: None,
-            occlusion_query_set: None,
-            multiview_mask: None,
-        });
+        let mut pass = begin_cleared_pass(enc, "frame pass", &t.main, &t.depth);
         // Folded objects are drawn with the fold pipeline, the others with the plain one, in
         // scene order (the order decides depth ties, so the frame equals `render`'s).
         let shade_fold = match (&self.fold_pipeline, &self.fold) {
@@ -996,29 +974,7 @@ impl WgpuRenderer {
         let atlas = self.atlas.as_ref().expect("ensured by the caller");
         let (readback, _) = self.readback.as_ref().expect("ensured by the caller");
         {
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("silhouette pass"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &atlas.z,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &atlas.depth,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(0.0),
-                        store: wgpu::StoreOp::Discard,
-                    }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
+            let mut pass = begin_cleared_pass(enc, "silhouette pass", &atlas.z, &atlas.depth);
             pass.set_pipeline(&self.silhouette_pipeline);
             pass.set_bind_group(0, &self.frame_group, &[]);
             for &i in &on_page {
@@ -1235,6 +1191,39 @@ impl Renderer for WgpuRenderer {
 }
 
 /// A single-sample, single-mip 2D texture of `w`×`h` texels.
+/// A render pass that clears `color` to zero and the reversed-z `depth` to 0 (far), keeps the
+/// colour and discards the depth: both the main pass and the silhouette pass.
+fn begin_cleared_pass<'e>(
+    enc: &'e mut wgpu::CommandEncoder,
+    label: &str,
+    color: &wgpu::TextureView,
+    depth: &wgpu::TextureView,
+) -> wgpu::RenderPass<'e> {
+    enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some(label),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: color,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+            view: depth,
+            depth_ops: Some(wgpu::Operations {
+                load: wgpu::LoadOp::Clear(0.0),
+                store: wgpu::StoreOp::Discard,
+            }),
+            stencil_ops: None,
+        }),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    })
+}
+
 fn texture_2d(
     device: &wgpu::Device,
     label: &str,
