@@ -108,6 +108,7 @@ impl DepthNoise for KinectV1 {
         shift_then_noise(
             depth,
             seed,
+            #[inline(always)]
             |v, theta| {
                 input.cos_incidence_row(v, theta);
                 for t in theta.iter_mut() {

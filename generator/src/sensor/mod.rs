@@ -39,6 +39,7 @@ mod quantisation;
 mod rgb;
 mod rng;
 mod shadow;
+mod simd;
 
 pub use azure::AzureKinect;
 pub use distortion::LowFrequencyDistortion;
@@ -210,6 +211,7 @@ impl<'a> SensorInput<'a> {
 
     /// cos θ of every pixel of row `v` into `out` (`width` values; all 1 without normals or
     /// for a zero normal).
+    #[inline(always)]
     pub(crate) fn cos_incidence_row(&self, v: usize, out: &mut [f32]) {
         let w = self.camera.width as usize;
         let Some(normals) = self.normals else {
@@ -221,7 +223,8 @@ impl<'a> SensorInput<'a> {
         // Two loops that vectorise: the rays' x/z (as `ray_at` computes them), then the cosines.
         let (cx, inv_fx) = (self.camera.cx, 1.0 / self.camera.fx);
         for (u, c) in out.iter_mut().enumerate() {
-            *c = ((u as f64 - cx) * inv_fx) as f32;
+            // Through i32: an i32 → f64 conversion vectorises, a usize → f64 one does not.
+            *c = (((u as i32) as f64 - cx) * inv_fx) as f32;
         }
         for (c, n) in out.iter_mut().zip(row) {
             *c = cos_to_ray(*n, *c, ry);
@@ -468,6 +471,7 @@ pub(crate) fn off(level: f32) -> bool {
 /// index, the right and lower neighbours' indices (in `idx`, three rows of scratch) and the
 /// fractions (written over `dx`, `dy`); the loads then run as a scalar loop. `dx`, `dy`, `out`
 /// have the row's length.
+#[inline(always)]
 pub(crate) fn sample_row(
     src: &DepthMap,
     v: usize,
@@ -482,42 +486,158 @@ pub(crate) fn sample_row(
     let (wm, hm) = ((w - 1) as f32, (h - 1) as f32);
     let (wi, hi) = ((w - 1) as u32, (h - 1) as u32);
     let vf = v as f32;
-    for (u, ((fx, fy), (a, (b, c)))) in dx
-        .iter_mut()
-        .zip(dy.iter_mut())
-        .zip(i00.iter_mut().zip(i01.iter_mut().zip(i10.iter_mut())))
-        .enumerate()
-    {
-        let x = (u as f32 + *fx).clamp(0.0, wm);
-        let y = (vf + *fy).clamp(0.0, hm);
-        // Truncation is floor here (x, y ≥ 0) and avoids a libm call on baseline x86-64.
-        let (x0, y0) = (x as i32 as u32, y as i32 as u32);
-        let (x1, y1) = ((x0 + 1).min(wi), (y0 + 1).min(hi));
-        *fx = x - x0 as f32;
-        *fy = y - y0 as f32;
-        *a = y0 * w as u32 + x0;
-        *b = y0 * w as u32 + x1;
-        *c = y1 * w as u32 + x0;
+    // Clamped to the image (`max`/`min`, so a NaN shift samples the border instead of
+    // propagating), split into the integer part and the fraction. `floor` gives ⌊x⌋ as a
+    // float and an integer for x ≥ 0; the pass is written with float and integer operations
+    // that have vector forms, so that it vectorises.
+    #[inline(always)]
+    fn pass(
+        dx: &mut [f32],
+        dy: &mut [f32],
+        idx: (&mut [u32], &mut [u32], &mut [u32]),
+        (w, wm, hm, wi, hi, vf): (u32, f32, f32, u32, u32, f32),
+        floor: impl Fn(f32) -> (f32, u32),
+    ) {
+        let (i00, i01, i10) = idx;
+        for (u, ((fx, fy), (a, (b, c)))) in dx
+            .iter_mut()
+            .zip(dy.iter_mut())
+            .zip(i00.iter_mut().zip(i01.iter_mut().zip(i10.iter_mut())))
+            .enumerate()
+        {
+            let x = ((u as i32) as f32 + *fx).max(0.0).min(wm);
+            let y = (vf + *fy).max(0.0).min(hm);
+            let ((xf, x0), (yf, y0)) = (floor(x), floor(y));
+            let (x1, y1) = ((x0 + 1).min(wi), (y0 + 1).min(hi));
+            *fx = x - xf;
+            *fy = y - yf;
+            *a = y0 * w + x0;
+            *b = y0 * w + x1;
+            *c = y1 * w + x0;
+        }
     }
-    let d = &src.data;
-    for ((o, (fx, fy)), (a, (b, c))) in out
+    let geometry = (w as u32, wm, hm, wi, hi, vf);
+    if w.max(h) < 1 << 22 {
+        // Round to nearest by adding and subtracting 2²³ (exact for 0 ≤ x < 2²²), then step
+        // down where that rounded up; the integer is read off the bits of ⌊x⌋ + 2²³. No libm
+        // call on baseline x86-64, and no saturating float-to-int conversion (which the
+        // compiler leaves scalar).
+        const M: f32 = 8_388_608.0;
+        let floor = |x: f32| {
+            let r = (x + M) - M;
+            let f = if r > x { r - 1.0 } else { r };
+            (f, (f + M).to_bits() - M.to_bits())
+        };
+        pass(dx, dy, (i00, i01, i10), geometry, floor);
+    } else {
+        // Truncation is floor for x ≥ 0.
+        pass(dx, dy, (i00, i01, i10), geometry, |x| {
+            let i = x as i32 as u32;
+            (i as f32, i)
+        });
+    }
+    let d = &src.data[..w * h];
+    // Every index is below w·h by construction; the `min`s say so to the compiler, which then
+    // drops the bounds checks and (with AVX2, see `simd`) turns the loads into gathers.
+    let last = w * h - 1;
+    #[allow(unused_mut)]
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    {
+        if simd::has_avx2() {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            done = unsafe { sample_loads_avx2(d, dx, dy, i00, i01, i10, out) };
+        }
+    }
+    for ((o, (fx, fy)), (a, (b, c))) in out[done..]
         .iter_mut()
-        .zip(dx.iter().zip(dy.iter()))
-        .zip(i00.iter().zip(i01.iter().zip(i10.iter())))
+        .zip(dx[done..].iter().zip(dy[done..].iter()))
+        .zip(
+            i00[done..]
+                .iter()
+                .zip(i01[done..].iter().zip(i10[done..].iter())),
+        )
     {
         let (a, b, c) = (*a as usize, *b as usize, *c as usize);
-        let e = c + b - a;
-        let (za, zb, zc, ze) = (d[a], d[b], d[c], d[e]);
+        let e = (c + b - a).min(last);
+        let (za, zb, zc, ze) = (d[a.min(last)], d[b.min(last)], d[c.min(last)], d[e]);
+        let (fx, fy) = (*fx, *fy);
+        let top = za + (zb - za) * fx;
+        let bot = zc + (ze - zc) * fx;
+        let bilinear = top + (bot - top) * fy;
+        let top_near = if fx < 0.5 { za } else { zb };
+        let bot_near = if fx < 0.5 { zc } else { ze };
+        let nearest = if fy < 0.5 { top_near } else { bot_near };
         // `> 0` is enough here: a non-finite value that slips through is sanitised by callers.
-        *o = if za > 0.0 && zb > 0.0 && zc > 0.0 && ze > 0.0 {
-            let top = za + (zb - za) * fx;
-            let bot = zc + (ze - zc) * fx;
-            top + (bot - top) * fy
-        } else {
-            let row = if *fy < 0.5 { a } else { c };
-            d[if *fx < 0.5 { row } else { row + b - a }]
-        };
+        // Non-short-circuit `&`: a select, not a branch.
+        let all = (za > 0.0) & (zb > 0.0) & (zc > 0.0) & (ze > 0.0);
+        *o = if all { bilinear } else { nearest };
     }
+}
+
+/// The loads and the blend of [`sample_row`] eight pixels at a time with AVX2 gathers (the
+/// compiler does not emit gathers for the plain loop on a generic x86-64 target): the same
+/// operations in the same order, so the same bits. Returns how many leading pixels it did (a
+/// multiple of 8; 0 when the frame is too large for 32-bit gather offsets).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sample_loads_avx2(
+    d: &[f32],
+    fx: &[f32],
+    fy: &[f32],
+    i00: &[u32],
+    i01: &[u32],
+    i10: &[u32],
+    out: &mut [f32],
+) -> usize {
+    use std::arch::x86_64::*;
+    // `c + b − a` must fit in an i32 lane.
+    if d.is_empty() || d.len() > 1 << 30 {
+        return 0;
+    }
+    let n = out
+        .len()
+        .min(fx.len())
+        .min(fy.len())
+        .min(i00.len())
+        .min(i01.len())
+        .min(i10.len());
+    let full = n / 8 * 8;
+    let last = _mm256_set1_epi32(d.len() as i32 - 1);
+    let (zero, half) = (_mm256_setzero_ps(), _mm256_set1_ps(0.5));
+    let mut k = 0;
+    while k < full {
+        // SAFETY: k + 8 ≤ full ≤ every slice's length, so the unaligned loads and the store stay
+        // inside their slices; every gathered index is clamped to [0, d.len() − 1] (the indices
+        // are below 2³⁰, so they are non-negative as i32 and c + b − a does not overflow).
+        unsafe {
+            let ld = |s: &[u32]| _mm256_loadu_si256(s.as_ptr().add(k) as *const __m256i);
+            let (a, b, c) = (ld(i00), ld(i01), ld(i10));
+            let e = _mm256_min_epi32(_mm256_sub_epi32(_mm256_add_epi32(c, b), a), last);
+            let g = |i: __m256i| _mm256_i32gather_ps::<4>(d.as_ptr(), _mm256_min_epi32(i, last));
+            let (za, zb, zc, ze) = (g(a), g(b), g(c), g(e));
+            let fxv = _mm256_loadu_ps(fx.as_ptr().add(k));
+            let fyv = _mm256_loadu_ps(fy.as_ptr().add(k));
+            let top = _mm256_add_ps(za, _mm256_mul_ps(_mm256_sub_ps(zb, za), fxv));
+            let bot = _mm256_add_ps(zc, _mm256_mul_ps(_mm256_sub_ps(ze, zc), fxv));
+            let bilinear = _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bot, top), fyv));
+            // blendv(x, y, m) = m ? y : x.
+            let left = _mm256_cmp_ps::<_CMP_LT_OQ>(fxv, half);
+            let top_near = _mm256_blendv_ps(zb, za, left);
+            let bot_near = _mm256_blendv_ps(ze, zc, left);
+            let upper = _mm256_cmp_ps::<_CMP_LT_OQ>(fyv, half);
+            let nearest = _mm256_blendv_ps(bot_near, top_near, upper);
+            let pos = |z: __m256| _mm256_cmp_ps::<_CMP_GT_OQ>(z, zero);
+            let all = _mm256_and_ps(
+                _mm256_and_ps(pos(za), pos(zb)),
+                _mm256_and_ps(pos(zc), pos(ze)),
+            );
+            let z = _mm256_blendv_ps(nearest, bilinear, all);
+            _mm256_storeu_ps(out.as_mut_ptr().add(k), z);
+        }
+        k += 8;
+    }
+    full
 }
 
 /// Per-pixel Gaussian lateral shift followed by per-pixel noise, in one sweep: output pixel
@@ -546,10 +666,20 @@ pub(crate) fn shift_then_noise<R, S, N>(
     if w == 0 || depth.height == 0 {
         return;
     }
+    // The snapshot buffer is the calling thread's, kept between calls (taken out of the cell,
+    // so a nested call on this thread, e.g. from a stolen rayon task, just allocates its own).
+    let mut data = SNAPSHOT.take();
+    if data.len() != depth.data.len() {
+        data.clear();
+        data.resize(depth.data.len(), 0.0);
+    }
+    data.par_chunks_mut(1 << 14)
+        .zip(depth.data.par_chunks(1 << 14))
+        .for_each(|(o, s)| o.copy_from_slice(s));
     let src = DepthMap {
         width: depth.width,
         height: depth.height,
-        data: par_map_copy(&depth.data, |z| z),
+        data,
     };
     depth.data.par_chunks_mut(w).enumerate().for_each_init(
         || (vec![0.0f32; 4 * w], vec![0u32; 3 * w]),
@@ -560,22 +690,34 @@ pub(crate) fn shift_then_noise<R, S, N>(
             let (aux, rest) = buf.split_at_mut(w);
             let (du, rest) = rest.split_at_mut(w);
             let (dv, g) = rest.split_at_mut(w);
-            row_setup(v, aux);
-            let mut n = RowNormals::for_row(seed, v as u32);
-            n.fill_pairs(du, dv);
-            for (q, (a, b)) in aux.iter().zip(du.iter_mut().zip(dv.iter_mut())) {
-                let s = sigma_px(*q);
-                *a *= s;
-                *b *= s;
-            }
-            sample_row(&src, v, du, dv, idx, row);
-            n.fill(g);
-            for (out, (q, g)) in row.iter_mut().zip(aux.iter().zip(g.iter())) {
-                let z = *out;
-                *out = where_valid(z, sanitize(noise(*q, z, *g)));
-            }
+            simd::widest(
+                #[inline(always)]
+                || {
+                    row_setup(v, aux);
+                    let mut n = RowNormals::for_row(seed, v as u32);
+                    n.fill_pairs(du, dv);
+                    for (q, (a, b)) in aux.iter().zip(du.iter_mut().zip(dv.iter_mut())) {
+                        let s = sigma_px(*q);
+                        *a *= s;
+                        *b *= s;
+                    }
+                    sample_row(&src, v, du, dv, idx, row);
+                    n.fill(g);
+                    for (out, (q, g)) in row.iter_mut().zip(aux.iter().zip(g.iter())) {
+                        let z = *out;
+                        *out = where_valid(z, sanitize(noise(*q, z, *g)));
+                    }
+                },
+            )
         },
     );
+    SNAPSHOT.set(src.data);
+}
+
+thread_local! {
+    /// [`shift_then_noise`]'s copy of the frame, reused by the next call on the same thread so
+    /// that a run does not fault in a fresh frame-sized buffer per model and frame.
+    static SNAPSHOT: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// Replaces every valid pixel `z` by `f(z, g)` (sanitised: ≤ 0 or NaN becomes 0), `g ~ N(0, 1)`
@@ -595,10 +737,15 @@ where
         || vec![0.0f32; w],
         |g, (v, row)| {
             let f = f.clone(); // see shift_then_noise
-            RowNormals::for_row(seed, v as u32).fill(g);
-            for (z, g) in row.iter_mut().zip(g.iter()) {
-                *z = where_valid(*z, sanitize(f(*z, *g)));
-            }
+            simd::widest(
+                #[inline(always)]
+                || {
+                    RowNormals::for_row(seed, v as u32).fill(g);
+                    for (z, g) in row.iter_mut().zip(g.iter()) {
+                        *z = where_valid(*z, sanitize(f(*z, *g)));
+                    }
+                },
+            )
         },
     );
 }
@@ -646,30 +793,35 @@ where
         .for_each_init(
             || vec![0.0f32; 4 * w],
             |buf, (b, (rows, two))| {
-                let thr = threshold_m; // a register, not a load per pixel
-                let (prev, rest) = buf.split_at_mut(w);
-                let (cur, rest) = rest.split_at_mut(w);
-                let (lo, hi) = rest.split_at_mut(w);
-                prev.copy_from_slice(&two[..w]);
-                let n = rows.len() / w;
-                for r in 0..n {
-                    let v = b * block + r;
-                    let (this, below) = rows[r * w..].split_at_mut(w);
-                    cur.copy_from_slice(this);
-                    // The row below: untouched yet inside the block, else the halo copy (the
-                    // last image row is its own neighbour).
-                    let next: &[f32] = if r + 1 < n {
-                        &below[..w]
-                    } else if v + 1 < h {
-                        &two[w..]
-                    } else {
-                        &cur[..]
-                    };
-                    let above: &[f32] = if v == 0 { &cur[..] } else { &prev[..] };
-                    discontinuity_row(above, cur, next, lo, hi, thr, this);
-                    extra(v, &mut rows[r * w..][..w]);
-                    prev.copy_from_slice(cur);
-                }
+                simd::widest(
+                    #[inline(always)]
+                    || {
+                        let thr = threshold_m; // a register, not a load per pixel
+                        let (prev, rest) = buf.split_at_mut(w);
+                        let (cur, rest) = rest.split_at_mut(w);
+                        let (lo, hi) = rest.split_at_mut(w);
+                        prev.copy_from_slice(&two[..w]);
+                        let n = rows.len() / w;
+                        for r in 0..n {
+                            let v = b * block + r;
+                            let (this, below) = rows[r * w..].split_at_mut(w);
+                            cur.copy_from_slice(this);
+                            // The row below: untouched yet inside the block, else the halo copy (the
+                            // last image row is its own neighbour).
+                            let next: &[f32] = if r + 1 < n {
+                                &below[..w]
+                            } else if v + 1 < h {
+                                &two[w..]
+                            } else {
+                                &cur[..]
+                            };
+                            let above: &[f32] = if v == 0 { &cur[..] } else { &prev[..] };
+                            discontinuity_row(above, cur, next, lo, hi, thr, this);
+                            extra(v, &mut rows[r * w..][..w]);
+                            prev.copy_from_slice(cur);
+                        }
+                    },
+                )
             },
         );
 }
@@ -811,6 +963,70 @@ mod tests {
             }
         }
         (d, n, rgb)
+    }
+
+    /// The AVX2 build of the row loops (`simd`) computes the same bits as the baseline build:
+    /// every depth model, the full chain at two levels, and every RGB model, on a frame whose
+    /// width is not a multiple of 8 or 16 (remainders), with holes, NaN, negative and huge
+    /// values among the readings, and random normals.
+    #[test]
+    fn avx2_and_baseline_paths_give_identical_bits() {
+        if !simd::has_avx2() {
+            eprintln!("skipped: this CPU has no AVX2, so there is only the baseline path");
+            return;
+        }
+        let (w, h) = (203, 61);
+        let k = camera(w, h);
+        let (mut d, mut n, mut rgb) = rich_scene(w, h);
+        let mut r = Normals::from_seed(77);
+        for (i, z) in d.data.iter_mut().enumerate() {
+            match i % 97 {
+                0 => *z = f32::NAN,
+                1 => *z = -1.0,
+                2 => *z = 1e30,
+                3 => *z = 0.0,
+                _ => *z += 0.3 * r.uniform() as f32,
+            }
+        }
+        for x in n.iter_mut().skip(5).step_by(3) {
+            let (a, b) = r.normal_pair();
+            *x = Vec3::new(a, b, -1.0 - r.uniform() as f32);
+        }
+        for p in rgb.pixels_mut() {
+            *p = image::Rgb([r.next_u64() as u8, r.next_u64() as u8, r.next_u64() as u8]);
+        }
+        let input = SensorInput::new(&d, &k)
+            .unwrap()
+            .with_normals(&n)
+            .unwrap()
+            .with_rgb(&rgb)
+            .unwrap();
+        let bits = |m: &DepthMap| m.data.iter().map(|z| z.to_bits()).collect::<Vec<_>>();
+        let mut chains: Vec<(String, NoiseChain)> = DepthNoiseModel::all_defaults()
+            .into_iter()
+            .map(|m| (m.name().to_string(), NoiseChain::new(vec![m])))
+            .collect();
+        for level in [1.0, 2.5] {
+            let all = DepthNoiseModel::all_defaults()
+                .into_iter()
+                .map(|m| m.with_level(level))
+                .collect();
+            chains.push((format!("all at level {level}"), NoiseChain::new(all)));
+        }
+        for (name, chain) in &chains {
+            let wide = chain.apply(&input, 5);
+            let base = simd::on_baseline(|| chain.apply(&input, 5));
+            assert!(bits(&wide) == bits(&base), "{name}: the two paths differ");
+            // The comparison means something: the model changed the frame.
+            assert!(bits(&wide) != bits(&input.clean_depth().clone()), "{name}");
+        }
+        for m in RgbNoiseModel::all_defaults() {
+            let chain = RgbNoiseChain::new(vec![m.clone()]);
+            let wide = chain.apply(&rgb, 9);
+            let base = simd::on_baseline(|| chain.apply(&rgb, 9));
+            assert!(wide == base, "{}: the two paths differ", m.name());
+            assert!(wide != rgb, "{}", m.name());
+        }
     }
 
     #[test]

@@ -108,9 +108,14 @@ impl DepthNoise for DisparityQuantisation {
             let w = depth.width as usize;
             depth.data.par_chunks_mut(w.max(1)).for_each(|row| {
                 let quantise_row = quantise; // captures in registers (see `shift_then_noise`)
-                for z in row.iter_mut() {
-                    *z = where_valid(*z, sanitize(quantise_row(fb / *z as f64)));
-                }
+                super::simd::widest(
+                    #[inline(always)]
+                    || {
+                        for z in row.iter_mut() {
+                            *z = where_valid(*z, sanitize(quantise_row(fb / *z as f64)));
+                        }
+                    },
+                )
             });
         }
     }

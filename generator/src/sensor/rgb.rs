@@ -135,11 +135,16 @@ impl RgbNoise for ShotNoise {
             || vec![0.0f32; stride],
             |g, (v, row)| {
                 let (kv, lv) = (k, l); // registers, not loads per value
-                RowNormals::for_row(seed, v as u32).fill(g);
-                for (c, g) in row.iter_mut().zip(g.iter()) {
-                    let x = *c as f32;
-                    *c = round_u8(x + lv * (kv * x).sqrt() * g);
-                }
+                super::simd::widest(
+                    #[inline(always)]
+                    || {
+                        RowNormals::for_row(seed, v as u32).fill(g);
+                        for (c, g) in row.iter_mut().zip(g.iter()) {
+                            let x = *c as f32;
+                            *c = round_u8(x + lv * (kv * x).sqrt() * g);
+                        }
+                    },
+                )
             },
         );
     }
@@ -192,42 +197,51 @@ impl RgbNoise for GaussianBlur {
                     )
                 },
                 |(pad, hrows, acc), (b, out)| {
-                    let n = out.len() / stride;
-                    let hb = &halo[b * 2 * r * stride..][..2 * r * stride];
-                    // Horizontal pass: band row i is image row v0 + i − r, clamped (the block's
-                    // own rows are still untouched here).
-                    for (i, hrow) in hrows.chunks_exact_mut(stride).take(n + 2 * r).enumerate() {
-                        let row: &[u8] = if i < r {
-                            &hb[i * stride..][..stride]
-                        } else if i < n + r {
-                            &out[(i - r) * stride..][..stride]
-                        } else {
-                            &hb[(i - n) * stride..][..stride]
-                        };
-                        let (left, rest) = pad.split_at_mut(3 * r);
-                        let (mid, right) = rest.split_at_mut(stride);
-                        for (p, c) in mid.iter_mut().zip(row) {
-                            *p = *c as f32;
-                        }
-                        for (l, rr) in left.chunks_exact_mut(3).zip(right.chunks_exact_mut(3)) {
-                            for ch in 0..3 {
-                                l[ch] = row[ch] as f32;
-                                rr[ch] = row[stride - 3 + ch] as f32;
+                    super::simd::widest(
+                        #[inline(always)]
+                        || {
+                            let n = out.len() / stride;
+                            let hb = &halo[b * 2 * r * stride..][..2 * r * stride];
+                            // Horizontal pass: band row i is image row v0 + i − r, clamped (the block's
+                            // own rows are still untouched here).
+                            for (i, hrow) in
+                                hrows.chunks_exact_mut(stride).take(n + 2 * r).enumerate()
+                            {
+                                let row: &[u8] = if i < r {
+                                    &hb[i * stride..][..stride]
+                                } else if i < n + r {
+                                    &out[(i - r) * stride..][..stride]
+                                } else {
+                                    &hb[(i - n) * stride..][..stride]
+                                };
+                                let (left, rest) = pad.split_at_mut(3 * r);
+                                let (mid, right) = rest.split_at_mut(stride);
+                                for (p, c) in mid.iter_mut().zip(row) {
+                                    *p = *c as f32;
+                                }
+                                for (l, rr) in
+                                    left.chunks_exact_mut(3).zip(right.chunks_exact_mut(3))
+                                {
+                                    for ch in 0..3 {
+                                        l[ch] = row[ch] as f32;
+                                        rr[ch] = row[stride - 3 + ch] as f32;
+                                    }
+                                }
+                                hrow.fill(0.0);
+                                for (j, kv) in kernel.iter().enumerate() {
+                                    let kv = *kv;
+                                    for (o, p) in hrow.iter_mut().zip(&pad[j * 3..j * 3 + stride]) {
+                                        *o += kv * p;
+                                    }
+                                }
                             }
-                        }
-                        hrow.fill(0.0);
-                        for (j, kv) in kernel.iter().enumerate() {
-                            let kv = *kv;
-                            for (o, p) in hrow.iter_mut().zip(&pad[j * 3..j * 3 + stride]) {
-                                *o += kv * p;
+                            // Vertical pass, one output row at a time.
+                            for (i, o) in out.chunks_exact_mut(stride).enumerate() {
+                                let rows = &hrows[i * stride..(i + 2 * r + 1) * stride];
+                                vertical_row(rows, &kernel, acc, o);
                             }
-                        }
-                    }
-                    // Vertical pass, one output row at a time.
-                    for (i, o) in out.chunks_exact_mut(stride).enumerate() {
-                        let rows = &hrows[i * stride..(i + 2 * r + 1) * stride];
-                        vertical_row(rows, &kernel, acc, o);
-                    }
+                        },
+                    )
                 },
             );
     }
@@ -239,7 +253,7 @@ const BLUR_BLOCK_ROWS: usize = 32;
 /// One output row of the vertical blur: `rows` holds the `kernel.len()` horizontally blurred
 /// rows centred on it (each `out.len()` values); the weighted sum (accumulated in `acc`, one
 /// row of scratch) is rounded and clamped to 0..=255.
-#[inline]
+#[inline(always)]
 fn vertical_row(rows: &[f32], kernel: &[f32], acc: &mut [f32], out: &mut [u8]) {
     let stride = out.len();
     let acc = &mut acc[..stride];

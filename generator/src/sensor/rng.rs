@@ -151,6 +151,7 @@ impl RowNormals {
     /// Fills `a` and `b` (the shorter length of the two) with independent N(0, 1) samples,
     /// `(a[j], b[j])` one Box–Muller pair, block after block (a partial last block is drawn
     /// whole and its rest dropped).
+    #[inline(always)]
     pub(crate) fn fill_pairs(&mut self, a: &mut [f32], b: &mut [f32]) {
         let n = a.len().min(b.len());
         let mut ac = a[..n].chunks_exact_mut(LANES);
@@ -170,6 +171,7 @@ impl RowNormals {
 
     /// Fills `out` with independent N(0, 1) samples: per block of `2·LANES` values the cosine
     /// halves, then the sine halves (a partial last block takes them in that order).
+    #[inline(always)]
     pub(crate) fn fill(&mut self, out: &mut [f32]) {
         let mut chunks = out.chunks_exact_mut(2 * LANES);
         for o in &mut chunks {
