@@ -113,7 +113,7 @@ impl FieldTables {
     }
 
     /// Field row `v` into `out` (`w` values).
-    #[inline]
+    #[inline(always)]
     fn row(&self, v: usize, out: &mut [f32]) {
         out.fill(0.0);
         for j in 0..self.k {
@@ -146,10 +146,15 @@ impl DepthNoise for LowFrequencyDistortion {
                 || vec![0.0f32; w],
                 |f, (v, row)| {
                     let amp = a; // a register, not a load per pixel
-                    t.row(v, f);
-                    for (z, fv) in row.iter_mut().zip(f.iter()) {
-                        *z = where_valid(*z, sanitize(*z * (1.0 + amp * fv)));
-                    }
+                    super::simd::widest(
+                        #[inline(always)]
+                        || {
+                            t.row(v, f);
+                            for (z, fv) in row.iter_mut().zip(f.iter()) {
+                                *z = where_valid(*z, sanitize(*z * (1.0 + amp * fv)));
+                            }
+                        },
+                    )
                 },
             );
     }

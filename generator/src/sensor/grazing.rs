@@ -80,13 +80,18 @@ impl DepthNoise for GrazingDropout {
             .for_each(|(v, row)| {
                 let c2_row = c2; // a register, not a load per pixel
                 let (_, ry) = input.ray_at(0, v);
-                for ((z, n), rx) in row.iter_mut().zip(&normals[v * w..]).zip(&rxs) {
-                    let ray = Vec3::new(*rx, ry, 1.0);
-                    let nn = n.length_squared() * ray.length_squared();
-                    let d = n.dot(ray);
-                    let drop = (nn > 1e-24) & (nn < f32::INFINITY) & (d * d < c2_row * nn);
-                    *z = if drop { 0.0 } else { *z };
-                }
+                super::simd::widest(
+                    #[inline(always)]
+                    || {
+                        for ((z, n), rx) in row.iter_mut().zip(&normals[v * w..]).zip(&rxs) {
+                            let ray = Vec3::new(*rx, ry, 1.0);
+                            let nn = n.length_squared() * ray.length_squared();
+                            let d = n.dot(ray);
+                            let drop = (nn > 1e-24) & (nn < f32::INFINITY) & (d * d < c2_row * nn);
+                            *z = if drop { 0.0 } else { *z };
+                        }
+                    },
+                )
             });
     }
 }

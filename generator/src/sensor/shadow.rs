@@ -60,7 +60,10 @@ impl ProjectorShadow {
         if let Some(fb) = self.fx_baseline(input) {
             mask.par_chunks_mut(w.max(1))
                 .zip(d.data.par_chunks(w.max(1)))
-                .for_each(|(out, row)| self.scan_row(row, fb, |u| out[u] = true));
+                .for_each_init(
+                    || vec![0.0f64; w],
+                    |cols, (out, row)| self.scan_row(row, fb, cols, |u| out[u] = true),
+                );
         }
         mask
     }
@@ -74,11 +77,22 @@ impl ProjectorShadow {
         Some(input.camera().fx * b)
     }
 
-    /// Calls `shadow(u)` for every shadowed column of one clean-depth row (`fb = f_x·b`).
+    /// Calls `shadow(u)` for every shadowed column of one clean-depth row (`fb = f_x·b`),
+    /// with `cols` as scratch (the row's length).
     #[inline]
-    fn scan_row(&self, row: &[f32], fb: f64, mut shadow: impl FnMut(usize)) {
+    fn scan_row(&self, row: &[f32], fb: f64, cols: &mut [f64], mut shadow: impl FnMut(usize)) {
         const EPS_PX: f64 = 1e-6;
         let w = row.len();
+        // The projector column of every pixel first, in a loop that vectorises (the scan below
+        // is serial); pixels without a reading get a value the scan never reads.
+        super::simd::widest(
+            #[inline(always)]
+            || {
+                for (u, (c, z)) in cols.iter_mut().zip(row).enumerate() {
+                    *c = (u as i32) as f64 - fb / *z as f64;
+                }
+            },
+        );
         // Work in a mirrored column index for b < 0 so one scan serves both signs.
         let mut best = f64::INFINITY;
         for step in 0..w {
@@ -88,7 +102,7 @@ impl ProjectorShadow {
                 continue;
             }
             // Projector column, mirrored for b < 0 so "occluded" is always "greater".
-            let up = u as f64 - fb / z as f64;
+            let up = cols[u];
             let key = if fb > 0.0 { up } else { -up };
             if key > best + EPS_PX
                 || (self.clip_to_projector_view && (up < -0.5 || up > w as f64 - 0.5))
@@ -118,7 +132,10 @@ impl DepthNoise for ProjectorShadow {
             .data
             .par_chunks_mut(w.max(1))
             .zip(input.clean_depth().data.par_chunks(w.max(1)))
-            .for_each(|(out, row)| self.scan_row(row, fb, |u| out[u] = 0.0));
+            .for_each_init(
+                || vec![0.0f64; w],
+                |cols, (out, row)| self.scan_row(row, fb, cols, |u| out[u] = 0.0),
+            );
     }
 }
 
