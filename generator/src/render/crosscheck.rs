@@ -531,3 +531,154 @@ fn wgpu_matches_cpu_on_real_models() {
         }
     }
 }
+
+/// Agreement of two wgpu frames of one scene: forward against visibility buffer.
+#[derive(Debug, Default)]
+struct PathAgreement {
+    /// Pixels where either frame sees an object.
+    foreground: usize,
+    /// Of those, the fraction with the same id.
+    id_agree: f64,
+    /// Of the pixels with the same object, the fraction with |Δz| ≤ 0.1 mm.
+    depth_agree: f64,
+    /// Mean and largest |Δ| of 8-bit colour (all channels) over the same-object pixels.
+    colour_mean: f64,
+    colour_max: u8,
+    /// Mean normal angle over the same-object pixels, radians.
+    normal_mean: f64,
+    /// Largest normal angle over those pixels, grazing ones left out (radians), and the
+    /// number of grazing pixels where the two differ by more than 0.05 rad.
+    normal_max: f64,
+    grazing_flips: usize,
+}
+
+/// |cos| between the view ray and the normal below which a pixel counts as grazing: there the
+/// shaders' "turn the normal towards the camera" test may flip on rounding in either path.
+const GRAZING: f32 = 0.01;
+
+fn path_agreement(k: &Intrinsics, a: &Frame, b: &Frame) -> PathAgreement {
+    let mut p = PathAgreement::default();
+    let (mut ids, mut dz_ok, mut col, mut ang) = (0usize, 0usize, 0f64, 0f64);
+    let (na, nb) = (a.normals.as_ref().unwrap(), b.normals.as_ref().unwrap());
+    let (ca, cb) = (a.rgb.as_raw(), b.rgb.as_raw());
+    for i in 0..a.instance.len() {
+        let (ia, ib) = (a.instance[i], b.instance[i]);
+        if ia == 0 && ib == 0 {
+            continue;
+        }
+        p.foreground += 1;
+        if ia != ib {
+            continue;
+        }
+        ids += 1;
+        if (a.depth.data[i] - b.depth.data[i]).abs() <= 1e-4 {
+            dz_ok += 1;
+        }
+        for c in 0..3 {
+            let d = ca[3 * i + c].abs_diff(cb[3 * i + c]);
+            p.colour_max = p.colour_max.max(d);
+            col += d as f64 / 3.0;
+        }
+        let t = na[i].dot(nb[i]).clamp(-1.0, 1.0).acos() as f64;
+        let (u, v) = ((i % k.width as usize) as f64, (i / k.width as usize) as f64);
+        let ray = Vec3::new(((u - k.cx) / k.fx) as f32, ((v - k.cy) / k.fy) as f32, 1.0);
+        if na[i].dot(ray.normalize()).abs() < GRAZING {
+            p.grazing_flips += (t > 0.05) as usize;
+        } else {
+            p.normal_max = p.normal_max.max(t);
+        }
+        ang += t;
+    }
+    let same = ids.max(1) as f64;
+    p.id_agree = ids as f64 / p.foreground.max(1) as f64;
+    p.depth_agree = dz_ok as f64 / same;
+    p.colour_mean = col / same;
+    p.normal_mean = ang / same;
+    p
+}
+
+/// Renders `scene` through both main passes (the job's call, silhouettes folded where they
+/// can be) and checks that they agree: the visibility buffer must be a faster way to the same
+/// frame, and must leave the silhouettes alone.
+fn assert_paths_agree(gpu: &mut WgpuRenderer, name: &str, scene: &RenderScene) {
+    let n = scene.objects.len();
+    assert!(!gpu.set_visibility_buffer(false));
+    let (ff, sf) = gpu.render_with_silhouettes(scene, n, 3).unwrap();
+    assert!(gpu.set_visibility_buffer(true));
+    let (fv, sv) = gpu.render_with_silhouettes(scene, n, 3).unwrap();
+    assert!(fv == gpu.render(scene).unwrap(), "{name}: render() differs");
+    let p = path_agreement(&scene.camera, &ff, &fv);
+    eprintln!("forward vs visibility buffer, {name}: {p:?}");
+    assert!(p.foreground > 0, "{name}: nothing rendered");
+    // Same rasterisation (one `clip_of`), same depth test, same draw order: the ids of both
+    // paths come from the same fragments.
+    assert!(p.id_agree >= 0.999, "{name}: {p:?}");
+    // Planar z from the rasteriser's perspective-correct interpolation vs the ray-triangle hit
+    // in f32: both are the same point up to rounding (~1e-6 m at 1 m).
+    assert!(p.depth_agree >= 0.999, "{name}: {p:?}");
+    // Both evaluate the same shading formula at the same surface point with the same
+    // barycentrics up to f32 rounding (relative ~1e-5 for mm triangles at 1 m), so a channel
+    // moves only where the linear value sits next to an 8-bit rounding boundary (then by one
+    // level), or on a texture edge, where a uv shift of ~1e-5 of a texel changes a bilinear
+    // tap little. A mean of 0.05 levels allows one level on one channel in 20; a real formula
+    // difference (a missing light, sRGB, wrong uv) moves the mean by whole levels.
+    assert!(p.colour_mean <= 0.05, "{name}: {p:?}");
+    // Normals: the same interpolation up to rounding; 16-bit octahedral packing quantises to
+    // ~5e-5 rad, so a mean of 1e-3 rad and a largest 0.05 rad (clamped barycentrics on a
+    // triangle whose vertex normals diverge, at most) are generous and still catch a wrong
+    // vertex or a wrong transform, which moves normals by tenths of a radian. At grazing
+    // pixels the turn towards the camera may flip the normal (π) in one path only: allowed
+    // on at most 1e-4 of the pixels.
+    assert!(p.normal_mean <= 1e-3, "{name}: {p:?}");
+    assert!(p.normal_max <= 0.05, "{name}: {p:?}");
+    assert!(
+        p.grazing_flips as f64 <= 1e-4 * p.foreground as f64,
+        "{name}: {p:?}"
+    );
+    // The silhouettes do not depend on the main pass's shading.
+    let d = silhouette_diff(&sf, &sv);
+    eprintln!("  silhouettes: {d:?}");
+    assert!(
+        d.count_rel == 0.0 && d.bbox == 0 && d.mask_px == 0,
+        "{name}: {d:?}"
+    );
+    assert!(d.depth <= 1e-6, "{name}: {d:?}");
+}
+
+/// The visibility-buffer main pass gives the forward pass's frame (same ids, depth within
+/// 0.1 mm, colour and normals to rounding) and the same silhouettes, on the built-in shapes
+/// (textured, truncated) and, with `BICO_REAL_DATA`, on real LM-O and YCB-V frames.
+#[test]
+fn wgpu_visibility_buffer_matches_forward() {
+    let Some(mut gpu) = gpu_or_skip() else { return };
+    if !gpu.set_visibility_buffer(true) {
+        eprintln!("skipped: the adapter has no visibility-buffer path (no PRIMITIVE_INDEX)");
+        return;
+    }
+    let meshes = shape_meshes();
+    gpu.set_meshes(&meshes).unwrap();
+    let k = Intrinsics::new(410.0, 445.0, 171.3, 107.8, 320, 224).unwrap();
+    for seed in 1..=3u64 {
+        let scene = random_scene(k, meshes.len(), 9, seed);
+        assert_paths_agree(&mut gpu, &format!("shapes seed {seed}"), &scene);
+    }
+    let mut scene = random_scene(k, meshes.len(), 4, 9);
+    scene.objects[0].pose.t = Vec3::new(-0.2, 0.05, 0.6);
+    assert_paths_agree(&mut gpu, "truncated", &scene);
+    let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
+        eprintln!("skipped the real models: set BICO_REAL_DATA to the shared data folder");
+        return;
+    };
+    let root = Path::new(&root);
+    let lm_k = Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899, 640, 480).unwrap();
+    let yc_k = Intrinsics::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480).unwrap();
+    for (name, ds, scene_id, im, k) in [
+        ("lmo 3", "lmo", "000002", "3", lm_k),
+        ("ycbv 50/10", "ycbv", "000050", "10", yc_k),
+    ] {
+        let gt = root.join(format!("{ds}/test/{scene_id}/scene_gt.json"));
+        let (scene, meshes) = real_scene(&root.join(format!("{ds}/models")), &gt, im, k);
+        gpu.set_meshes(&meshes).unwrap();
+        assert_paths_agree(&mut gpu, name, &scene);
+    }
+}

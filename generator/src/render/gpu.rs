@@ -2,13 +2,31 @@
 //! [`WgpuRenderer::new`], meshes are uploaded once per scene in `set_meshes`, render targets are
 //! cached by size, so a frame costs uniform writes, ONE submission and ONE mapped readback.
 //!
-//! Main pass (MSAA off, so masks are exact): one `Rgba32Uint` target whose texel packs the
+//! Frame target (MSAA off, so masks are exact): one `Rgba32Uint` target whose texel packs the
 //! 8-bit sRGB colour (encoded in the shader, the formula of `linear_to_srgb`), the bits of the
 //! f32 planar z, the instance id and the octahedral normal (2×16 snorm), plus a reverse-z
 //! `Depth32Float` depth test (infinite far plane). One target means one clear, one copy and one
 //! readback; the unpacking into a [`Frame`] runs on rayon over rows, straight from the mapped
 //! buffer. The projection is built exactly from the intrinsics with pixel centres at integer
 //! (u, v).
+//!
+//! Two paths fill that target, with the same texel layout, the same rasterisation (one
+//! `clip_of` in the shaders) and the same draw order, so ids, masks and depth ties agree:
+//! - **Visibility buffer** (the default when the adapter has `Features::PRIMITIVE_INDEX` and at
+//!   least two storage buffers per shader stage; `visbuf.wgsl`): a position-only pass writes
+//!   (scene object + 1, triangle index) of the nearest fragment into an `Rg32Uint` target under
+//!   the same depth test; then a resolve pass draws, per object, one full-screen triangle
+//!   scissored to the object's projected box. Its fragment shader keeps the pixels whose key is
+//!   that object's, reads the triangle from the mesh's index and vertex buffers (bound as
+//!   read-only storage), intersects the pixel-centre ray with it in the camera frame (as the CPU
+//!   backend does) and shades once per pixel with the forward formula. On llvmpipe this halves
+//!   the main pass of the bench scenes: small triangles no longer pay the shading of whole 4×4
+//!   blocks each. The shader module is built from `enable primitive_index;`, `shader.wgsl`
+//!   and `visbuf.wgsl` only on such adapters (the directive fails to parse elsewhere).
+//! - **Forward** (every other adapter, or after [`WgpuRenderer::set_visibility_buffer`]`(false)`):
+//!   one pass that shades every fragment.
+//!
+//! `render`, `render_with_silhouettes` and the job all take the same path.
 //!
 //! Silhouettes, two paths with the same results:
 //! - **Fold** ([`Renderer::render_with_silhouettes`] only): an object whose projected bounding
@@ -19,7 +37,8 @@
 //!   after the other). A fragment shader with storage writes runs before the depth test, for
 //!   occluded fragments too, so each object's unoccluded silhouette depth comes out of the one
 //!   pass with no second geometry pass (on llvmpipe this beat drawing the folded objects again
-//!   with a depth-test-free atomic-only pipeline, and the atlas, on both bench scenes). Used
+//!   with a depth-test-free atomic-only pipeline, and the atlas, on both bench scenes). On the
+//!   visibility-buffer path the position-only pass carries the same atomic write. Used
 //!   when the adapter writes storage buffers from fragment shaders
 //!   (`FRAGMENT_WRITABLE_STORAGE`); else everything takes the atlas path.
 //! - **Atlas** (every other object, and [`Renderer::render_silhouettes`]): each object's region
@@ -53,6 +72,8 @@ const OBJECT_STRIDE: u64 = 256;
 const MAIN_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
 /// Bytes per texel of [`MAIN_FORMAT`].
 const MAIN_TEXEL: u32 = 16;
+/// The visibility target: (scene object + 1, triangle index), 0 = background.
+const VIS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Uint;
 /// The silhouette atlas: planar z bits.
 const UINT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -70,6 +91,8 @@ struct FrameU {
     params: [f32; 4],
     ambient: [f32; 4],
     lights: [LightU; MAX_LIGHTS],
+    /// fx, fy, cx, cy of the image (pixels).
+    cam: [f32; 4],
 }
 
 #[repr(C)]
@@ -96,6 +119,9 @@ struct GpuMesh {
     indices: wgpu::Buffer,
     index_count: u32,
     texture_group: wgpu::BindGroup,
+    /// The resolve pass's group 2 (texture, sampler, index and vertex storage), when the
+    /// adapter has the visibility-buffer path.
+    resolve_group: Option<wgpu::BindGroup>,
     has_texture: bool,
     prep: PreparedMesh,
 }
@@ -105,6 +131,21 @@ struct Targets {
     texture: wgpu::Texture,
     main: wgpu::TextureView,
     depth: wgpu::TextureView,
+    /// The visibility target's view and the resolve pass's group 3, when the adapter has the
+    /// visibility-buffer path.
+    vis: Option<(wgpu::TextureView, wgpu::BindGroup)>,
+}
+
+/// The visibility-buffer path's pipelines and layouts (see the module doc).
+struct VisPipelines {
+    /// Position-only pass writing (object + 1, triangle).
+    raster: wgpu::RenderPipeline,
+    /// The same with the fold's atomic silhouette write; `None` without fragment storage writes.
+    raster_fold: Option<wgpu::RenderPipeline>,
+    /// One scissored full-screen triangle per object: ray-triangle hit and shading.
+    resolve: wgpu::RenderPipeline,
+    mesh_layout: wgpu::BindGroupLayout,
+    target_layout: wgpu::BindGroupLayout,
 }
 
 /// The silhouette atlas (planar z as u32 bits, and the depth test), grown on demand.
@@ -207,6 +248,10 @@ pub struct WgpuRenderer {
     /// `None` when the adapter cannot write storage buffers from fragment shaders.
     fold_pipeline: Option<wgpu::RenderPipeline>,
     fold_layout: wgpu::BindGroupLayout,
+    /// `None` when the adapter lacks what the visibility-buffer path needs.
+    vis: Option<VisPipelines>,
+    /// Whether frames take the visibility-buffer path (only when `vis` is there).
+    use_vis: bool,
     /// The fold storage buffer, its bind group and its size in bytes (grown on demand).
     fold: Option<(wgpu::Buffer, wgpu::BindGroup, u64)>,
     frame_buf: wgpu::Buffer,
@@ -268,9 +313,17 @@ impl WgpuRenderer {
             .flags
             .contains(wgpu::DownlevelFlags::FRAGMENT_WRITABLE_STORAGE)
             && adapter.limits().max_storage_buffers_per_shader_stage >= 1;
+        // The visibility buffer reads the mesh's index and vertex buffers from the fragment
+        // shader (two read-only storage buffers) and keys pixels by primitive index.
+        let vis_ok = adapter.features().contains(wgpu::Features::PRIMITIVE_INDEX)
+            && adapter.limits().max_storage_buffers_per_shader_stage >= 2;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("bico renderer"),
-            required_features: wgpu::Features::empty(),
+            required_features: if vis_ok {
+                wgpu::Features::PRIMITIVE_INDEX
+            } else {
+                wgpu::Features::empty()
+            },
             required_limits: adapter.limits(),
             ..Default::default()
         }))
@@ -404,6 +457,159 @@ impl WgpuRenderer {
         if fold_pipeline.is_none() {
             tracing::info!("{name}: no fragment-shader storage writes; silhouettes use the atlas");
         }
+        let vis = vis_ok.then(|| {
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("bico visibility-buffer shader"),
+                source: wgpu::ShaderSource::Wgsl(
+                    format!(
+                        "enable primitive_index;\n{}\n{}",
+                        include_str!("shader.wgsl"),
+                        include_str!("visbuf.wgsl")
+                    )
+                    .into(),
+                ),
+            });
+            let position_layout = wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<Vertex>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &wgpu::vertex_attr_array![0 => Float32x3],
+            };
+            let raster = |vs: &str, fs: &str, layout: &wgpu::PipelineLayout| {
+                device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                    label: Some(fs),
+                    layout: Some(layout),
+                    vertex: wgpu::VertexState {
+                        module: &module,
+                        entry_point: Some(vs),
+                        compilation_options: Default::default(),
+                        buffers: &[Some(position_layout.clone())],
+                    },
+                    primitive: wgpu::PrimitiveState {
+                        topology: wgpu::PrimitiveTopology::TriangleList,
+                        cull_mode: None,
+                        ..Default::default()
+                    },
+                    depth_stencil: Some(wgpu::DepthStencilState {
+                        format: DEPTH_FORMAT,
+                        depth_write_enabled: Some(true),
+                        depth_compare: Some(wgpu::CompareFunction::Greater),
+                        stencil: Default::default(),
+                        bias: Default::default(),
+                    }),
+                    multisample: wgpu::MultisampleState::default(),
+                    fragment: Some(wgpu::FragmentState {
+                        module: &module,
+                        entry_point: Some(fs),
+                        compilation_options: Default::default(),
+                        targets: &[Some(target(VIS_FORMAT, wgpu::ColorWrites::ALL))],
+                    }),
+                    multiview_mask: None,
+                    cache: None,
+                })
+            };
+            let storage = |binding: u32| wgpu::BindGroupLayoutEntry {
+                binding,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage { read_only: true },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            };
+            let mesh_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("resolve mesh"),
+                entries: &[
+                    wgpu::BindGroupLayoutEntry {
+                        binding: 0,
+                        visibility: wgpu::ShaderStages::FRAGMENT,
+                        ty: wgpu::BindingType::Texture {
+                            sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                            view_dimension: wgpu::TextureViewDimension::D2,
+                            multisampled: false,
+                        },
+                        count: None,
+                    },
+                    wgpu::BindGroupLayoutEntry {
+                        binding: 1,
+                        visibility: wgpu::ShaderStages::FRAGMENT,
+                        ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                        count: None,
+                    },
+                    storage(2),
+                    storage(3),
+                ],
+            });
+            let target_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("resolve target"),
+                entries: &[wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Uint,
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                }],
+            });
+            let resolve_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("resolve layout"),
+                bind_group_layouts: &[
+                    Some(&frame_layout),
+                    Some(&object_layout),
+                    Some(&mesh_layout),
+                    Some(&target_layout),
+                ],
+                immediate_size: 0,
+            });
+            let resolve = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("fs_resolve"),
+                layout: Some(&resolve_layout),
+                vertex: wgpu::VertexState {
+                    module: &module,
+                    entry_point: Some("vs_full"),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    cull_mode: None,
+                    ..Default::default()
+                },
+                depth_stencil: None,
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &module,
+                    entry_point: Some("fs_resolve"),
+                    compilation_options: Default::default(),
+                    targets: &[Some(target(MAIN_FORMAT, wgpu::ColorWrites::ALL))],
+                }),
+                multiview_mask: None,
+                cache: None,
+            });
+            VisPipelines {
+                raster: raster("vs_vis", "fs_vis", &layout),
+                raster_fold: fold_ok.then(|| {
+                    raster(
+                        "vs_vis_fold",
+                        "fs_vis_fold",
+                        &pipeline_layout(Some(&fold_layout)),
+                    )
+                }),
+                resolve,
+                mesh_layout,
+                target_layout,
+            }
+        });
+        tracing::info!(
+            "{name}: main pass {}",
+            if vis.is_some() {
+                "visibility buffer"
+            } else {
+                "forward (no PRIMITIVE_INDEX or fragment storage reads)"
+            }
+        );
         let frame_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame uniforms"),
             size: std::mem::size_of::<FrameU>() as u64,
@@ -435,6 +641,8 @@ impl WgpuRenderer {
             silhouette_pipeline,
             fold_pipeline,
             fold_layout,
+            use_vis: vis.is_some(),
+            vis,
             fold: None,
             frame_buf,
             frame_group,
@@ -457,6 +665,19 @@ impl WgpuRenderer {
     /// shaders); when false every silhouette takes the atlas path.
     pub fn folds_silhouettes(&self) -> bool {
         self.fold_pipeline.is_some()
+    }
+
+    /// Chooses the main pass: the visibility buffer (`on`, where the adapter allows it) or
+    /// forward shading. Returns whether the visibility buffer is now in use. Both give the same
+    /// ids, masks and silhouettes; depth, colour and normals agree to rounding.
+    pub fn set_visibility_buffer(&mut self, on: bool) -> bool {
+        self.use_vis = on && self.vis.is_some();
+        self.use_vis
+    }
+
+    /// Whether frames take the visibility-buffer path (see the module doc).
+    pub fn uses_visibility_buffer(&self) -> bool {
+        self.use_vis
     }
 
     fn object_buffer(
@@ -485,7 +706,8 @@ impl WgpuRenderer {
         (buf, group)
     }
 
-    fn texture_group(&self, tex: Option<&image::RgbImage>) -> wgpu::BindGroup {
+    /// The forward pass's texture group of a mesh texture (white 1×1 without one) and the view.
+    fn texture_group(&self, tex: Option<&image::RgbImage>) -> (wgpu::BindGroup, wgpu::TextureView) {
         let (w, h, rgba): (u32, u32, Vec<u8>) = match tex {
             Some(t) => (
                 t.width(),
@@ -519,7 +741,7 @@ impl WgpuRenderer {
             size,
         );
         let view = texture.create_view(&Default::default());
-        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        let group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("mesh texture"),
             layout: &self.texture_layout,
             entries: &[
@@ -532,7 +754,8 @@ impl WgpuRenderer {
                     resource: wgpu::BindingResource::Sampler(&self.sampler),
                 },
             ],
-        })
+        });
+        (group, view)
     }
 
     fn ensure_targets(&mut self, w: u32, h: u32) -> Result<(), RenderError> {
@@ -551,10 +774,27 @@ impl WgpuRenderer {
             wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
         );
         let depth = make(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
+        let vis = self.vis.as_ref().map(|v| {
+            let view = make(
+                VIS_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            )
+            .create_view(&Default::default());
+            let group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("resolve target"),
+                layout: &v.target_layout,
+                entries: &[wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&view),
+                }],
+            });
+            (view, group)
+        });
         let t = Targets {
             main: texture.create_view(&Default::default()),
             depth: depth.create_view(&Default::default()),
             texture,
+            vis,
         };
         self.targets.insert((w, h), t);
         Ok(())
@@ -598,6 +838,12 @@ impl WgpuRenderer {
             params: [NEAR, scene.specular, scene.shininess, n as f32],
             ambient: [scene.ambient[0], scene.ambient[1], scene.ambient[2], 0.0],
             lights,
+            cam: [
+                scene.camera.fx as f32,
+                scene.camera.fy as f32,
+                scene.camera.cx as f32,
+                scene.camera.cy as f32,
+            ],
         };
         self.queue
             .write_buffer(&self.frame_buf, 0, bytemuck::bytes_of(&u));
@@ -635,7 +881,7 @@ impl WgpuRenderer {
                     o.instance_id,
                     self.meshes[o.mesh_index].has_texture as u32,
                     fold_h,
-                    0,
+                    slot.object as u32 + 1,
                 ],
                 proj: slot.proj,
                 fold,
@@ -791,6 +1037,17 @@ impl WgpuRenderer {
         } else {
             (Vec::new(), Vec::new())
         };
+        // The visibility buffer's resolve: each object's projected box in the image.
+        let vis = want_frame && self.use_vis;
+        let shade_regions: Vec<Option<Region>> = if vis {
+            scene
+                .objects
+                .iter()
+                .map(|o| object_region(&k, &self.meshes[o.mesh_index].prep, &o.pose))
+                .collect()
+        } else {
+            Vec::new()
+        };
         // Readback layout: [main target rows | fold words | atlas regions], 256-aligned.
         let pitch = padded_row(MAIN_TEXEL * w);
         let frame_len = if want_frame {
@@ -843,7 +1100,24 @@ impl WgpuRenderer {
         }
         if want_frame {
             let t = &self.targets[&(w, h)];
-            self.encode_main_pass(&mut enc, scene, t, &folded);
+            match (self.vis.as_ref(), &t.vis) {
+                (Some(v), Some((vis_view, vis_group))) if vis => {
+                    let pipes = (&v.raster, v.raster_fold.as_ref());
+                    self.encode_main_pass(&mut enc, scene, vis_view, &t.depth, &folded, pipes);
+                    self.encode_resolve_pass(
+                        &mut enc,
+                        scene,
+                        v,
+                        &t.main,
+                        vis_group,
+                        &shade_regions,
+                    );
+                }
+                _ => {
+                    let pipes = (&self.pipeline, self.fold_pipeline.as_ref());
+                    self.encode_main_pass(&mut enc, scene, &t.main, &t.depth, &folded, pipes);
+                }
+            }
             enc.copy_texture_to_buffer(
                 t.texture.as_image_copy(),
                 wgpu::TexelCopyBufferInfo {
@@ -915,19 +1189,22 @@ impl WgpuRenderer {
         Ok((frame, sils))
     }
 
-    /// Encodes the main pass: every object, those of `folded` with the fold pipeline (shading
-    /// plus the atomic silhouette write), the others with the plain one.
+    /// Encodes the main pass into `color`: every object, those of `folded` with `pipes.1`
+    /// (the pass plus the atomic silhouette write), the others with `pipes.0`. The forward
+    /// pipelines shade into the frame target, the visibility ones key the visibility target.
     fn encode_main_pass(
         &self,
         enc: &mut wgpu::CommandEncoder,
         scene: &RenderScene,
-        t: &Targets,
+        color: &wgpu::TextureView,
+        depth: &wgpu::TextureView,
         folded: &[Option<(Region, u32)>],
+        pipes: (&wgpu::RenderPipeline, Option<&wgpu::RenderPipeline>),
     ) {
-        let mut pass = begin_cleared_pass(enc, "frame pass", &t.main, &t.depth);
+        let mut pass = begin_cleared_pass(enc, "frame pass", color, Some(depth));
         // Folded objects are drawn with the fold pipeline, the others with the plain one, in
         // scene order (the order decides depth ties, so the frame equals `render`'s).
-        let shade_fold = match (&self.fold_pipeline, &self.fold) {
+        let shade_fold = match (pipes.1, &self.fold) {
             (Some(p), Some((_, g, _))) if folded.iter().any(|f| f.is_some()) => {
                 pass.set_bind_group(3, g, &[]);
                 Some(p)
@@ -941,7 +1218,7 @@ impl WgpuRenderer {
             if current != Some(fold_it) {
                 pass.set_pipeline(match shade_fold {
                     Some(p) if fold_it => p,
-                    _ => &self.pipeline,
+                    _ => pipes.0,
                 });
                 current = Some(fold_it);
             }
@@ -951,6 +1228,34 @@ impl WgpuRenderer {
             pass.set_vertex_buffer(0, m.vertices.slice(..));
             pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
             pass.draw_indexed(0..m.index_count, 0, 0..1);
+        }
+    }
+
+    /// Encodes the visibility buffer's resolve into the frame target `color` (cleared to zero,
+    /// the background): per object with a box in `regions`, one full-screen triangle
+    /// scissored to it, which shades the pixels keyed with that object.
+    fn encode_resolve_pass(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &RenderScene,
+        v: &VisPipelines,
+        color: &wgpu::TextureView,
+        vis_group: &wgpu::BindGroup,
+        regions: &[Option<Region>],
+    ) {
+        let mut pass = begin_cleared_pass(enc, "resolve pass", color, None);
+        pass.set_pipeline(&v.resolve);
+        pass.set_bind_group(0, &self.frame_group, &[]);
+        pass.set_bind_group(3, vis_group, &[]);
+        for (i, o) in scene.objects.iter().enumerate() {
+            let m = &self.meshes[o.mesh_index];
+            let (Some(r), Some(g)) = (regions[i], &m.resolve_group) else {
+                continue;
+            };
+            pass.set_scissor_rect(r.x0, r.y0, r.w, r.h);
+            pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
+            pass.set_bind_group(2, g, &[]);
+            pass.draw(0..3, 0..1);
         }
     }
 
@@ -974,7 +1279,7 @@ impl WgpuRenderer {
         let atlas = self.atlas.as_ref().expect("ensured by the caller");
         let (readback, _) = self.readback.as_ref().expect("ensured by the caller");
         {
-            let mut pass = begin_cleared_pass(enc, "silhouette pass", &atlas.z, &atlas.depth);
+            let mut pass = begin_cleared_pass(enc, "silhouette pass", &atlas.z, Some(&atlas.depth));
             pass.set_pipeline(&self.silhouette_pipeline);
             pass.set_bind_group(0, &self.frame_group, &[]);
             for &i in &on_page {
@@ -1123,6 +1428,12 @@ impl Renderer for WgpuRenderer {
     fn set_meshes(&mut self, meshes: &[bico_dataset::Mesh]) -> Result<(), RenderError> {
         use wgpu::util::DeviceExt;
         let mut out = Vec::with_capacity(meshes.len());
+        // The visibility buffer's resolve reads the index and vertex buffers as storage.
+        let storage = if self.vis.is_some() {
+            wgpu::BufferUsages::STORAGE
+        } else {
+            wgpu::BufferUsages::empty()
+        };
         for (i, m) in meshes.iter().enumerate() {
             let prep = prepare_mesh(i, m)?;
             let verts: Vec<Vertex> = (0..prep.positions.len())
@@ -1138,21 +1449,46 @@ impl Renderer for WgpuRenderer {
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("vertices"),
                     contents: bytemuck::cast_slice(&verts),
-                    usage: wgpu::BufferUsages::VERTEX,
+                    usage: wgpu::BufferUsages::VERTEX | storage,
                 });
             let indices = self
                 .device
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("indices"),
                     contents: bytemuck::cast_slice(&prep.indices),
-                    usage: wgpu::BufferUsages::INDEX,
+                    usage: wgpu::BufferUsages::INDEX | storage,
                 });
-            let texture_group = self.texture_group(prep.texture.as_ref());
+            let (texture_group, view) = self.texture_group(prep.texture.as_ref());
+            let resolve_group = self.vis.as_ref().map(|v| {
+                self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some("resolve mesh"),
+                    layout: &v.mesh_layout,
+                    entries: &[
+                        wgpu::BindGroupEntry {
+                            binding: 0,
+                            resource: wgpu::BindingResource::TextureView(&view),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 1,
+                            resource: wgpu::BindingResource::Sampler(&self.sampler),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 2,
+                            resource: indices.as_entire_binding(),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 3,
+                            resource: vertices.as_entire_binding(),
+                        },
+                    ],
+                })
+            });
             out.push(GpuMesh {
                 vertices,
                 indices,
                 index_count: prep.indices.len() as u32 * 3,
                 texture_group,
+                resolve_group,
                 has_texture: prep.texture.is_some(),
                 prep,
             });
@@ -1190,14 +1526,13 @@ impl Renderer for WgpuRenderer {
     }
 }
 
-/// A single-sample, single-mip 2D texture of `w`×`h` texels.
-/// A render pass that clears `color` to zero and the reversed-z `depth` to 0 (far), keeps the
-/// colour and discards the depth: both the main pass and the silhouette pass.
+/// A render pass that clears `color` to zero and the reversed-z `depth` (when given) to 0
+/// (far), keeps the colour and discards the depth: the main, resolve and silhouette passes.
 fn begin_cleared_pass<'e>(
     enc: &'e mut wgpu::CommandEncoder,
     label: &str,
     color: &wgpu::TextureView,
-    depth: &wgpu::TextureView,
+    depth: Option<&wgpu::TextureView>,
 ) -> wgpu::RenderPass<'e> {
     enc.begin_render_pass(&wgpu::RenderPassDescriptor {
         label: Some(label),
@@ -1210,8 +1545,8 @@ fn begin_cleared_pass<'e>(
                 store: wgpu::StoreOp::Store,
             },
         })],
-        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-            view: depth,
+        depth_stencil_attachment: depth.map(|view| wgpu::RenderPassDepthStencilAttachment {
+            view,
             depth_ops: Some(wgpu::Operations {
                 load: wgpu::LoadOp::Clear(0.0),
                 store: wgpu::StoreOp::Discard,
@@ -1224,6 +1559,7 @@ fn begin_cleared_pass<'e>(
     })
 }
 
+/// A single-sample, single-mip 2D texture of `w`×`h` texels.
 fn texture_2d(
     device: &wgpu::Device,
     label: &str,

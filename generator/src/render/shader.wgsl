@@ -17,12 +17,15 @@ struct FrameU {
     params: vec4<f32>,
     ambient: vec4<f32>,
     lights: array<LightU, 8>,
+    // The image's fx, fy, cx, cy (pixels): the visibility-buffer resolve casts pixel rays.
+    cam: vec4<f32>,
 };
 
 struct ObjectU {
     mv: mat4x4<f32>,
     nm: mat4x4<f32>,
-    // instance id, has texture, fold region height (0: not folded), unused.
+    // instance id, has texture, fold region height (0: not folded), scene object + 1 (the
+    // visibility buffer's object key).
     info: vec4<u32>,
     // x_clip = proj.x * x + proj.y * z; y_clip = proj.z * y + proj.w * z (OpenCV camera frame),
     // per object so that each silhouette can have its own viewport region.
@@ -54,17 +57,23 @@ struct VOut {
     @location(3) uv: vec2<f32>,
 };
 
-@vertex
-fn vs(i: VIn) -> VOut {
-    let pc = (ob.mv * vec4<f32>(i.pos, 1.0)).xyz;
-    var o: VOut;
-    // Reverse z with an infinite far plane: depth = near / z, clipped at z < near.
-    o.clip = vec4<f32>(
+// The clip position of camera-frame point `pc`. Reverse z with an infinite far plane:
+// depth = near / z, clipped at z < near. Shared by every vertex shader so that all paths
+// rasterise the same pixels with the same depths.
+fn clip_of(pc: vec3<f32>) -> vec4<f32> {
+    return vec4<f32>(
         ob.proj.x * pc.x + ob.proj.y * pc.z,
         ob.proj.z * pc.y + ob.proj.w * pc.z,
         fr.params.x,
         pc.z,
     );
+}
+
+@vertex
+fn vs(i: VIn) -> VOut {
+    let pc = (ob.mv * vec4<f32>(i.pos, 1.0)).xyz;
+    var o: VOut;
+    o.clip = clip_of(pc);
     o.pc = pc;
     o.n = (ob.nm * vec4<f32>(i.nor, 0.0)).xyz;
     o.col = i.col;
@@ -137,13 +146,14 @@ fn fs(i: VOut) -> @location(0) vec4<u32> {
     return shade_texel(i);
 }
 
-// Min-reduces the fragment's planar z into the object's fold region (height 0: no region).
-fn fold_min(i: VOut) {
-    let px = u32(i.clip.x);
-    let py = u32(i.clip.y);
+// Min-reduces a fragment's planar z into the object's fold region (height 0: no region);
+// `clip` is the fragment's @builtin(position).
+fn fold_min(clip: vec4<f32>, z: f32) {
+    let px = u32(clip.x);
+    let py = u32(clip.y);
     let r = ob.fold;
     if px >= r.x && py >= r.y && px - r.x < r.z && py - r.y < ob.info.z {
-        atomicMax(&fold[r.w + (py - r.y) * r.z + (px - r.x)], ~bitcast<u32>(i.pc.z));
+        atomicMax(&fold[r.w + (py - r.y) * r.z + (px - r.x)], ~bitcast<u32>(z));
     }
 }
 
@@ -151,7 +161,7 @@ fn fold_min(i: VOut) {
 // test off, so occluded fragments run too) the object's own nearest z into its region.
 @fragment
 fn fs_shade_fold(i: VOut) -> @location(0) vec4<u32> {
-    fold_min(i);
+    fold_min(i.clip, i.pc.z);
     return shade_texel(i);
 }
 

@@ -1,0 +1,63 @@
+//! Measurement example: ms a frame of the wgpu backend on the bench scene (`job::bench`'s
+//! models, camera and poses), `render()` and `render_with_silhouettes()`, after one warm-up
+//! round each, then the renderer's phase profile. Prints only; never writes files.
+//!
+//! `cargo run --release -p bico-generator --example render_probe`. Environment: `TRIS`
+//! triangles per model (default 2000, the ~20k-triangle bench scene; 0 = the full models, the
+//! ~245k scene), `OBJS` objects per scene (default 10), `FRAMES` frames a round (default 40),
+//! `VIS=0` forces the forward main pass instead of the visibility buffer.
+use bico_generator::job::bench;
+use bico_generator::render::{Renderer, WgpuRenderer};
+use std::time::Instant;
+
+fn env_or(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+fn main() {
+    let (meshes, _) = bench::bench_models(None).expect("bench models");
+    let per = env_or("TRIS", 2000);
+    let objs = env_or("OBJS", 10);
+    let n = env_or("FRAMES", 40).max(1);
+    let scene_meshes: Vec<_> = if per == 0 {
+        meshes
+    } else {
+        meshes.iter().map(|m| bench::decimate(m, per)).collect()
+    };
+    let tris: usize = scene_meshes.iter().map(|m| m.indices.len()).sum();
+    let mut r = WgpuRenderer::new().expect("a wgpu adapter");
+    let vis = r.set_visibility_buffer(std::env::var("VIS").map_or(true, |v| v != "0"));
+    println!(
+        "{}, {} main pass, {tris} triangles, {objs} objects",
+        r.backend_name(),
+        if vis { "visibility-buffer" } else { "forward" }
+    );
+    r.set_meshes(&scene_meshes).expect("meshes");
+    let cam = bench::bench_camera();
+    for mode in 0..2 {
+        for rep in 0..2 {
+            let t = Instant::now();
+            for i in 0..n {
+                let mut s = bench::bench_scene(&scene_meshes, cam, i);
+                s.objects.truncate(objs);
+                if mode == 0 {
+                    std::hint::black_box(r.render(&s).expect("render"));
+                } else {
+                    let k = s.objects.len();
+                    std::hint::black_box(r.render_with_silhouettes(&s, k, 3).expect("render"));
+                }
+            }
+            let ms = 1e3 * t.elapsed().as_secs_f64() / n as f64;
+            if rep == 1 {
+                let name = if mode == 0 { "render" } else { "with_sil" };
+                println!("{name} {ms:.2} ms");
+            }
+        }
+    }
+    for (name, s) in r.take_phase_times().phases {
+        println!("  {name} {s:.3} s");
+    }
+}
