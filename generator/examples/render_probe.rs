@@ -5,7 +5,9 @@
 //! `cargo run --release -p bico-generator --example render_probe`. Environment: `TRIS`
 //! triangles per model (default 2000, the ~20k-triangle bench scene; 0 = the full models, the
 //! ~245k scene), `OBJS` objects per scene (default 10), `FRAMES` frames a round (default 40),
-//! `VIS=0` forces the forward main pass instead of the visibility buffer.
+//! `VIS=0` forces the forward main pass instead of the visibility buffer. Besides wall time it
+//! prints the process's CPU time a frame (all threads, llvmpipe's included, from
+//! /proc/self/stat), which moves less than wall time when other processes load the machine.
 use bico_generator::job::bench;
 use bico_generator::render::{Renderer, WgpuRenderer};
 use std::time::Instant;
@@ -15,6 +17,21 @@ fn env_or(name: &str, default: usize) -> usize {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(default)
+}
+
+/// User + system CPU seconds of this process so far (all threads), 0 where /proc is missing.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<f64> = rest
+        .split_whitespace()
+        .map(|x| x.parse().unwrap_or(0.0))
+        .collect();
+    // Clock ticks of 1/100 s (Linux's USER_HZ).
+    f.get(11)
+        .zip(f.get(12))
+        .map_or(0.0, |(u, s)| (u + s) / 100.0)
 }
 
 fn main() {
@@ -40,6 +57,7 @@ fn main() {
     for mode in 0..2 {
         for rep in 0..2 {
             let t = Instant::now();
+            let c0 = cpu_seconds();
             for i in 0..n {
                 let mut s = bench::bench_scene(&scene_meshes, cam, i);
                 s.objects.truncate(objs);
@@ -51,9 +69,10 @@ fn main() {
                 }
             }
             let ms = 1e3 * t.elapsed().as_secs_f64() / n as f64;
+            let cpu = 1e3 * (cpu_seconds() - c0) / n as f64;
             if rep == 1 {
                 let name = if mode == 0 { "render" } else { "with_sil" };
-                println!("{name} {ms:.2} ms");
+                println!("{name} {ms:.2} ms (cpu {cpu:.1} ms)");
             }
         }
     }

@@ -665,6 +665,9 @@ fn wgpu_visibility_buffer_matches_forward() {
     let mut scene = random_scene(k, meshes.len(), 4, 9);
     scene.objects[0].pose.t = Vec3::new(-0.2, 0.05, 0.6);
     assert_paths_agree(&mut gpu, "truncated", &scene);
+    // More objects than stencil keys (255): keys repeat, the resolve's exact key test decides.
+    let scene = random_scene(k, meshes.len(), 300, 5);
+    assert_paths_agree(&mut gpu, "300 objects", &scene);
     let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
         eprintln!("skipped the real models: set BICO_REAL_DATA to the shared data folder");
         return;

@@ -12,12 +12,13 @@
 //!
 //! Two paths fill that target, with the same texel layout, the same rasterisation (one
 //! `clip_of` in the shaders) and the same draw order, so ids, masks and depth ties agree:
-//! - **Visibility buffer** (the default when the adapter has `Features::PRIMITIVE_INDEX` and at
-//!   least two storage buffers per shader stage; `visbuf.wgsl`): a position-only pass writes
-//!   (scene object + 1, triangle index) of the nearest fragment into an `Rg32Uint` target under
-//!   the same depth test; then a resolve pass draws, per object, one full-screen triangle
-//!   scissored to the object's projected box. Its fragment shader keeps the pixels whose key is
-//!   that object's, reads the triangle from the mesh's index and vertex buffers (bound as
+//! - **Visibility buffer** (the default when the adapter has `Features::PRIMITIVE_INDEX`,
+//!   `DEPTH32FLOAT_STENCIL8` and `SHADER_EARLY_DEPTH_TEST` and at least two storage buffers per
+//!   shader stage; `visbuf.wgsl`): a position-only pass writes (scene object + 1, triangle
+//!   index) of the nearest fragment into an `Rg32Uint` target under the same depth test (f32
+//!   depth), and the object's key into the stencil; then a resolve pass draws, per object, one
+//!   full-screen triangle scissored to the object's projected box with an early stencil test
+//!   against that key. Its fragment shader keeps the pixels whose key is that object's, reads the triangle from the mesh's index and vertex buffers (bound as
 //!   read-only storage), intersects the pixel-centre ray with it in the camera frame (as the CPU
 //!   backend does) and shades once per pixel with the forward formula. On llvmpipe this halves
 //!   the main pass of the bench scenes: small triangles no longer pay the shading of whole 4×4
@@ -77,6 +78,15 @@ const VIS_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Uint;
 /// The silhouette atlas: planar z bits.
 const UINT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// The visibility pass's depth test (the same f32 depth) plus a stencil key per pixel
+/// ([`stencil_key`]) that lets the resolve skip other objects' pixels before shading.
+const VIS_DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32FloatStencil8;
+
+/// The stencil key of scene object `i` (1..=255, 0 = background). Keys repeat past 255
+/// objects; the resolve shader's exact key test then sorts those pixels out.
+fn stencil_key(i: usize) -> u32 {
+    (i % 255) as u32 + 1
+}
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -131,9 +141,9 @@ struct Targets {
     texture: wgpu::Texture,
     main: wgpu::TextureView,
     depth: wgpu::TextureView,
-    /// The visibility target's view and the resolve pass's group 3, when the adapter has the
-    /// visibility-buffer path.
-    vis: Option<(wgpu::TextureView, wgpu::BindGroup)>,
+    /// The visibility target's view, the resolve pass's group 3 and the depth-stencil view,
+    /// when the adapter has the visibility-buffer path.
+    vis: Option<(wgpu::TextureView, wgpu::BindGroup, wgpu::TextureView)>,
 }
 
 /// The visibility-buffer path's pipelines and layouts (see the module doc).
@@ -314,13 +324,17 @@ impl WgpuRenderer {
             .contains(wgpu::DownlevelFlags::FRAGMENT_WRITABLE_STORAGE)
             && adapter.limits().max_storage_buffers_per_shader_stage >= 1;
         // The visibility buffer reads the mesh's index and vertex buffers from the fragment
-        // shader (two read-only storage buffers) and keys pixels by primitive index.
-        let vis_ok = adapter.features().contains(wgpu::Features::PRIMITIVE_INDEX)
+        // shader (two read-only storage buffers), keys pixels by primitive index, and skips
+        // other objects' pixels in the resolve with an early stencil test.
+        let vis_features = wgpu::Features::PRIMITIVE_INDEX
+            | wgpu::Features::DEPTH32FLOAT_STENCIL8
+            | wgpu::Features::SHADER_EARLY_DEPTH_TEST;
+        let vis_ok = adapter.features().contains(vis_features)
             && adapter.limits().max_storage_buffers_per_shader_stage >= 2;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("bico renderer"),
             required_features: if vis_ok {
-                wgpu::Features::PRIMITIVE_INDEX
+                vis_features
             } else {
                 wgpu::Features::empty()
             },
@@ -474,6 +488,20 @@ impl WgpuRenderer {
                 step_mode: wgpu::VertexStepMode::Vertex,
                 attributes: &wgpu::vertex_attr_array![0 => Float32x3],
             };
+            let stencil = |compare, pass_op, write_mask| {
+                let face = wgpu::StencilFaceState {
+                    compare,
+                    fail_op: wgpu::StencilOperation::Keep,
+                    depth_fail_op: wgpu::StencilOperation::Keep,
+                    pass_op,
+                };
+                wgpu::StencilState {
+                    front: face,
+                    back: face,
+                    read_mask: 0xff,
+                    write_mask,
+                }
+            };
             let raster = |vs: &str, fs: &str, layout: &wgpu::PipelineLayout| {
                 device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                     label: Some(fs),
@@ -489,11 +517,17 @@ impl WgpuRenderer {
                         cull_mode: None,
                         ..Default::default()
                     },
+                    // The forward depth test, and the object's key into the stencil where
+                    // the fragment passes it.
                     depth_stencil: Some(wgpu::DepthStencilState {
-                        format: DEPTH_FORMAT,
+                        format: VIS_DEPTH_FORMAT,
                         depth_write_enabled: Some(true),
                         depth_compare: Some(wgpu::CompareFunction::Greater),
-                        stencil: Default::default(),
+                        stencil: stencil(
+                            wgpu::CompareFunction::Always,
+                            wgpu::StencilOperation::Replace,
+                            0xff,
+                        ),
                         bias: Default::default(),
                     }),
                     multisample: wgpu::MultisampleState::default(),
@@ -577,7 +611,19 @@ impl WgpuRenderer {
                     cull_mode: None,
                     ..Default::default()
                 },
-                depth_stencil: None,
+                // Only the pixels whose stencil holds the object's key reach the shader
+                // (`@early_depth_test(force)`); depth and stencil are read only.
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: VIS_DEPTH_FORMAT,
+                    depth_write_enabled: Some(false),
+                    depth_compare: Some(wgpu::CompareFunction::Always),
+                    stencil: stencil(
+                        wgpu::CompareFunction::Equal,
+                        wgpu::StencilOperation::Keep,
+                        0,
+                    ),
+                    bias: Default::default(),
+                }),
                 multisample: wgpu::MultisampleState::default(),
                 fragment: Some(wgpu::FragmentState {
                     module: &module,
@@ -788,7 +834,9 @@ impl WgpuRenderer {
                     resource: wgpu::BindingResource::TextureView(&view),
                 }],
             });
-            (view, group)
+            let depth = make(VIS_DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT)
+                .create_view(&Default::default());
+            (view, group, depth)
         });
         let t = Targets {
             main: texture.create_view(&Default::default()),
@@ -1101,21 +1149,23 @@ impl WgpuRenderer {
         if want_frame {
             let t = &self.targets[&(w, h)];
             match (self.vis.as_ref(), &t.vis) {
-                (Some(v), Some((vis_view, vis_group))) if vis => {
+                (Some(v), Some((vis_view, vis_group, vis_depth))) if vis => {
                     let pipes = (&v.raster, v.raster_fold.as_ref());
-                    self.encode_main_pass(&mut enc, scene, vis_view, &t.depth, &folded, pipes);
+                    let depth = DepthUse::ClearedStencil(vis_depth);
+                    self.encode_main_pass(&mut enc, scene, vis_view, depth, &folded, pipes);
                     self.encode_resolve_pass(
                         &mut enc,
                         scene,
                         v,
-                        &t.main,
+                        (&t.main, vis_depth),
                         vis_group,
                         &shade_regions,
                     );
                 }
                 _ => {
                     let pipes = (&self.pipeline, self.fold_pipeline.as_ref());
-                    self.encode_main_pass(&mut enc, scene, &t.main, &t.depth, &folded, pipes);
+                    let depth = DepthUse::Cleared(&t.depth);
+                    self.encode_main_pass(&mut enc, scene, &t.main, depth, &folded, pipes);
                 }
             }
             enc.copy_texture_to_buffer(
@@ -1197,11 +1247,11 @@ impl WgpuRenderer {
         enc: &mut wgpu::CommandEncoder,
         scene: &RenderScene,
         color: &wgpu::TextureView,
-        depth: &wgpu::TextureView,
+        depth: DepthUse<'_>,
         folded: &[Option<(Region, u32)>],
         pipes: (&wgpu::RenderPipeline, Option<&wgpu::RenderPipeline>),
     ) {
-        let mut pass = begin_cleared_pass(enc, "frame pass", color, Some(depth));
+        let mut pass = begin_cleared_pass(enc, "frame pass", color, depth);
         // Folded objects are drawn with the fold pipeline, the others with the plain one, in
         // scene order (the order decides depth ties, so the frame equals `render`'s).
         let shade_fold = match (pipes.1, &self.fold) {
@@ -1223,6 +1273,8 @@ impl WgpuRenderer {
                 current = Some(fold_it);
             }
             let m = &self.meshes[o.mesh_index];
+            // (Used by the visibility pipelines only.)
+            pass.set_stencil_reference(stencil_key(i));
             pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
             pass.set_bind_group(2, &m.texture_group, &[]);
             pass.set_vertex_buffer(0, m.vertices.slice(..));
@@ -1233,17 +1285,19 @@ impl WgpuRenderer {
 
     /// Encodes the visibility buffer's resolve into the frame target `color` (cleared to zero,
     /// the background): per object with a box in `regions`, one full-screen triangle
-    /// scissored to it, which shades the pixels keyed with that object.
+    /// scissored to it, which shades the pixels keyed with that object (`target.1`: the
+    /// visibility pass's stencil keys).
     fn encode_resolve_pass(
         &self,
         enc: &mut wgpu::CommandEncoder,
         scene: &RenderScene,
         v: &VisPipelines,
-        color: &wgpu::TextureView,
+        target: (&wgpu::TextureView, &wgpu::TextureView),
         vis_group: &wgpu::BindGroup,
         regions: &[Option<Region>],
     ) {
-        let mut pass = begin_cleared_pass(enc, "resolve pass", color, None);
+        let depth = DepthUse::StencilTest(target.1);
+        let mut pass = begin_cleared_pass(enc, "resolve pass", target.0, depth);
         pass.set_pipeline(&v.resolve);
         pass.set_bind_group(0, &self.frame_group, &[]);
         pass.set_bind_group(3, vis_group, &[]);
@@ -1253,6 +1307,7 @@ impl WgpuRenderer {
                 continue;
             };
             pass.set_scissor_rect(r.x0, r.y0, r.w, r.h);
+            pass.set_stencil_reference(stencil_key(i));
             pass.set_bind_group(1, &self.object_group, &[(i as u64 * OBJECT_STRIDE) as u32]);
             pass.set_bind_group(2, g, &[]);
             pass.draw(0..3, 0..1);
@@ -1279,7 +1334,12 @@ impl WgpuRenderer {
         let atlas = self.atlas.as_ref().expect("ensured by the caller");
         let (readback, _) = self.readback.as_ref().expect("ensured by the caller");
         {
-            let mut pass = begin_cleared_pass(enc, "silhouette pass", &atlas.z, Some(&atlas.depth));
+            let mut pass = begin_cleared_pass(
+                enc,
+                "silhouette pass",
+                &atlas.z,
+                DepthUse::Cleared(&atlas.depth),
+            );
             pass.set_pipeline(&self.silhouette_pipeline);
             pass.set_bind_group(0, &self.frame_group, &[]);
             for &i in &on_page {
@@ -1526,14 +1586,41 @@ impl Renderer for WgpuRenderer {
     }
 }
 
-/// A render pass that clears `color` to zero and the reversed-z `depth` (when given) to 0
-/// (far), keeps the colour and discards the depth: the main, resolve and silhouette passes.
+/// What a pass does with its depth(-stencil) attachment.
+#[derive(Clone, Copy)]
+enum DepthUse<'a> {
+    /// Reverse-z depth cleared to 0 (far), discarded after the pass.
+    Cleared(&'a wgpu::TextureView),
+    /// The same, and the stencil cleared to 0 and kept (the visibility pass).
+    ClearedStencil(&'a wgpu::TextureView),
+    /// Depth and stencil read only (the resolve's stencil test).
+    StencilTest(&'a wgpu::TextureView),
+}
+
+/// A render pass that clears `color` to zero and keeps it, with its depth attachment used as
+/// `depth` says: the main, visibility, resolve and silhouette passes.
 fn begin_cleared_pass<'e>(
     enc: &'e mut wgpu::CommandEncoder,
     label: &str,
     color: &wgpu::TextureView,
-    depth: Option<&wgpu::TextureView>,
+    depth: DepthUse<'_>,
 ) -> wgpu::RenderPass<'e> {
+    let cleared_depth = Some(wgpu::Operations {
+        load: wgpu::LoadOp::Clear(0.0),
+        store: wgpu::StoreOp::Discard,
+    });
+    let (view, depth_ops, stencil_ops) = match depth {
+        DepthUse::Cleared(v) => (v, cleared_depth, None),
+        DepthUse::ClearedStencil(v) => (
+            v,
+            cleared_depth,
+            Some(wgpu::Operations {
+                load: wgpu::LoadOp::Clear(0),
+                store: wgpu::StoreOp::Store,
+            }),
+        ),
+        DepthUse::StencilTest(v) => (v, None, None),
+    };
     enc.begin_render_pass(&wgpu::RenderPassDescriptor {
         label: Some(label),
         color_attachments: &[Some(wgpu::RenderPassColorAttachment {
@@ -1545,13 +1632,10 @@ fn begin_cleared_pass<'e>(
                 store: wgpu::StoreOp::Store,
             },
         })],
-        depth_stencil_attachment: depth.map(|view| wgpu::RenderPassDepthStencilAttachment {
+        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
             view,
-            depth_ops: Some(wgpu::Operations {
-                load: wgpu::LoadOp::Clear(0.0),
-                store: wgpu::StoreOp::Discard,
-            }),
-            stencil_ops: None,
+            depth_ops,
+            stencil_ops,
         }),
         timestamp_writes: None,
         occlusion_query_set: None,

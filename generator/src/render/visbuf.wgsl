@@ -78,7 +78,10 @@ fn mesh_vertex_at(k: u32) -> MeshVertex {
 
 // Shades the pixels of this object (others are discarded) and writes the packed texel of
 // `shade_texel`: planar z, normal, colour and uv at the pixel-centre ray's hit on the triangle.
-@fragment
+// The stencil test (the visibility pass wrote each pixel's object key) runs before the shader,
+// so other objects' pixels in the scissor box cost no texture load; the exact key test below
+// still decides (keys repeat past 255 objects).
+@fragment @early_depth_test(force)
 fn fs_resolve(@builtin(position) fc: vec4<f32>) -> @location(0) vec4<u32> {
     let t = textureLoad(vis, vec2<i32>(fc.xy), 0);
     if t.x != ob.info.w {
