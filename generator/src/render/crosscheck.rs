@@ -10,28 +10,88 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
-/// Agreement figures of one scene.
+/// Agreement figures of one scene: the frames, then the visibility figures.
 #[derive(Debug, Default, Clone, Copy)]
 struct Agreement {
-    /// Pixels where either backend sees an object.
-    foreground: usize,
-    /// Of those, the fraction where both give the same id.
-    id_agree: f64,
-    /// Pixels where both see the same object.
-    same: usize,
-    /// Of those, the fraction with |Δz| ≤ 1 mm.
-    depth_agree: f64,
-    /// Largest |Δz| over `same`, metres.
-    depth_max: f64,
-    /// Mean |Δ| of 8-bit colour over `same` (all channels).
-    colour_mean: f64,
-    /// Mean normal angle over `same`, radians.
-    normal_mean: f64,
+    frame: FrameDiff,
     /// Largest |Δ visib_fract| over instances (exact, BOP δ-test).
     visib_max: f64,
     visib_bop_max: f64,
     /// Largest relative difference of px_count_all.
     px_all_rel: f64,
+}
+
+/// Pixel-by-pixel comparison of two frames of one scene.
+#[derive(Debug, Default, Clone, Copy)]
+struct FrameDiff {
+    /// Pixels where either frame sees an object.
+    foreground: usize,
+    /// Of those, the fraction where both give the same id.
+    id_agree: f64,
+    /// Pixels where both see the same object.
+    same: usize,
+    /// Of those, the fraction with |Δz| within the tolerance given to [`frame_diff`].
+    depth_agree: f64,
+    /// Largest |Δz| over `same`, metres.
+    depth_max: f64,
+    /// Mean and largest |Δ| of 8-bit colour over `same` (all channels).
+    colour_mean: f64,
+    colour_max: u8,
+    /// Mean normal angle over `same`, radians.
+    normal_mean: f64,
+    /// Largest normal angle over `same`, grazing pixels left out (radians), and the number of
+    /// grazing pixels where the two differ by more than 0.05 rad.
+    normal_max: f64,
+    grazing_flips: usize,
+}
+
+/// |cos| between the view ray and the normal below which a pixel counts as grazing: there the
+/// shaders' "turn the normal towards the camera" test may flip on rounding in either path.
+const GRAZING: f32 = 0.01;
+
+/// Compares frames `a` and `b` of a scene seen through `k`, depth agreeing within `depth_tol`
+/// metres.
+fn frame_diff(k: &Intrinsics, a: &Frame, b: &Frame, depth_tol: f64) -> FrameDiff {
+    let mut p = FrameDiff::default();
+    let (mut dz_ok, mut col, mut ang) = (0usize, 0f64, 0f64);
+    let (na, nb) = (a.normals.as_ref().unwrap(), b.normals.as_ref().unwrap());
+    let (ca, cb) = (a.rgb.as_raw(), b.rgb.as_raw());
+    for i in 0..a.instance.len() {
+        let (ia, ib) = (a.instance[i], b.instance[i]);
+        if ia == 0 && ib == 0 {
+            continue;
+        }
+        p.foreground += 1;
+        if ia != ib {
+            continue;
+        }
+        p.same += 1;
+        let dz = (a.depth.data[i] - b.depth.data[i]).abs() as f64;
+        p.depth_max = p.depth_max.max(dz);
+        if dz <= depth_tol {
+            dz_ok += 1;
+        }
+        for c in 0..3 {
+            let d = ca[3 * i + c].abs_diff(cb[3 * i + c]);
+            p.colour_max = p.colour_max.max(d);
+            col += d as f64 / 3.0;
+        }
+        let t = na[i].dot(nb[i]).clamp(-1.0, 1.0).acos() as f64;
+        let (u, v) = ((i % k.width as usize) as f64, (i / k.width as usize) as f64);
+        let ray = Vec3::new(((u - k.cx) / k.fx) as f32, ((v - k.cy) / k.fy) as f32, 1.0);
+        if na[i].dot(ray.normalize()).abs() < GRAZING {
+            p.grazing_flips += (t > 0.05) as usize;
+        } else {
+            p.normal_max = p.normal_max.max(t);
+        }
+        ang += t;
+    }
+    let same = p.same.max(1) as f64;
+    p.id_agree = p.same as f64 / p.foreground.max(1) as f64;
+    p.depth_agree = dz_ok as f64 / same;
+    p.colour_mean = col / same;
+    p.normal_mean = ang / same;
+    p
 }
 
 fn compare(
@@ -46,37 +106,10 @@ fn compare(
     let (fg, sg) = gpu
         .render_with_silhouettes(scene, scene.objects.len(), 3)
         .unwrap();
-    let mut a = Agreement::default();
-    let (mut ids, mut dz_ok, mut col, mut ang) = (0usize, 0usize, 0f64, 0f64);
-    let nc = fc.normals.as_ref().unwrap();
-    let ng = fg.normals.as_ref().unwrap();
-    for i in 0..fc.instance.len() {
-        let (ic, ig) = (fc.instance[i], fg.instance[i]);
-        if ic == 0 && ig == 0 {
-            continue;
-        }
-        a.foreground += 1;
-        if ic != ig {
-            continue;
-        }
-        ids += 1;
-        a.same += 1;
-        let dz = (fc.depth.data[i] - fg.depth.data[i]).abs() as f64;
-        a.depth_max = a.depth_max.max(dz);
-        if dz <= 1e-3 {
-            dz_ok += 1;
-        }
-        let (pc, pg) = (fc.rgb.as_raw(), fg.rgb.as_raw());
-        for c in 0..3 {
-            col += (pc[3 * i + c] as f64 - pg[3 * i + c] as f64).abs() / 3.0;
-        }
-        ang += nc[i].dot(ng[i]).clamp(-1.0, 1.0).acos() as f64;
-    }
-    let same = a.same.max(1) as f64;
-    a.id_agree = ids as f64 / a.foreground.max(1) as f64;
-    a.depth_agree = dz_ok as f64 / same;
-    a.colour_mean = col / same;
-    a.normal_mean = ang / same;
+    let mut a = Agreement {
+        frame: frame_diff(&scene.camera, &fc, &fg, 1e-3),
+        ..Default::default()
+    };
     let opts = VisibilityOptions {
         surface_samples: 0,
         ..Default::default()
@@ -100,12 +133,16 @@ fn compare(
 
 fn assert_agreement(name: &str, a: &Agreement) {
     eprintln!("cross-check {name}: {a:?}");
-    assert!(a.foreground > 0, "{name}: nothing rendered");
-    assert!(a.id_agree >= 0.995, "{name}: id agreement {}", a.id_agree);
+    assert!(a.frame.foreground > 0, "{name}: nothing rendered");
     assert!(
-        a.depth_agree >= 0.999,
+        a.frame.id_agree >= 0.995,
+        "{name}: id agreement {}",
+        a.frame.id_agree
+    );
+    assert!(
+        a.frame.depth_agree >= 0.999,
         "{name}: depth agreement {}",
-        a.depth_agree
+        a.frame.depth_agree
     );
     assert!(
         a.visib_max <= 0.01,
@@ -123,14 +160,14 @@ fn assert_agreement(name: &str, a: &Agreement) {
         a.px_all_rel
     );
     assert!(
-        a.colour_mean <= 4.0,
+        a.frame.colour_mean <= 4.0,
         "{name}: mean colour difference {}",
-        a.colour_mean
+        a.frame.colour_mean
     );
     assert!(
-        a.normal_mean <= 0.02,
+        a.frame.normal_mean <= 0.02,
         "{name}: mean normal angle {}",
-        a.normal_mean
+        a.frame.normal_mean
     );
 }
 
@@ -532,71 +569,6 @@ fn wgpu_matches_cpu_on_real_models() {
     }
 }
 
-/// Agreement of two wgpu frames of one scene: forward against visibility buffer.
-#[derive(Debug, Default)]
-struct PathAgreement {
-    /// Pixels where either frame sees an object.
-    foreground: usize,
-    /// Of those, the fraction with the same id.
-    id_agree: f64,
-    /// Of the pixels with the same object, the fraction with |Δz| ≤ 0.1 mm.
-    depth_agree: f64,
-    /// Mean and largest |Δ| of 8-bit colour (all channels) over the same-object pixels.
-    colour_mean: f64,
-    colour_max: u8,
-    /// Mean normal angle over the same-object pixels, radians.
-    normal_mean: f64,
-    /// Largest normal angle over those pixels, grazing ones left out (radians), and the
-    /// number of grazing pixels where the two differ by more than 0.05 rad.
-    normal_max: f64,
-    grazing_flips: usize,
-}
-
-/// |cos| between the view ray and the normal below which a pixel counts as grazing: there the
-/// shaders' "turn the normal towards the camera" test may flip on rounding in either path.
-const GRAZING: f32 = 0.01;
-
-fn path_agreement(k: &Intrinsics, a: &Frame, b: &Frame) -> PathAgreement {
-    let mut p = PathAgreement::default();
-    let (mut ids, mut dz_ok, mut col, mut ang) = (0usize, 0usize, 0f64, 0f64);
-    let (na, nb) = (a.normals.as_ref().unwrap(), b.normals.as_ref().unwrap());
-    let (ca, cb) = (a.rgb.as_raw(), b.rgb.as_raw());
-    for i in 0..a.instance.len() {
-        let (ia, ib) = (a.instance[i], b.instance[i]);
-        if ia == 0 && ib == 0 {
-            continue;
-        }
-        p.foreground += 1;
-        if ia != ib {
-            continue;
-        }
-        ids += 1;
-        if (a.depth.data[i] - b.depth.data[i]).abs() <= 1e-4 {
-            dz_ok += 1;
-        }
-        for c in 0..3 {
-            let d = ca[3 * i + c].abs_diff(cb[3 * i + c]);
-            p.colour_max = p.colour_max.max(d);
-            col += d as f64 / 3.0;
-        }
-        let t = na[i].dot(nb[i]).clamp(-1.0, 1.0).acos() as f64;
-        let (u, v) = ((i % k.width as usize) as f64, (i / k.width as usize) as f64);
-        let ray = Vec3::new(((u - k.cx) / k.fx) as f32, ((v - k.cy) / k.fy) as f32, 1.0);
-        if na[i].dot(ray.normalize()).abs() < GRAZING {
-            p.grazing_flips += (t > 0.05) as usize;
-        } else {
-            p.normal_max = p.normal_max.max(t);
-        }
-        ang += t;
-    }
-    let same = ids.max(1) as f64;
-    p.id_agree = ids as f64 / p.foreground.max(1) as f64;
-    p.depth_agree = dz_ok as f64 / same;
-    p.colour_mean = col / same;
-    p.normal_mean = ang / same;
-    p
-}
-
 /// Renders `scene` through both main passes (the job's call, silhouettes folded where they
 /// can be) and checks that they agree: the visibility buffer must be a faster way to the same
 /// frame, and must leave the silhouettes alone.
@@ -607,7 +579,7 @@ fn assert_paths_agree(gpu: &mut WgpuRenderer, name: &str, scene: &RenderScene) {
     assert!(gpu.set_visibility_buffer(true));
     let (fv, sv) = gpu.render_with_silhouettes(scene, n, 3).unwrap();
     assert!(fv == gpu.render(scene).unwrap(), "{name}: render() differs");
-    let p = path_agreement(&scene.camera, &ff, &fv);
+    let p = frame_diff(&scene.camera, &ff, &fv, 1e-4);
     eprintln!("forward vs visibility buffer, {name}: {p:?}");
     assert!(p.foreground > 0, "{name}: nothing rendered");
     // Same rasterisation (one `clip_of`), same depth test, same draw order: the ids of both
