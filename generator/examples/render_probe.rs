@@ -5,7 +5,8 @@
 //! `cargo run --release -p bico-generator --example render_probe`. Environment: `TRIS`
 //! triangles per model (default 2000, the ~20k-triangle bench scene; 0 = the full models, the
 //! ~245k scene), `OBJS` objects per scene (default 10), `FRAMES` frames a round (default 40),
-//! `VIS=0` forces the forward main pass instead of the visibility buffer. Besides wall time it
+//! `VIS=0` forces the forward main pass instead of the visibility buffer, `CULL=0` turns
+//! culling of closed meshes' inward faces off. Besides wall time it
 //! prints the process's CPU time a frame (all threads, llvmpipe's included, from
 //! /proc/self/stat), which moves less than wall time when other processes load the machine.
 use bico_generator::job::bench;
@@ -47,18 +48,26 @@ fn main() {
     let tris: usize = scene_meshes.iter().map(|m| m.indices.len()).sum();
     let mut r = WgpuRenderer::new().expect("a wgpu adapter");
     let vis = r.set_visibility_buffer(std::env::var("VIS").map_or(true, |v| v != "0"));
+    let cull = r.set_culling(std::env::var("CULL").map_or(true, |v| v != "0"));
     println!(
-        "{}, {} main pass, {tris} triangles, {objs} objects",
+        "{}, {} main pass, culling {}, {tris} triangles, {objs} objects",
         r.backend_name(),
-        if vis { "visibility-buffer" } else { "forward" }
+        if vis { "visibility-buffer" } else { "forward" },
+        if cull { "on" } else { "off" }
     );
     r.set_meshes(&scene_meshes).expect("meshes");
     let cam = bench::bench_camera();
+    if std::env::var("ALT").is_ok_and(|v| v == "cull") {
+        alternate(&mut r, &scene_meshes, cam, objs, n);
+        return;
+    }
     for mode in 0..2 {
         for rep in 0..2 {
             let t = Instant::now();
             let c0 = cpu_seconds();
+            let mut each = Vec::with_capacity(n);
             for i in 0..n {
+                let f0 = Instant::now();
                 let mut s = bench::bench_scene(&scene_meshes, cam, i);
                 s.objects.truncate(objs);
                 if mode == 0 {
@@ -67,16 +76,58 @@ fn main() {
                     let k = s.objects.len();
                     std::hint::black_box(r.render_with_silhouettes(&s, k, 3).expect("render"));
                 }
+                each.push(f0.elapsed().as_secs_f64());
             }
+            each.sort_by(f64::total_cmp);
+            let med = 1e3 * each[n / 2];
             let ms = 1e3 * t.elapsed().as_secs_f64() / n as f64;
             let cpu = 1e3 * (cpu_seconds() - c0) / n as f64;
             if rep == 1 {
                 let name = if mode == 0 { "render" } else { "with_sil" };
-                println!("{name} {ms:.2} ms (cpu {cpu:.1} ms)");
+                println!("{name} {ms:.2} ms, median {med:.2} ms (cpu {cpu:.1} ms)");
             }
         }
     }
     for (name, s) in r.take_phase_times().phases {
         println!("  {name} {s:.3} s");
+    }
+}
+
+/// `ALT=cull`: every frame is rendered (`render_with_silhouettes`) with culling off and then
+/// on, so slow drifts of a shared machine hit both alike; prints each setting's median.
+fn alternate(
+    r: &mut WgpuRenderer,
+    meshes: &[bico_dataset::Mesh],
+    cam: bico_dataset::Intrinsics,
+    objs: usize,
+    n: usize,
+) {
+    let mut times = [Vec::with_capacity(n), Vec::with_capacity(n)];
+    for i in 0..n + 5 {
+        let mut s = bench::bench_scene(meshes, cam, i);
+        s.objects.truncate(objs);
+        for (on, t) in times.iter_mut().enumerate() {
+            r.set_culling(on == 1);
+            let f0 = Instant::now();
+            std::hint::black_box(
+                r.render_with_silhouettes(&s, s.objects.len(), 3)
+                    .expect("render"),
+            );
+            // The first five frames warm up.
+            if i >= 5 {
+                t.push(f0.elapsed().as_secs_f64());
+            }
+        }
+    }
+    for (on, t) in times.iter_mut().enumerate() {
+        t.sort_by(f64::total_cmp);
+        let q = |f: f64| 1e3 * t[((t.len() - 1) as f64 * f) as usize];
+        println!(
+            "with_sil, culling {}: median {:.2} ms (quartiles {:.2}-{:.2})",
+            if on == 1 { "on" } else { "off" },
+            q(0.5),
+            q(0.25),
+            q(0.75)
+        );
     }
 }

@@ -3,8 +3,8 @@
 //! depth, ids, normals and the 3×-canvas silhouettes of all objects: one
 //! `render_with_silhouettes` call, as the job's render thread makes) and written-to-disk
 //! frames/s (the job's full path: visibility, masks, PNG encoding, atomic writes), per
-//! backend. The same ten models decimated to ~2k triangles each (vertex clustering,
-//! [`decimate`]; ~20k triangles in all, the size of the pyrender anchor scene) are timed the
+//! backend. The same ten models decimated to ~2k triangles each (meshoptimizer's edge
+//! collapse, [`decimate`]; ~20k triangles in all, the size of the pyrender anchor scene) are timed the
 //! same way, and a serial per-phase profile of each backend and scene is kept.
 //!
 //! Objects are placed by hand on a grid (a benchmark needs a fixed workload, not a composer).
@@ -97,95 +97,90 @@ impl std::fmt::Display for BenchReport {
 /// Triangles per mesh of the decimated scene (ten meshes: ~20k in all).
 pub const SMALL_SCENE_TRIANGLES_PER_MESH: usize = 2000;
 
-/// Vertex-clustering decimation: vertices are snapped to a cubic grid over the mesh's bounds,
-/// each cell becomes one vertex (the mean of its vertices, the mean of their colours), and
-/// triangles that collapse are dropped. The grid resolution is the one (of 2..=1024 cells
-/// along the longest side, found by bisection) whose triangle count is closest to `target`.
-/// Normals are recomputed from the faces; textures and uvs are dropped (the cell mean colour
-/// or the default grey remains). A mesh with at most `target` triangles is returned as is.
-/// Deterministic; for benchmark workloads only (it is not a quality simplifier).
+/// Decimation for the benchmark's ~20k-triangle scene: vertices are welded by exact position
+/// (seams that split a vertex for its uv or normal would otherwise pin the simplifier), then
+/// meshoptimizer's edge-collapse simplifier (`meshopt::simplify`, quadric error, no error
+/// limit) reduces the mesh towards `target` triangles. It keeps the topology: a closed,
+/// consistently oriented surface stays closed and oriented, and it rejects collapses that
+/// flip triangles, so the renderer's culling of inward faces applies to the result as to the
+/// original model. Open borders are kept, so an open mesh may keep more than `target`.
+/// Each welded vertex keeps the colour of its first original vertex; normals are recomputed
+/// from the faces; textures and uvs are dropped. A mesh with at most `target` triangles is
+/// returned as is. Deterministic.
 pub fn decimate(mesh: &Mesh, target: usize) -> Mesh {
     if mesh.indices.len() <= target || mesh.positions.is_empty() {
         return mesh.clone();
     }
-    let (lo, hi) = mesh.positions.iter().fold(
-        (glam::Vec3::splat(f32::MAX), glam::Vec3::splat(f32::MIN)),
-        |(a, b), p| (a.min(*p), b.max(*p)),
-    );
-    let extent = (hi - lo).max_element().max(1e-9);
-    let cluster = |res: u32| -> Mesh {
-        let cell = extent / res as f32;
-        let mut ids: std::collections::HashMap<[i32; 3], u32> = Default::default();
-        let mut sums: Vec<(glam::Vec3, [f32; 3], f32)> = Vec::new();
-        let remap: Vec<u32> = mesh
-            .positions
-            .iter()
-            .enumerate()
-            .map(|(vi, p)| {
-                let q = ((*p - lo) / cell).floor();
-                let key = [q.x as i32, q.y as i32, q.z as i32];
-                let next = sums.len() as u32;
-                let id = *ids.entry(key).or_insert(next);
-                if id == next {
-                    sums.push((glam::Vec3::ZERO, [0.0; 3], 0.0));
-                }
-                let e = &mut sums[id as usize];
-                e.0 += *p;
-                if let Some(c) = &mesh.colors {
-                    for (acc, &v) in e.1.iter_mut().zip(&c[vi]) {
-                        *acc += v as f32;
-                    }
-                }
-                e.2 += 1.0;
-                id
-            })
-            .collect();
-        let mut seen = std::collections::HashSet::new();
-        let indices: Vec<[u32; 3]> = mesh
-            .indices
-            .iter()
-            .map(|t| t.map(|i| remap[i as usize]))
-            .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
-            .filter(|t| {
-                // One copy of each triangle (as a set of corners), keeping its winding.
-                let mut k = *t;
-                k.sort_unstable();
-                seen.insert(k)
-            })
-            .collect();
-        let positions = sums.iter().map(|(p, _, n)| *p / *n).collect();
-        let colors = mesh.colors.as_ref().map(|_| {
-            sums.iter()
-                .map(|(_, c, n)| c.map(|v| (v / n).round().clamp(0.0, 255.0) as u8))
-                .collect()
-        });
-        let mut m = Mesh {
-            positions,
-            indices,
-            normals: None,
-            colors,
-            uvs: None,
-            texture: None,
-        };
-        m.compute_vertex_normals();
-        m
+    let mut weld: std::collections::HashMap<[u32; 3], u32> = Default::default();
+    let mut first: Vec<usize> = Vec::new();
+    let remap: Vec<u32> = mesh
+        .positions
+        .iter()
+        .enumerate()
+        .map(|(vi, p)| {
+            let next = first.len() as u32;
+            let id = *weld.entry(p.to_array().map(f32::to_bits)).or_insert(next);
+            if id == next {
+                first.push(vi);
+            }
+            id
+        })
+        .collect();
+    let positions: Vec<[f32; 3]> = first
+        .iter()
+        .map(|&v| mesh.positions[v].to_array())
+        .collect();
+    let flat: Vec<u32> = mesh
+        .indices
+        .iter()
+        .map(|t| t.map(|i| remap[i as usize]))
+        .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
+        .flatten()
+        .collect();
+    let bytes: &[u8] = bytemuck::cast_slice(&positions);
+    let simplified = match meshopt::VertexDataAdapter::new(bytes, 12, 0) {
+        Ok(adapter) => meshopt::simplify(
+            &flat,
+            &adapter,
+            3 * target,
+            f32::MAX,
+            meshopt::SimplifyOptions::None,
+            None,
+        ),
+        Err(_) => flat,
     };
-    let (mut lo_res, mut hi_res) = (2u32, 1024u32);
-    let mut best = cluster(lo_res);
-    while hi_res - lo_res > 1 {
-        let mid = (lo_res + hi_res) / 2;
-        let m = cluster(mid);
-        let n = m.indices.len();
-        if n.abs_diff(target) < best.indices.len().abs_diff(target) {
-            best = m;
-        }
-        if n < target {
-            lo_res = mid;
-        } else {
-            hi_res = mid;
-        }
-    }
-    best
+    // Keep only the vertices the simplified triangles use, in first-use order.
+    let mut compact = vec![u32::MAX; positions.len()];
+    let mut kept: Vec<usize> = Vec::new();
+    let indices: Vec<[u32; 3]> = simplified
+        .chunks_exact(3)
+        .map(|t| {
+            [t[0], t[1], t[2]].map(|v| {
+                let slot = &mut compact[v as usize];
+                if *slot == u32::MAX {
+                    *slot = kept.len() as u32;
+                    kept.push(v as usize);
+                }
+                *slot
+            })
+        })
+        .collect();
+    let mut m = Mesh {
+        positions: kept
+            .iter()
+            .map(|&v| glam::Vec3::from(positions[v]))
+            .collect(),
+        indices,
+        normals: None,
+        colors: mesh
+            .colors
+            .as_ref()
+            .map(|c| kept.iter().map(|&v| c[first[v]]).collect()),
+        uvs: None,
+        texture: None,
+    };
+    m.compute_vertex_normals();
+    m
 }
 
 /// Ten meshes (metres): from `models_dir` (its `obj_*.ply`, mm), else LM-O and YCB-V models
@@ -304,7 +299,7 @@ pub fn bench_render(
         .collect();
     let tris = |ms: &[Mesh]| ms.iter().map(|m| m.indices.len()).sum::<usize>();
     let small_from = format!(
-        "{models}, each decimated by vertex clustering to ~{SMALL_SCENE_TRIANGLES_PER_MESH} triangles"
+        "{models}, each decimated by edge collapse to ~{SMALL_SCENE_TRIANGLES_PER_MESH} triangles"
     );
     let mut scenes = vec![
         BenchScene {
@@ -583,10 +578,19 @@ mod tests {
             assert!(t.iter().all(|&i| (i as usize) < d.positions.len()));
             assert!(t[0] != t[1] && t[1] != t[2] && t[0] != t[2]);
         }
-        // Cluster means stay inside the original bounds and near the sphere.
+        // Edge collapse keeps original vertices: every one still lies on the sphere.
         for p in &d.positions {
-            assert!(p.length() <= 0.05 + 1e-5 && p.length() > 0.04, "{p}");
+            assert!((p.length() - 0.05).abs() <= 1e-5, "{p}");
         }
+        // The closed sphere stays closed, manifold and outward (so it may be culled).
+        assert_eq!(
+            crate::render::closed_outward(&m.positions, &m.indices),
+            Some(crate::render::Outward::CounterClockwise)
+        );
+        assert_eq!(
+            crate::render::closed_outward(&d.positions, &d.indices),
+            Some(crate::render::Outward::CounterClockwise)
+        );
         // A small mesh is left alone; the result is deterministic.
         assert_eq!(decimate(&d, 5000), d);
         assert_eq!(decimate(&m, 1000), d);

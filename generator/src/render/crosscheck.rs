@@ -657,3 +657,88 @@ fn wgpu_visibility_buffer_matches_forward() {
         assert_paths_agree(&mut gpu, name, &scene);
     }
 }
+
+/// Culling a closed mesh's inward faces changes no pixel: on both main-pass paths, frames and
+/// silhouettes with culling on equal those with it off (ids on every pixel; depth, colour and
+/// normals up to the one tie culling can move: an edge pixel a back face won only by being
+/// drawn first at equal depth). Built-in shapes (a truncated object among them, which is not
+/// culled), the real LM-O and YCB-V models on real frames, and the bench's decimated models.
+#[test]
+fn wgpu_culling_changes_no_pixel() {
+    let Some(mut gpu) = gpu_or_skip() else { return };
+    let check = |gpu: &mut WgpuRenderer, name: &str, scene: &RenderScene| {
+        let culled = scene.objects.iter().filter(|o| gpu.culls(o)).count();
+        let n = scene.objects.len();
+        for vis in [false, true] {
+            if gpu.set_visibility_buffer(vis) != vis {
+                continue;
+            }
+            gpu.set_culling(false);
+            let (fa, sa) = gpu.render_with_silhouettes(scene, n, 3).unwrap();
+            gpu.set_culling(true);
+            let (fb, sb) = gpu.render_with_silhouettes(scene, n, 3).unwrap();
+            let p = frame_diff(&scene.camera, &fa, &fb, 1e-5);
+            eprintln!("culling off vs on, {name} (vis {vis}, {culled} of {n} culled): {p:?}");
+            assert!(p.foreground > 0, "{name}: nothing rendered");
+            assert!(fa.instance == fb.instance, "{name}: ids differ: {p:?}");
+            assert!(p.depth_agree >= 0.9999, "{name}: {p:?}");
+            assert!(p.colour_mean <= 0.01, "{name}: {p:?}");
+            assert!(p.normal_mean <= 1e-3, "{name}: {p:?}");
+            // The same pixels, and depths within the written depth's 0.1 mm step: at a grazing
+            // edge pixel the dropped back face's interpolated z can undercut the front face's
+            // by rounding (tens of µm where z changes fast across the pixel).
+            let d = silhouette_diff(&sa, &sb);
+            eprintln!("  silhouettes: {d:?}");
+            assert!(
+                d.count_rel == 0.0 && d.bbox == 0 && d.mask_px == 0 && d.depth <= 1e-4,
+                "{name}: silhouettes {d:?}"
+            );
+        }
+        culled
+    };
+    let meshes = shape_meshes();
+    gpu.set_meshes(&meshes).unwrap();
+    let k = Intrinsics::new(410.0, 445.0, 171.3, 107.8, 320, 224).unwrap();
+    let mut culled = 0;
+    for seed in 1..=3u64 {
+        let scene = random_scene(k, meshes.len(), 9, seed);
+        culled += check(&mut gpu, &format!("shapes seed {seed}"), &scene);
+    }
+    // Every built-in shape is closed; only objects cut by the near plane are drawn whole.
+    assert!(culled > 0, "no built-in shape was culled");
+    let mut scene = random_scene(k, meshes.len(), 4, 9);
+    scene.objects[0].pose.t = Vec3::new(0.0, 0.0, 0.03);
+    assert!(
+        !gpu.culls(&scene.objects[0]),
+        "an object through the near plane was culled"
+    );
+    check(&mut gpu, "through the near plane", &scene);
+    let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
+        eprintln!("skipped the real models: set BICO_REAL_DATA to the shared data folder");
+        return;
+    };
+    let root = Path::new(&root);
+    let lm_k = Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899, 640, 480).unwrap();
+    let yc_k = Intrinsics::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480).unwrap();
+    for (name, ds, scene_id, im, k) in [
+        ("lmo 3", "lmo", "000002", "3", lm_k),
+        ("ycbv 50/10", "ycbv", "000050", "10", yc_k),
+    ] {
+        let gt = root.join(format!("{ds}/test/{scene_id}/scene_gt.json"));
+        let (scene, meshes) = real_scene(&root.join(format!("{ds}/models")), &gt, im, k);
+        gpu.set_meshes(&meshes).unwrap();
+        check(&mut gpu, name, &scene);
+    }
+    let (full, _) = crate::job::bench::bench_models(None).unwrap();
+    let small: Vec<Mesh> = full
+        .iter()
+        .map(|m| crate::job::bench::decimate(m, 2000))
+        .collect();
+    gpu.set_meshes(&small).unwrap();
+    let cam = crate::job::bench::bench_camera();
+    for f in 0..3 {
+        let scene = crate::job::bench::bench_scene(&small, cam, f);
+        let c = check(&mut gpu, &format!("bench decimated {f}"), &scene);
+        assert!(c > 0, "no decimated bench model was culled");
+    }
+}

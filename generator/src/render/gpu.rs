@@ -29,6 +29,16 @@
 //!
 //! `render`, `render_with_silhouettes` and the job all take the same path.
 //!
+//! **Culling.** A mesh whose surface is a closed, consistently oriented manifold
+//! ([`closed_outward`], checked once in `set_meshes`; its index buffer is uploaded with the
+//! outward side counter-clockwise) is drawn with its inward faces culled whenever its bounding
+//! box lies wholly in front of the near plane ([`WgpuRenderer::culls`]): the camera is then
+//! outside the volume and no near-plane cut opens it, so an inward face is never the nearest
+//! surface and dropping it changes neither the frame nor the silhouettes (checked pixel by
+//! pixel on shapes, real models and the bench models, both paths: `wgpu_culling_changes_no_pixel`).
+//! It halves the triangles llvmpipe sets up and rasterises for such objects; other meshes,
+//! objects through the near plane, and `set_culling(false)` draw every triangle.
+//!
 //! Silhouettes, two paths with the same results:
 //! - **Fold** ([`Renderer::render_with_silhouettes`] only): an object whose projected bounding
 //!   box (one pixel of margin, every corner in front of the near plane) lies wholly inside the
@@ -54,9 +64,9 @@
 //! the buffers.
 
 use super::{
-    canvas, object_region, oct_decode, prepare_mesh, region_inside_image, silhouette_from_region,
-    validate_scene, Frame, Light, PreparedMesh, Region, RenderError, RenderScene, Renderer,
-    Silhouette, MAX_LIGHTS,
+    box_in_front, canvas, closed_outward, object_region, oct_decode, prepare_mesh,
+    region_inside_image, silhouette_from_region, validate_scene, Frame, Light, Outward,
+    PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette, MAX_LIGHTS,
 };
 use bico_dataset::{DepthMap, Intrinsics};
 use bytemuck::{Pod, Zeroable};
@@ -133,6 +143,9 @@ struct GpuMesh {
     /// adapter has the visibility-buffer path.
     resolve_group: Option<wgpu::BindGroup>,
     has_texture: bool,
+    /// The surface is closed and consistently oriented ([`closed_outward`]); its index buffer
+    /// is uploaded with the outward side counter-clockwise.
+    closed: bool,
     prep: PreparedMesh,
 }
 
@@ -146,12 +159,16 @@ struct Targets {
     vis: Option<(wgpu::TextureView, wgpu::BindGroup, wgpu::TextureView)>,
 }
 
+/// A geometry pipeline in two variants: `[0]` rasterises every triangle, `[1]` culls the
+/// inward-facing ones (for closed meshes seen from outside; see [`WgpuRenderer::culls`]).
+type Culled = [wgpu::RenderPipeline; 2];
+
 /// The visibility-buffer path's pipelines and layouts (see the module doc).
 struct VisPipelines {
     /// Position-only pass writing (object + 1, triangle).
-    raster: wgpu::RenderPipeline,
+    raster: Culled,
     /// The same with the fold's atomic silhouette write; `None` without fragment storage writes.
-    raster_fold: Option<wgpu::RenderPipeline>,
+    raster_fold: Option<Culled>,
     /// One scissored full-screen triangle per object: ray-triangle hit and shading.
     resolve: wgpu::RenderPipeline,
     mesh_layout: wgpu::BindGroupLayout,
@@ -253,15 +270,17 @@ pub struct WgpuRenderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     name: String,
-    pipeline: wgpu::RenderPipeline,
-    silhouette_pipeline: wgpu::RenderPipeline,
+    pipeline: Culled,
+    silhouette_pipeline: Culled,
     /// `None` when the adapter cannot write storage buffers from fragment shaders.
-    fold_pipeline: Option<wgpu::RenderPipeline>,
+    fold_pipeline: Option<Culled>,
     fold_layout: wgpu::BindGroupLayout,
     /// `None` when the adapter lacks what the visibility-buffer path needs.
     vis: Option<VisPipelines>,
     /// Whether frames take the visibility-buffer path (only when `vis` is there).
     use_vis: bool,
+    /// Whether closed meshes seen from outside are drawn with inward faces culled.
+    cull: bool,
     /// The fold storage buffer, its bind group and its size in bytes (grown on demand).
     fold: Option<(wgpu::Buffer, wgpu::BindGroup, u64)>,
     frame_buf: wgpu::Buffer,
@@ -395,12 +414,24 @@ impl WgpuRenderer {
             })
         };
         let layout = pipeline_layout(None);
+        // Culling variants keep the outward side, counter-clockwise in the model frame (as
+        // uploaded): the OpenCV camera frame (y down) and the projection's y flip together keep
+        // that winding counter-clockwise in normalized device coordinates, wgpu's front face.
+        let primitive = |cull: bool| wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            front_face: wgpu::FrontFace::Ccw,
+            cull_mode: cull.then_some(wgpu::Face::Back),
+            ..Default::default()
+        };
         let vertex_layout = wgpu::VertexBufferLayout {
             array_stride: std::mem::size_of::<Vertex>() as u64,
             step_mode: wgpu::VertexStepMode::Vertex,
             attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x3, 3 => Float32x2],
         };
-        let make = |entry: &str, layout: &wgpu::PipelineLayout, target: wgpu::ColorTargetState| {
+        let make1 = |entry: &str,
+                     layout: &wgpu::PipelineLayout,
+                     target: &wgpu::ColorTargetState,
+                     cull: bool| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(entry),
                 layout: Some(layout),
@@ -410,11 +441,7 @@ impl WgpuRenderer {
                     compilation_options: Default::default(),
                     buffers: &[Some(vertex_layout.clone())],
                 },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    cull_mode: None,
-                    ..Default::default()
-                },
+                primitive: primitive(cull),
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
                     depth_write_enabled: Some(true),
@@ -427,11 +454,14 @@ impl WgpuRenderer {
                     module: &shader,
                     entry_point: Some(entry),
                     compilation_options: Default::default(),
-                    targets: &[Some(target)],
+                    targets: &[Some(target.clone())],
                 }),
                 multiview_mask: None,
                 cache: None,
             })
+        };
+        let make = |entry: &str, layout: &wgpu::PipelineLayout, target: wgpu::ColorTargetState| {
+            [false, true].map(|cull| make1(entry, layout, &target, cull))
         };
         let target = |format, write_mask| wgpu::ColorTargetState {
             format,
@@ -485,7 +515,7 @@ impl WgpuRenderer {
                     write_mask,
                 }
             };
-            let raster = |vs: &str, fs: &str, layout: &wgpu::PipelineLayout| {
+            let raster1 = |vs: &str, fs: &str, layout: &wgpu::PipelineLayout, cull: bool| {
                 device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                     label: Some(fs),
                     layout: Some(layout),
@@ -495,11 +525,7 @@ impl WgpuRenderer {
                         compilation_options: Default::default(),
                         buffers: &[Some(position_layout.clone())],
                     },
-                    primitive: wgpu::PrimitiveState {
-                        topology: wgpu::PrimitiveTopology::TriangleList,
-                        cull_mode: None,
-                        ..Default::default()
-                    },
+                    primitive: primitive(cull),
                     // The forward depth test, and the object's key into the stencil where
                     // the fragment passes it.
                     depth_stencil: Some(wgpu::DepthStencilState {
@@ -523,6 +549,9 @@ impl WgpuRenderer {
                     multiview_mask: None,
                     cache: None,
                 })
+            };
+            let raster = |vs: &str, fs: &str, layout: &wgpu::PipelineLayout| {
+                [false, true].map(|cull| raster1(vs, fs, layout, cull))
             };
             let storage = |binding: u32| wgpu::BindGroupLayoutEntry {
                 binding,
@@ -654,6 +683,7 @@ impl WgpuRenderer {
             fold_pipeline,
             fold_layout,
             use_vis: vis.is_some(),
+            cull: true,
             vis,
             fold: None,
             frame_buf,
@@ -688,6 +718,25 @@ impl WgpuRenderer {
     }
 
     /// Whether frames take the visibility-buffer path (see the module doc).
+    /// Turns culling of inward-facing triangles on (the default) or off; returns the new
+    /// setting. It applies to the objects [`Self::culls`] accepts, on every path (forward,
+    /// visibility buffer, fold and atlas silhouettes), and changes no pixel of them: it only
+    /// skips triangles that can never be the nearest surface. Off is for checking exactly that.
+    pub fn set_culling(&mut self, on: bool) -> bool {
+        self.cull = on;
+        self.cull
+    }
+
+    /// Whether object `o` is drawn with inward faces culled: culling is on, its mesh is closed
+    /// and consistently oriented ([`closed_outward`]), and its model-frame bounding box lies
+    /// wholly in front of the near plane, so the camera is outside the enclosed volume and no
+    /// clipped-open cut shows the inside. For a surface that does not pass through itself into
+    /// an inverted pocket, the nearest surface along every pixel ray is then an outward face.
+    pub(crate) fn culls(&self, o: &super::RenderObject) -> bool {
+        let m = &self.meshes[o.mesh_index];
+        self.cull && m.closed && box_in_front(&m.prep, &o.pose, NEAR)
+    }
+
     pub fn uses_visibility_buffer(&self) -> bool {
         self.use_vis
     }
@@ -1215,7 +1264,7 @@ impl WgpuRenderer {
         color: &wgpu::TextureView,
         depth: DepthUse<'_>,
         folded: &[Option<(Region, u32)>],
-        pipes: (&wgpu::RenderPipeline, Option<&wgpu::RenderPipeline>),
+        pipes: (&Culled, Option<&Culled>),
     ) {
         let mut pass = begin_cleared_pass(enc, "frame pass", color, depth);
         // Folded objects are drawn with the fold pipeline, the others with the plain one, in
@@ -1231,12 +1280,14 @@ impl WgpuRenderer {
         let mut current = None;
         for (i, o) in scene.objects.iter().enumerate() {
             let fold_it = shade_fold.is_some() && folded.get(i).is_some_and(|f| f.is_some());
-            if current != Some(fold_it) {
-                pass.set_pipeline(match shade_fold {
+            let cull = self.culls(o);
+            if current != Some((fold_it, cull)) {
+                let pair = match shade_fold {
                     Some(p) if fold_it => p,
                     _ => pipes.0,
-                });
-                current = Some(fold_it);
+                };
+                pass.set_pipeline(&pair[cull as usize]);
+                current = Some((fold_it, cull));
             }
             let m = &self.meshes[o.mesh_index];
             // (Used by the visibility pipelines only.)
@@ -1306,10 +1357,15 @@ impl WgpuRenderer {
                 &atlas.z,
                 DepthUse::Cleared(&atlas.depth),
             );
-            pass.set_pipeline(&self.silhouette_pipeline);
             pass.set_bind_group(0, &self.frame_group, &[]);
+            let mut current = None;
             for &i in &on_page {
                 let (r, p) = (regions[i].expect("filtered"), places[i]);
+                let cull = self.culls(&scene.objects[i]);
+                if current != Some(cull) {
+                    pass.set_pipeline(&self.silhouette_pipeline[cull as usize]);
+                    current = Some(cull);
+                }
                 let m = &self.meshes[scene.objects[i].mesh_index];
                 let slot = (slot0 + i) as u64 * OBJECT_STRIDE;
                 pass.set_viewport(p.x as f32, p.y as f32, r.w as f32, r.h as f32, 0.0, 1.0);
@@ -1462,6 +1518,15 @@ impl Renderer for WgpuRenderer {
         };
         for (i, m) in meshes.iter().enumerate() {
             let prep = prepare_mesh(i, m)?;
+            let outward = closed_outward(&prep.positions, &prep.indices);
+            // Upload the outward side counter-clockwise (the culling pipelines' front face);
+            // the triangle order, and so `primitive_index`, stays.
+            let gpu_indices: Vec<[u32; 3]> = match outward {
+                Some(Outward::Clockwise) => {
+                    prep.indices.iter().map(|t| [t[0], t[2], t[1]]).collect()
+                }
+                _ => prep.indices.clone(),
+            };
             let verts: Vec<Vertex> = (0..prep.positions.len())
                 .map(|k| Vertex {
                     pos: prep.positions[k].to_array(),
@@ -1481,7 +1546,7 @@ impl Renderer for WgpuRenderer {
                 .device
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("indices"),
-                    contents: bytemuck::cast_slice(&prep.indices),
+                    contents: bytemuck::cast_slice(&gpu_indices),
                     usage: wgpu::BufferUsages::INDEX | storage,
                 });
             let (texture_group, view) = self.texture_group(prep.texture.as_ref());
@@ -1516,6 +1581,7 @@ impl Renderer for WgpuRenderer {
                 texture_group,
                 resolve_group,
                 has_texture: prep.texture.is_some(),
+                closed: outward.is_some(),
                 prep,
             });
         }

@@ -428,6 +428,62 @@ pub(crate) fn prepare_mesh(index: usize, m: &Mesh) -> Result<PreparedMesh, Rende
     })
 }
 
+/// Which side of a closed mesh's triangles faces out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Outward {
+    /// Counter-clockwise (right-handed) triangles face out: positive enclosed volume.
+    CounterClockwise,
+    /// Clockwise triangles face out: negative enclosed volume.
+    Clockwise,
+}
+
+/// The outward side of `indices` when the surface is a closed, consistently oriented manifold,
+/// else `None`. Vertices are welded by exact position first (seams that duplicate a vertex for
+/// its uv or normal do not open the surface); triangles with a repeated welded vertex have no
+/// area and are left out. Closed, consistent and manifold means every directed edge occurs
+/// exactly once and its reverse exactly once. Then, for a surface that does not pass through
+/// itself, the first surface a ray from outside the enclosed volume meets faces out, so culling
+/// the inward-facing triangles changes no pixel. A zero enclosed volume gives `None`.
+pub(crate) fn closed_outward(positions: &[Vec3], indices: &[[u32; 3]]) -> Option<Outward> {
+    use std::collections::HashMap;
+    let mut weld: HashMap<[u32; 3], u32> = HashMap::with_capacity(positions.len());
+    let ids: Vec<u32> = positions
+        .iter()
+        .map(|p| {
+            let key = p.to_array().map(f32::to_bits);
+            let next = weld.len() as u32;
+            *weld.entry(key).or_insert(next)
+        })
+        .collect();
+    let mut edges: HashMap<(u32, u32), u32> = HashMap::with_capacity(3 * indices.len());
+    let mut volume = 0.0f64;
+    for t in indices {
+        let w = t.map(|i| ids[i as usize]);
+        if w[0] == w[1] || w[1] == w[2] || w[0] == w[2] {
+            continue;
+        }
+        for k in 0..3 {
+            *edges.entry((w[k], w[(k + 1) % 3])).or_insert(0) += 1;
+        }
+        let [a, b, c] = t.map(|i| positions[i as usize].as_dvec3());
+        volume += a.dot(b.cross(c));
+    }
+    if edges.is_empty() {
+        return None;
+    }
+    let closed = edges
+        .iter()
+        .all(|(&(u, v), &n)| n == 1 && edges.get(&(v, u)) == Some(&1));
+    if !closed || volume == 0.0 || !volume.is_finite() {
+        return None;
+    }
+    Some(if volume > 0.0 {
+        Outward::CounterClockwise
+    } else {
+        Outward::Clockwise
+    })
+}
+
 fn face_weighted_normals(pos: &[Vec3], idx: &[[u32; 3]]) -> Vec<Vec3> {
     let mut acc = vec![Vec3::ZERO; pos.len()];
     for t in idx {
@@ -564,6 +620,22 @@ pub(crate) fn object_region(
         y0: y0 as u32,
         w: (x1 - x0) as u32 + 1,
         h: (y1 - y0) as u32 + 1,
+    })
+}
+
+/// Whether every corner of the mesh's model-frame bounding box lies more than 1e-4 m in front
+/// of the near plane `near` (planar z, metres) under `pose`: then the camera centre (z = 0) is
+/// outside the box, so outside the volume the mesh encloses, and the near plane cuts no part
+/// of it.
+pub(crate) fn box_in_front(mesh: &PreparedMesh, pose: &Pose32, near: f32) -> bool {
+    (0..8).all(|i| {
+        let c = Vec3::new(
+            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
+            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
+            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
+        );
+        let z = pose.apply(c).as_dvec3().z;
+        z.is_finite() && z > near as f64 + 1e-4
     })
 }
 
@@ -769,6 +841,43 @@ pub(crate) fn oct_decode(packed: u32) -> Vec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn closed_outward_tells_closed_from_open_and_inside_out() {
+        for m in [
+            crate::shapes::cuboid(Vec3::new(0.1, 0.2, 0.3)),
+            crate::shapes::icosphere(0.05, 2),
+            crate::shapes::cylinder(0.03, 0.1, 16),
+        ] {
+            // Every built-in shape is closed and outward (the cuboid's faces have their own
+            // vertices: welding by position closes it).
+            assert_eq!(
+                closed_outward(&m.positions, &m.indices),
+                Some(Outward::CounterClockwise)
+            );
+            let flipped: Vec<[u32; 3]> = m.indices.iter().map(|t| [t[0], t[2], t[1]]).collect();
+            assert_eq!(
+                closed_outward(&m.positions, &flipped),
+                Some(Outward::Clockwise)
+            );
+            // One triangle missing opens it; one flipped makes it inconsistent; a repeated
+            // triangle makes an edge non-manifold.
+            assert_eq!(closed_outward(&m.positions, &m.indices[1..]), None);
+            let mut bad = m.indices.clone();
+            bad[0] = [bad[0][0], bad[0][2], bad[0][1]];
+            assert_eq!(closed_outward(&m.positions, &bad), None);
+            let mut twice = m.indices.clone();
+            twice.push(m.indices[0]);
+            assert_eq!(closed_outward(&m.positions, &twice), None);
+            // Degenerate triangles (a repeated vertex) cover nothing and are ignored.
+            let mut degen = m.indices.clone();
+            degen.push([0, 0, 1]);
+            assert!(closed_outward(&m.positions, &degen).is_some());
+        }
+        // A two-sided sheet has every edge both ways but encloses nothing.
+        let p = [Vec3::ZERO, Vec3::X, Vec3::Y];
+        assert_eq!(closed_outward(&p, &[[0, 1, 2], [0, 2, 1]]), None);
+    }
 
     #[test]
     fn srgb_round_trip() {
