@@ -742,3 +742,52 @@ fn wgpu_culling_changes_no_pixel() {
         assert!(c > 0, "no decimated bench model was culled");
     }
 }
+
+/// Only the box around the objects is read back; every other pixel, and an empty scene's
+/// every pixel, must still be exact background: the scene's colour, depth 0, id 0, no normal.
+#[test]
+fn wgpu_background_outside_the_objects_is_exact() {
+    let Some(mut gpu) = gpu_or_skip() else { return };
+    let meshes = shape_meshes();
+    gpu.set_meshes(&meshes).unwrap();
+    let k = Intrinsics::new(410.0, 445.0, 171.3, 107.8, 320, 224).unwrap();
+    let mut small = random_scene(k, meshes.len(), 2, 4);
+    for (o, x) in small.objects.iter_mut().zip([-0.25f32, 0.1]) {
+        o.pose.t = Vec3::new(x, 0.1, 1.4);
+    }
+    let mut empty = small.clone();
+    empty.objects.clear();
+    for (name, scene) in [("two small objects", &small), ("no objects", &empty)] {
+        for vis in [false, true] {
+            if gpu.set_visibility_buffer(vis) != vis {
+                continue;
+            }
+            let (f, _) = gpu
+                .render_with_silhouettes(scene, scene.objects.len(), 3)
+                .unwrap();
+            assert!(f == gpu.render(scene).unwrap(), "{name}: render() differs");
+            let normals = f.normals.as_ref().unwrap();
+            let mut background = 0;
+            for (i, (&id, n)) in f.instance.iter().zip(normals).enumerate() {
+                if id != 0 {
+                    continue;
+                }
+                background += 1;
+                assert_eq!(f.depth.data[i], 0.0, "{name}: pixel {i}");
+                assert_eq!(*n, Vec3::ZERO, "{name}: pixel {i}");
+                assert_eq!(
+                    &f.rgb.as_raw()[3 * i..3 * i + 3],
+                    &scene.background,
+                    "{name}: pixel {i}"
+                );
+            }
+            // The objects are small: most of the image lies outside their box.
+            assert!(background as f64 > 0.8 * f.instance.len() as f64, "{name}");
+            if scene.objects.is_empty() {
+                assert_eq!(background, f.instance.len(), "{name}");
+            } else {
+                assert!(background < f.instance.len(), "{name}: nothing rendered");
+            }
+        }
+    }
+}

@@ -6,8 +6,9 @@
 //! 8-bit sRGB colour (encoded in the shader, the formula of `linear_to_srgb`), the bits of the
 //! f32 planar z, the instance id and the octahedral normal (2×16 snorm), plus a reverse-z
 //! `Depth32Float` depth test (infinite far plane). One target means one clear, one copy and one
-//! readback; the unpacking into a [`Frame`] runs on rayon over rows, straight from the mapped
-//! buffer. The projection is built exactly from the intrinsics with pixel centres at integer
+//! readback; only the box around every object's (conservative) region is copied, since the
+//! rest keeps the clear value, the background. The unpacking into a [`Frame`] runs on rayon
+//! over rows, straight from the mapped buffer. The projection is built exactly from the intrinsics with pixel centres at integer
 //! (u, v).
 //!
 //! Two paths fill that target, with the same texel layout, the same rasterisation (one
@@ -1102,7 +1103,7 @@ impl WgpuRenderer {
         };
         // The visibility buffer's resolve: each object's projected box in the image.
         let vis = want_frame && self.use_vis;
-        let shade_regions: Vec<Option<Region>> = if vis {
+        let shade_regions: Vec<Option<Region>> = if want_frame {
             scene
                 .objects
                 .iter()
@@ -1111,12 +1112,14 @@ impl WgpuRenderer {
         } else {
             Vec::new()
         };
+        // Only the box around every object's region is read back: outside it the frame target
+        // keeps its clear value, the background (the regions are conservative).
+        let used = union_region(&shade_regions);
         // Readback layout: [main target rows | fold words | atlas regions], 256-aligned.
-        let pitch = padded_row(MAIN_TEXEL * w);
-        let frame_len = if want_frame {
-            pitch as u64 * h as u64
-        } else {
-            0
+        let pitch = padded_row(MAIN_TEXEL * used.map_or(1, |r| r.w));
+        let frame_len = match used {
+            Some(r) if want_frame => pitch as u64 * r.h as u64,
+            _ => 0,
         };
         let fold_off = align256(frame_len);
         let atlas_off = align256(fold_off + 4 * fold_words);
@@ -1183,22 +1186,33 @@ impl WgpuRenderer {
                     self.encode_main_pass(&mut enc, scene, &t.main, depth, &folded, pipes);
                 }
             }
-            enc.copy_texture_to_buffer(
-                t.texture.as_image_copy(),
-                wgpu::TexelCopyBufferInfo {
-                    buffer: readback,
-                    layout: wgpu::TexelCopyBufferLayout {
-                        offset: 0,
-                        bytes_per_row: Some(pitch),
-                        rows_per_image: Some(h),
+            if let Some(u) = used {
+                enc.copy_texture_to_buffer(
+                    wgpu::TexelCopyTextureInfo {
+                        texture: &t.texture,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d {
+                            x: u.x0,
+                            y: u.y0,
+                            z: 0,
+                        },
+                        aspect: wgpu::TextureAspect::All,
                     },
-                },
-                wgpu::Extent3d {
-                    width: w,
-                    height: h,
-                    depth_or_array_layers: 1,
-                },
-            );
+                    wgpu::TexelCopyBufferInfo {
+                        buffer: readback,
+                        layout: wgpu::TexelCopyBufferLayout {
+                            offset: 0,
+                            bytes_per_row: Some(pitch),
+                            rows_per_image: Some(u.h),
+                        },
+                    },
+                    wgpu::Extent3d {
+                        width: u.w,
+                        height: u.h,
+                        depth_or_array_layers: 1,
+                    },
+                );
+            }
         }
         if fold_words > 0 {
             let (buf, _, _) = self.fold.as_ref().expect("ensured above");
@@ -1243,8 +1257,9 @@ impl WgpuRenderer {
             };
             rayon::join(
                 || {
-                    want_frame
-                        .then(|| unpack_frame(&bytes[..frame_len as usize], scene, pitch as usize))
+                    want_frame.then(|| {
+                        unpack_frame(&bytes[..frame_len as usize], scene, pitch as usize, used)
+                    })
                 },
                 || (0..n_sil).into_par_iter().map(sil).collect::<Vec<_>>(),
             )
@@ -1460,13 +1475,37 @@ fn unpack_row(
     }
 }
 
-/// The [`Frame`] of the mapped main target (`pitch` bytes per row), rows unpacked on rayon.
-/// Background pixels get the scene's background colour, depth 0 and a zero normal.
-fn unpack_frame(bytes: &[u8], scene: &RenderScene, pitch: usize) -> Frame {
+/// The smallest region holding every region of `regions`, `None` when there is none.
+fn union_region(regions: &[Option<Region>]) -> Option<Region> {
+    regions
+        .iter()
+        .flatten()
+        .fold(None, |acc: Option<Region>, r| {
+            Some(match acc {
+                None => *r,
+                Some(a) => {
+                    let (x0, y0) = (a.x0.min(r.x0), a.y0.min(r.y0));
+                    let x1 = (a.x0 + a.w).max(r.x0 + r.w);
+                    let y1 = (a.y0 + a.h).max(r.y0 + r.h);
+                    Region {
+                        x0,
+                        y0,
+                        w: x1 - x0,
+                        h: y1 - y0,
+                    }
+                }
+            })
+        })
+}
+
+/// The [`Frame`] of the mapped main target: `bytes` holds region `used` of it (`pitch` bytes
+/// per row), rows unpacked on rayon; every pixel outside `used` is background (the scene's
+/// background colour, depth 0, id 0 and a zero normal), as are background pixels inside it.
+fn unpack_frame(bytes: &[u8], scene: &RenderScene, pitch: usize, used: Option<Region>) -> Frame {
     let (w, h) = (scene.camera.width, scene.camera.height);
     let (wu, n) = (w as usize, w as usize * h as usize);
     let bg = scene.background;
-    let mut rgb = vec![0u8; 3 * n];
+    let mut rgb: Vec<u8> = bg.iter().copied().cycle().take(3 * n).collect();
     let mut depth = vec![0f32; n];
     let mut instance = vec![0u32; n];
     let mut normals = if scene.normals {
@@ -1474,21 +1513,36 @@ fn unpack_frame(bytes: &[u8], scene: &RenderScene, pitch: usize) -> Frame {
     } else {
         Vec::new()
     };
-    let row_len = MAIN_TEXEL as usize * wu;
-    let rows = rgb
-        .par_chunks_mut(3 * wu.max(1))
-        .zip(depth.par_chunks_mut(wu.max(1)))
-        .zip(instance.par_chunks_mut(wu.max(1)))
-        .enumerate();
-    if scene.normals {
-        rows.zip(normals.par_chunks_mut(wu.max(1)))
+    if let Some(u) = used {
+        let (x0, x1) = (u.x0 as usize, (u.x0 + u.w) as usize);
+        let skip = u.y0 as usize;
+        let row_len = MAIN_TEXEL as usize * u.w as usize;
+        let rows = rgb
+            .par_chunks_mut(3 * wu.max(1))
+            .zip(depth.par_chunks_mut(wu.max(1)))
+            .zip(instance.par_chunks_mut(wu.max(1)))
+            .skip(skip)
+            .take(u.h as usize)
+            .enumerate();
+        if scene.normals {
+            rows.zip(
+                normals
+                    .par_chunks_mut(wu.max(1))
+                    .skip(skip)
+                    .take(u.h as usize),
+            )
             .for_each(|((y, ((c, z), id)), nr)| {
-                unpack_row(&bytes[y * pitch..][..row_len], bg, c, z, id, Some(nr));
+                let t = &bytes[y * pitch..][..row_len];
+                let (c, z, id) = (&mut c[3 * x0..3 * x1], &mut z[x0..x1], &mut id[x0..x1]);
+                unpack_row(t, bg, c, z, id, Some(&mut nr[x0..x1]));
             });
-    } else {
-        rows.for_each(|(y, ((c, z), id))| {
-            unpack_row(&bytes[y * pitch..][..row_len], bg, c, z, id, None);
-        });
+        } else {
+            rows.for_each(|(y, ((c, z), id))| {
+                let t = &bytes[y * pitch..][..row_len];
+                let (c, z, id) = (&mut c[3 * x0..3 * x1], &mut z[x0..x1], &mut id[x0..x1]);
+                unpack_row(t, bg, c, z, id, None);
+            });
+        }
     }
     Frame {
         rgb: image::RgbImage::from_raw(w, h, rgb).expect("w*h*3 bytes"),
