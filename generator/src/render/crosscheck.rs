@@ -515,6 +515,38 @@ fn real_scene(models: &Path, gt: &Path, im_id: &str, k: Intrinsics) -> (RenderSc
     (scene, meshes)
 }
 
+/// The LM-O camera (cam_K) of the frames these tests use, 640×480.
+fn lmo_camera() -> Intrinsics {
+    Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899, 640, 480).unwrap()
+}
+
+/// The YCB-V camera (cam_K) of the frames these tests use, 640×480.
+fn ycbv_camera() -> Intrinsics {
+    Intrinsics::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480).unwrap()
+}
+
+/// Real LM-O frame 2/3 and YCB-V frame 50/10 at their GT poses: (name, scene, meshes). `None`
+/// (with a skip message) when `BICO_REAL_DATA` is unset.
+fn two_real_frames() -> Option<Vec<(&'static str, RenderScene, Vec<Mesh>)>> {
+    let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
+        eprintln!("skipped the real models: set BICO_REAL_DATA to the shared data folder");
+        return None;
+    };
+    let root = Path::new(&root);
+    let frames = [
+        ("lmo 3", "lmo", "000002", "3", lmo_camera()),
+        ("ycbv 50/10", "ycbv", "000050", "10", ycbv_camera()),
+    ]
+    .into_iter()
+    .map(|(name, ds, scene_id, im, k)| {
+        let gt = root.join(format!("{ds}/test/{scene_id}/scene_gt.json"));
+        let (scene, meshes) = real_scene(&root.join(format!("{ds}/models")), &gt, im, k);
+        (name, scene, meshes)
+    })
+    .collect();
+    Some(frames)
+}
+
 #[test]
 fn wgpu_matches_cpu_on_real_models() {
     let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
@@ -522,8 +554,7 @@ fn wgpu_matches_cpu_on_real_models() {
         return;
     };
     let root = Path::new(&root);
-    let lm_k = Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899, 640, 480).unwrap();
-    let yc_k = Intrinsics::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480).unwrap();
+    let (lm_k, yc_k) = (lmo_camera(), ycbv_camera());
     let cases = [
         (
             "lmo 3",
@@ -640,19 +671,10 @@ fn wgpu_visibility_buffer_matches_forward() {
     // More objects than stencil keys (255): keys repeat, the resolve's exact key test decides.
     let scene = random_scene(k, meshes.len(), 300, 5);
     assert_paths_agree(&mut gpu, "300 objects", &scene);
-    let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
-        eprintln!("skipped the real models: set BICO_REAL_DATA to the shared data folder");
+    let Some(frames) = two_real_frames() else {
         return;
     };
-    let root = Path::new(&root);
-    let lm_k = Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899, 640, 480).unwrap();
-    let yc_k = Intrinsics::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480).unwrap();
-    for (name, ds, scene_id, im, k) in [
-        ("lmo 3", "lmo", "000002", "3", lm_k),
-        ("ycbv 50/10", "ycbv", "000050", "10", yc_k),
-    ] {
-        let gt = root.join(format!("{ds}/test/{scene_id}/scene_gt.json"));
-        let (scene, meshes) = real_scene(&root.join(format!("{ds}/models")), &gt, im, k);
+    for (name, scene, meshes) in frames {
         gpu.set_meshes(&meshes).unwrap();
         assert_paths_agree(&mut gpu, name, &scene);
     }
@@ -713,19 +735,10 @@ fn wgpu_culling_changes_no_pixel() {
         "an object through the near plane was culled"
     );
     check(&mut gpu, "through the near plane", &scene);
-    let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
-        eprintln!("skipped the real models: set BICO_REAL_DATA to the shared data folder");
+    let Some(frames) = two_real_frames() else {
         return;
     };
-    let root = Path::new(&root);
-    let lm_k = Intrinsics::new(572.4114, 573.57043, 325.2611, 242.04899, 640, 480).unwrap();
-    let yc_k = Intrinsics::new(1066.778, 1067.487, 312.9869, 241.3109, 640, 480).unwrap();
-    for (name, ds, scene_id, im, k) in [
-        ("lmo 3", "lmo", "000002", "3", lm_k),
-        ("ycbv 50/10", "ycbv", "000050", "10", yc_k),
-    ] {
-        let gt = root.join(format!("{ds}/test/{scene_id}/scene_gt.json"));
-        let (scene, meshes) = real_scene(&root.join(format!("{ds}/models")), &gt, im, k);
+    for (name, scene, meshes) in frames {
         gpu.set_meshes(&meshes).unwrap();
         check(&mut gpu, name, &scene);
     }
