@@ -48,29 +48,125 @@ fn bodies<'a>(c: &'a Composer, s: &ComposedScene) -> Vec<(Pose, &'a HullInfo, Ro
         .collect()
 }
 
-fn ppose(p: &Pose) -> parry3d::math::Pose {
-    parry_pose(DQuat::from_mat3(&p.r), p.t)
-}
-
-/// Smallest signed hull distance between any two placed bodies (negative = penetration), m.
+/// Smallest signed hull separation between any two placed bodies (negative = penetration), m.
 fn min_pair_distance(c: &Composer, s: &ComposedScene) -> f64 {
     let b = bodies(c, s);
     let mut min = f64::MAX;
     for i in 0..b.len() {
         for j in i + 1..b.len() {
-            let d = parry3d::query::contact(
-                &ppose(&b[i].0),
-                &b[i].1.shape,
-                &ppose(&b[j].0),
-                &b[j].1.shape,
-                0.0,
-            )
-            .unwrap()
-            .map_or(f64::MAX, |c| c.dist as f64);
-            min = min.min(d);
+            min = min.min(separation(&b[i].0, b[i].1, &b[j].0, b[j].1));
         }
     }
     min
+}
+
+/// Signed separation of two posed convex hulls by the separating-axis test over both hulls'
+/// face normals and every cross product of an edge of one with an edge of the other: the largest
+/// gap between the hulls' extents along those axes. For overlapping polytopes that is exactly
+/// minus the penetration depth; for disjoint ones it is positive (a lower bound of the
+/// distance). Independent of the composer's GJK distance query, and of parry's `contact`, which
+/// with zero prediction reports some disjoint hull pairs as penetrating (seed
+/// 8900393722020266886 below: two spheres 9.8 mm apart reported at −1.9 mm).
+fn separation(pa: &Pose, a: &HullInfo, pb: &Pose, b: &HullInfo) -> f64 {
+    let ca = pa.apply(a.centre);
+    let cb = pb.apply(b.centre);
+    let bound = ca.distance(cb) - a.radius - b.radius;
+    if bound > 0.0 {
+        return bound;
+    }
+    let wa: Vec<DVec3> = a.points.iter().map(|p| pa.apply(*p)).collect();
+    let wb: Vec<DVec3> = b.points.iter().map(|p| pb.apply(*p)).collect();
+    let dvec = |v: parry3d::math::Vector| DVec3::new(v.x as f64, v.y as f64, v.z as f64);
+    let normals = |pose: &Pose, h: &HullInfo| -> Vec<DVec3> {
+        h.shape
+            .faces()
+            .iter()
+            .map(|f| pose.r * dvec(f.normal))
+            .collect()
+    };
+    let edges = |pose: &Pose, h: &HullInfo| -> Vec<DVec3> {
+        let pts = &h.points;
+        h.shape
+            .edges()
+            .iter()
+            .map(|e| pose.r * (pts[e.vertices[1] as usize] - pts[e.vertices[0] as usize]))
+            .collect()
+    };
+    let gap = |d: DVec3| -> f64 {
+        let span = |w: &[DVec3]| {
+            w.iter()
+                .map(|p| p.dot(d))
+                .fold((f64::MAX, f64::MIN), |(lo, hi), x| (lo.min(x), hi.max(x)))
+        };
+        let (alo, ahi) = span(&wa);
+        let (blo, bhi) = span(&wb);
+        (blo - ahi).max(alo - bhi)
+    };
+    let mut best = f64::MIN;
+    for n in normals(pa, a).into_iter().chain(normals(pb, b)) {
+        best = best.max(gap(n.normalize()));
+    }
+    let eb = edges(pb, b);
+    for ea in edges(pa, a) {
+        for e in &eb {
+            let d = ea.cross(*e);
+            // Parallel edges add no axis beyond the face normals.
+            if d.length_squared() > 1e-12 * ea.length_squared() * e.length_squared() {
+                best = best.max(gap(d.normalize()));
+            }
+        }
+    }
+    best
+}
+
+#[test]
+fn separation_is_exact_for_overlapping_and_apart_cubes() {
+    let cube = stable::analyse(
+        &shapes::cuboid(Vec3::splat(0.1)).positions,
+        &shapes::cuboid(Vec3::splat(0.1)).indices,
+    )
+    .unwrap();
+    let at = |r: DQuat, t: DVec3| Pose {
+        r: glam::DMat3::from_quat(r),
+        t,
+    };
+    let id = at(DQuat::IDENTITY, DVec3::ZERO);
+    // Face to face, 2 cm apart and 1 cm into each other.
+    let d = separation(
+        &id,
+        &cube,
+        &at(DQuat::IDENTITY, DVec3::new(0.12, 0.0, 0.0)),
+        &cube,
+    );
+    assert!((d - 0.02).abs() < 1e-6, "{d}");
+    let d = separation(
+        &id,
+        &cube,
+        &at(DQuat::IDENTITY, DVec3::new(0.0, 0.09, 0.0)),
+        &cube,
+    );
+    assert!((d + 0.01).abs() < 1e-6, "{d}");
+    // An edge of a cube turned 45° about z and 45° about x pushed 3 mm into the other's face
+    // region (corner to face): the axis is a face normal, depth 3 mm.
+    let q = DQuat::from_rotation_z(std::f64::consts::FRAC_PI_4);
+    let reach = 0.05 * std::f64::consts::SQRT_2;
+    let d = separation(
+        &id,
+        &cube,
+        &at(q, DVec3::new(0.05 + reach - 0.003, 0.0, 0.0)),
+        &cube,
+    );
+    assert!((d + 0.003).abs() < 1e-6, "{d}");
+    // Crossed edges: one cube turned 45° about z, the other 45° about x, meeting edge to edge
+    // along y 4 mm apart; only an edge-pair axis (not a face normal) sees the gap.
+    let qx = DQuat::from_rotation_x(std::f64::consts::FRAC_PI_4);
+    let d = separation(
+        &at(q, DVec3::ZERO),
+        &cube,
+        &at(qx, DVec3::new(0.0, 2.0 * reach + 0.004, 0.0)),
+        &cube,
+    );
+    assert!((d - 0.004).abs() < 1e-6, "{d}");
 }
 
 /// Checks a resting body: lowest point on z = 0 and the centre of mass above the convex hull
@@ -282,6 +378,27 @@ fn crowded_table_leaves_out_instances_beyond_the_minimum() {
     let n = s.placed.iter().filter(|p| p.role == Role::Target).count();
     assert!((4..=8).contains(&n), "{n} instances");
     assert!(min_pair_distance(&c, &s) >= -1e-3);
+}
+
+/// A seed whose scene parry's `contact` misjudged (two spheres reported penetrating while
+/// 9.8 mm apart); it failed CI once, so it stays pinned here.
+#[test]
+fn free_objects_seed_8900393722020266886_do_not_interpenetrate() {
+    let m = object_meshes();
+    let cfg = ComposeConfig {
+        instances: [5, 8],
+        distractors: [1, 3],
+        placement: Placement::Free {
+            box_m: [0.4, 0.4, 0.3],
+        },
+        ..ComposeConfig::default()
+    };
+    let c = composer(&cfg, &m);
+    let s = c
+        .compose(&small_camera(), 8900393722020266886, None, None)
+        .unwrap();
+    let d = min_pair_distance(&c, &s);
+    assert!(d >= CLEARANCE_M - 1e-6, "closest pair {d} m");
 }
 
 proptest! {
