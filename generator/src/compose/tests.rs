@@ -32,6 +32,30 @@ fn small_camera() -> Intrinsics {
     Intrinsics::new(180.0, 180.0, 79.5, 59.5, 160, 120).unwrap()
 }
 
+/// 4-8 instances and 2-5 distractors on a 0.4 x 0.3 m table.
+fn crowded_table() -> ComposeConfig {
+    ComposeConfig {
+        instances: [4, 8],
+        distractors: [2, 5],
+        placement: Placement::Table {
+            extent_m: [0.4, 0.3],
+        },
+        ..ComposeConfig::default()
+    }
+}
+
+/// 5-8 instances and 1-3 distractors floating in a 0.4 x 0.4 x 0.3 m box.
+fn free_floating() -> ComposeConfig {
+    ComposeConfig {
+        instances: [5, 8],
+        distractors: [1, 3],
+        placement: Placement::Free {
+            box_m: [0.4, 0.4, 0.3],
+        },
+        ..ComposeConfig::default()
+    }
+}
+
 /// World pose (model → world) of every placed body, with its hull.
 fn bodies<'a>(c: &'a Composer, s: &ComposedScene) -> Vec<(Pose, &'a HullInfo, Role)> {
     let w_from_c = s.cam_w2c.inverse();
@@ -363,14 +387,7 @@ fn look_at_centres_the_point_and_keeps_up_up() {
 #[test]
 fn crowded_table_leaves_out_instances_beyond_the_minimum() {
     let m = object_meshes();
-    let cfg = ComposeConfig {
-        instances: [4, 8],
-        distractors: [2, 5],
-        placement: Placement::Table {
-            extent_m: [0.4, 0.3],
-        },
-        ..ComposeConfig::default()
-    };
+    let cfg = crowded_table();
     let c = composer(&cfg, &m);
     let s = c
         .compose(&small_camera(), 17249517127749996851, None, None)
@@ -385,14 +402,7 @@ fn crowded_table_leaves_out_instances_beyond_the_minimum() {
 #[test]
 fn free_objects_seed_8900393722020266886_do_not_interpenetrate() {
     let m = object_meshes();
-    let cfg = ComposeConfig {
-        instances: [5, 8],
-        distractors: [1, 3],
-        placement: Placement::Free {
-            box_m: [0.4, 0.4, 0.3],
-        },
-        ..ComposeConfig::default()
-    };
+    let cfg = free_floating();
     let c = composer(&cfg, &m);
     let s = c
         .compose(&small_camera(), 8900393722020266886, None, None)
@@ -407,12 +417,7 @@ proptest! {
     #[test]
     fn tabletop_objects_rest_stably_without_interpenetrating(seed in any::<u64>()) {
         let m = object_meshes();
-        let cfg = ComposeConfig {
-            instances: [4, 8],
-            distractors: [2, 5],
-            placement: Placement::Table { extent_m: [0.4, 0.3] },
-            ..ComposeConfig::default()
-        };
+        let cfg = crowded_table();
         let c = composer(&cfg, &m);
         let s = c.compose(&small_camera(), seed, None, None).unwrap();
         prop_assert!(min_pair_distance(&c, &s) >= -1e-3);
@@ -447,12 +452,7 @@ proptest! {
     #[test]
     fn free_objects_float_without_interpenetrating(seed in any::<u64>()) {
         let m = object_meshes();
-        let cfg = ComposeConfig {
-            instances: [5, 8],
-            distractors: [1, 3],
-            placement: Placement::Free { box_m: [0.4, 0.4, 0.3] },
-            ..ComposeConfig::default()
-        };
+        let cfg = free_floating();
         let c = composer(&cfg, &m);
         let s = c.compose(&small_camera(), seed, None, None).unwrap();
         prop_assert!(min_pair_distance(&c, &s) >= -1e-3);

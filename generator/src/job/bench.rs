@@ -111,21 +111,7 @@ pub fn decimate(mesh: &Mesh, target: usize) -> Mesh {
     if mesh.indices.len() <= target || mesh.positions.is_empty() {
         return mesh.clone();
     }
-    let mut weld: std::collections::HashMap<[u32; 3], u32> = Default::default();
-    let mut first: Vec<usize> = Vec::new();
-    let remap: Vec<u32> = mesh
-        .positions
-        .iter()
-        .enumerate()
-        .map(|(vi, p)| {
-            let next = first.len() as u32;
-            let id = *weld.entry(p.to_array().map(f32::to_bits)).or_insert(next);
-            if id == next {
-                first.push(vi);
-            }
-            id
-        })
-        .collect();
+    let (remap, first) = crate::render::weld_by_position(&mesh.positions);
     let positions: Vec<[f32; 3]> = first
         .iter()
         .map(|&v| mesh.positions[v].to_array())

@@ -342,6 +342,20 @@ pub(crate) struct PreparedMesh {
     pub max: Vec3,
 }
 
+impl PreparedMesh {
+    /// The 8 corners of the model-frame bounding box, in the camera frame under `pose`.
+    pub(crate) fn box_corners(&self, pose: &Pose32) -> [DVec3; 8] {
+        std::array::from_fn(|i| {
+            let c = Vec3::new(
+                if i & 1 == 0 { self.min.x } else { self.max.x },
+                if i & 2 == 0 { self.min.y } else { self.max.y },
+                if i & 4 == 0 { self.min.z } else { self.max.z },
+            );
+            pose.apply(c).as_dvec3()
+        })
+    }
+}
+
 /// The albedo of a mesh with neither vertex colours nor a texture (linear).
 pub(crate) const DEFAULT_ALBEDO: f32 = 0.5;
 
@@ -428,6 +442,28 @@ pub(crate) fn prepare_mesh(index: usize, m: &Mesh) -> Result<PreparedMesh, Rende
     })
 }
 
+/// Welds vertices with bit-identical positions: for each vertex its welded index (welded
+/// vertices numbered in order of first occurrence), and for each welded vertex the first
+/// original vertex at its position.
+pub(crate) fn weld_by_position(positions: &[Vec3]) -> (Vec<u32>, Vec<usize>) {
+    let mut weld: std::collections::HashMap<[u32; 3], u32> =
+        std::collections::HashMap::with_capacity(positions.len());
+    let mut first = Vec::new();
+    let ids = positions
+        .iter()
+        .enumerate()
+        .map(|(vi, p)| {
+            let next = first.len() as u32;
+            let id = *weld.entry(p.to_array().map(f32::to_bits)).or_insert(next);
+            if id == next {
+                first.push(vi);
+            }
+            id
+        })
+        .collect();
+    (ids, first)
+}
+
 /// Which side of a closed mesh's triangles faces out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Outward {
@@ -446,15 +482,7 @@ pub(crate) enum Outward {
 /// the inward-facing triangles changes no pixel. A zero enclosed volume gives `None`.
 pub(crate) fn closed_outward(positions: &[Vec3], indices: &[[u32; 3]]) -> Option<Outward> {
     use std::collections::HashMap;
-    let mut weld: HashMap<[u32; 3], u32> = HashMap::with_capacity(positions.len());
-    let ids: Vec<u32> = positions
-        .iter()
-        .map(|p| {
-            let key = p.to_array().map(f32::to_bits);
-            let next = weld.len() as u32;
-            *weld.entry(key).or_insert(next)
-        })
-        .collect();
+    let (ids, _) = weld_by_position(positions);
     let mut edges: HashMap<(u32, u32), u32> = HashMap::with_capacity(3 * indices.len());
     let mut volume = 0.0f64;
     for t in indices {
@@ -575,13 +603,8 @@ pub(crate) fn object_region(
     };
     let (mut umin, mut vmin, mut umax, mut vmax) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
     let mut all_behind = true;
-    for i in 0..8 {
-        let c = Vec3::new(
-            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
-            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
-            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
-        );
-        let p: DVec3 = pose.apply(c).as_dvec3();
+    let corners = mesh.box_corners(pose);
+    for p in corners {
         if p.z > 0.0 {
             all_behind = false;
         }
@@ -597,14 +620,8 @@ pub(crate) fn object_region(
     if all_behind {
         return None;
     }
-    let any_near = (0..8).any(|i| {
-        let c = Vec3::new(
-            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
-            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
-            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
-        );
-        pose.apply(c).z < 1e-4
-    });
+    // The corners are f32 values: compare as the f32 they are.
+    let any_near = corners.iter().any(|p| (p.z as f32) < 1e-4);
     if any_near {
         return Some(full);
     }
@@ -628,15 +645,9 @@ pub(crate) fn object_region(
 /// outside the box, so outside the volume the mesh encloses, and the near plane cuts no part
 /// of it.
 pub(crate) fn box_in_front(mesh: &PreparedMesh, pose: &Pose32, near: f32) -> bool {
-    (0..8).all(|i| {
-        let c = Vec3::new(
-            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
-            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
-            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
-        );
-        let z = pose.apply(c).as_dvec3().z;
-        z.is_finite() && z > near as f64 + 1e-4
-    })
+    mesh.box_corners(pose)
+        .iter()
+        .all(|p| p.z.is_finite() && p.z > near as f64 + 1e-4)
 }
 
 /// The region of `camera`'s image that holds the whole silhouette of the mesh under `pose`,
@@ -652,13 +663,7 @@ pub(crate) fn region_inside_image(
     near: f32,
 ) -> Option<Region> {
     let (mut umin, mut vmin, mut umax, mut vmax) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for i in 0..8 {
-        let c = Vec3::new(
-            if i & 1 == 0 { mesh.min.x } else { mesh.max.x },
-            if i & 2 == 0 { mesh.min.y } else { mesh.max.y },
-            if i & 4 == 0 { mesh.min.z } else { mesh.max.z },
-        );
-        let p: DVec3 = pose.apply(c).as_dvec3();
+    for p in mesh.box_corners(pose) {
         if !p.z.is_finite() || p.z <= near as f64 + 1e-4 {
             return None;
         }
