@@ -114,7 +114,9 @@ pub enum Command {
         /// copying their folders into one.
         #[arg(long, default_value = "0/1")]
         shard: String,
-        /// Renderer: wgpu, cpu, or auto (wgpu when an adapter exists).
+        /// Renderer: wgpu, cpu (the ray-casting reference), raster (the CPU rasterizer: the
+        /// fastest choice on a machine without a GPU), or auto (wgpu when an adapter exists,
+        /// else cpu).
         #[arg(long, default_value = "auto")]
         backend: String,
         /// Threads: one renders, the others add noise, encode and write.
@@ -202,7 +204,7 @@ pub enum Command {
 pub enum BenchWhat {
     /// The generator's frame path: 640x480 RGB + depth + masks of a 10-object scene of real models
     /// (LM-O / YCB-V from BICO_REAL_DATA or --models; built-in objects otherwise), render-only and
-    /// written-to-disk frames/s for each backend (wgpu and cpu).
+    /// written-to-disk frames/s for each backend (wgpu, raster and cpu).
     ///
     /// Example: BICO_REAL_DATA=../shared/data bico bench render --frames 50
     Render {
@@ -215,8 +217,8 @@ pub enum BenchWhat {
         /// Threads for the to-disk mode.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
-        /// Backends: wgpu, cpu (comma-separated).
-        #[arg(long, value_delimiter = ',', default_value = "wgpu,cpu")]
+        /// Backends: wgpu, raster, cpu (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "wgpu,raster,cpu")]
         backends: Vec<String>,
     },
     /// The point-pair solver: Z = 100, N = M = 1000, both branches, filtering and ensemble.

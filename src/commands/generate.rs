@@ -21,13 +21,14 @@ pub struct GenerateArgs {
     pub preview: bool,
 }
 
-/// `wgpu`, `cpu` or `auto`.
+/// `wgpu`, `cpu`, `raster` or `auto`.
 pub fn parse_backend(s: &str) -> anyhow::Result<Backend> {
     match s.trim().to_ascii_lowercase().as_str() {
         "wgpu" | "gpu" => Ok(Backend::Wgpu),
         "cpu" => Ok(Backend::Cpu),
+        "raster" => Ok(Backend::Raster),
         "auto" => Ok(Backend::Auto),
-        other => anyhow::bail!("unknown backend `{other}` (expected wgpu, cpu or auto)"),
+        other => anyhow::bail!("unknown backend `{other}` (expected wgpu, cpu, raster or auto)"),
     }
 }
 

@@ -804,3 +804,151 @@ fn wgpu_background_outside_the_objects_is_exact() {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// The CPU rasterizer against the oracle: the same scenes and the same agreement figures as the
+// wgpu backend, plus its own invariants (culling, thread count, the combined call).
+
+#[test]
+fn raster_matches_cpu_on_built_in_shapes() {
+    let meshes = shape_meshes();
+    let k = Intrinsics::new(410.0, 445.0, 171.3, 107.8, 320, 224).unwrap();
+    let mut cpu = CpuRenderer::new();
+    cpu.set_meshes(&meshes).unwrap();
+    let mut raster = RasterRenderer::new();
+    raster.set_meshes(&meshes).unwrap();
+    for seed in 1..=3u64 {
+        let scene = random_scene(k, meshes.len(), 8, seed);
+        let a = compare(&mut cpu, &mut raster, &scene, &meshes);
+        assert_agreement(&format!("raster shapes seed {seed}"), &a);
+    }
+    let mut scene = random_scene(k, meshes.len(), 3, 9);
+    scene.objects[0].pose.t = Vec3::new(-0.2, 0.05, 0.6);
+    let a = compare(&mut cpu, &mut raster, &scene, &meshes);
+    assert_agreement("raster truncated", &a);
+    // An object cut by the near plane (its inside shows): both must see the same cut.
+    let mut scene = random_scene(k, meshes.len(), 3, 5);
+    scene.objects[0].pose.t = Vec3::new(0.0, 0.0, 0.035);
+    let a = compare(&mut cpu, &mut raster, &scene, &meshes);
+    assert_agreement("raster through the near plane", &a);
+}
+
+#[test]
+fn raster_matches_cpu_on_real_models() {
+    let Some(frames) = two_real_frames() else {
+        eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+        return;
+    };
+    let mut cpu = CpuRenderer::new();
+    let mut raster = RasterRenderer::new();
+    for (name, scene, meshes) in frames {
+        cpu.set_meshes(&meshes).unwrap();
+        raster.set_meshes(&meshes).unwrap();
+        let a = compare(&mut cpu, &mut raster, &scene, &meshes);
+        assert_agreement(&format!("raster {name}"), &a);
+    }
+}
+
+/// Culling inward faces changes no id and no silhouette pixel of the rasterizer either, and
+/// its output does not depend on the number of threads; `render_with_silhouettes` equals the
+/// two separate calls.
+#[test]
+fn raster_culling_threads_and_combined_call_change_nothing() {
+    let check = |r: &mut RasterRenderer, name: &str, scene: &RenderScene| {
+        let n = scene.objects.len();
+        r.set_culling(false);
+        let (fa, sa) = r.render_with_silhouettes(scene, n, 3).unwrap();
+        r.set_culling(true);
+        let (fb, sb) = r.render_with_silhouettes(scene, n, 3).unwrap();
+        let p = frame_diff(&scene.camera, &fa, &fb, 1e-5);
+        eprintln!("raster culling off vs on, {name}: {p:?}");
+        assert!(p.foreground > 0, "{name}: nothing rendered");
+        assert!(fa.instance == fb.instance, "{name}: ids differ: {p:?}");
+        assert!(p.depth_agree >= 0.9999, "{name}: {p:?}");
+        assert!(p.colour_mean <= 0.01, "{name}: {p:?}");
+        assert!(p.normal_mean <= 1e-3, "{name}: {p:?}");
+        let d = silhouette_diff(&sa, &sb);
+        assert!(
+            d.count_rel == 0.0 && d.bbox == 0 && d.mask_px == 0 && d.depth <= 1e-4,
+            "{name}: silhouettes {d:?}"
+        );
+        // One thread and three threads: the same bytes.
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let (fc, sc) = pool.install(|| r.render_with_silhouettes(scene, n, 3).unwrap());
+            assert!(fc == fb && sc == sb, "{name}: {threads} threads differ");
+        }
+        let f = r.render(scene).unwrap();
+        let s = r.render_silhouettes(scene, 3).unwrap();
+        assert!(f == fb && s == sb, "{name}: the combined call differs");
+    };
+    let meshes = shape_meshes();
+    let mut r = RasterRenderer::new();
+    r.set_meshes(&meshes).unwrap();
+    let k = Intrinsics::new(410.0, 445.0, 171.3, 107.8, 320, 224).unwrap();
+    for seed in 1..=3u64 {
+        check(
+            &mut r,
+            &format!("shapes seed {seed}"),
+            &random_scene(k, meshes.len(), 9, seed),
+        );
+    }
+    let mut scene = random_scene(k, meshes.len(), 4, 9);
+    scene.objects[0].pose.t = Vec3::new(0.0, 0.0, 0.03);
+    check(&mut r, "through the near plane", &scene);
+    let (full, _) = crate::job::bench::bench_models(None).unwrap();
+    let small: Vec<Mesh> = full
+        .iter()
+        .map(|m| crate::job::bench::decimate(m, 2000))
+        .collect();
+    r.set_meshes(&small).unwrap();
+    let cam = crate::job::bench::bench_camera();
+    for f in 0..2 {
+        let scene = crate::job::bench::bench_scene(&small, cam, f);
+        check(&mut r, &format!("bench decimated {f}"), &scene);
+    }
+    if let Some(frames) = two_real_frames() {
+        for (name, scene, meshes) in frames {
+            r.set_meshes(&meshes).unwrap();
+            check(&mut r, name, &scene);
+        }
+    }
+}
+
+/// Every pixel no object covers is exact background, and an empty scene is all background.
+#[test]
+fn raster_background_is_exact() {
+    let meshes = shape_meshes();
+    let mut r = RasterRenderer::new();
+    r.set_meshes(&meshes).unwrap();
+    let k = Intrinsics::new(410.0, 445.0, 171.3, 107.8, 320, 224).unwrap();
+    let scene = random_scene(k, meshes.len(), 3, 4);
+    let mut empty = scene.clone();
+    empty.objects.clear();
+    for (name, scene) in [("three objects", &scene), ("no objects", &empty)] {
+        let f = r.render(scene).unwrap();
+        let normals = f.normals.as_ref().unwrap();
+        let mut background = 0;
+        for (i, (&id, n)) in f.instance.iter().zip(normals).enumerate() {
+            if id != 0 {
+                assert!(
+                    f.depth.data[i] > 0.0,
+                    "{name}: pixel {i} has an id and no depth"
+                );
+                continue;
+            }
+            background += 1;
+            assert_eq!(f.depth.data[i], 0.0, "{name}: pixel {i}");
+            assert_eq!(*n, Vec3::ZERO, "{name}: pixel {i}");
+            assert_eq!(&f.rgb.as_raw()[3 * i..3 * i + 3], &scene.background);
+        }
+        if scene.objects.is_empty() {
+            assert_eq!(background, f.instance.len(), "{name}");
+        } else {
+            assert!(background < f.instance.len(), "{name}: nothing rendered");
+        }
+    }
+}

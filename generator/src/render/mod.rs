@@ -20,9 +20,11 @@ use glam::{DVec3, Vec2, Vec3};
 
 pub mod cpu;
 pub mod gpu;
+pub mod raster;
 
 pub use cpu::CpuRenderer;
 pub use gpu::WgpuRenderer;
+pub use raster::RasterRenderer;
 
 /// Errors of rendering.
 #[derive(Debug, thiserror::Error)]
@@ -293,8 +295,10 @@ impl PhaseTimes {
 pub enum Backend {
     /// wgpu; an error when no adapter exists.
     Wgpu,
-    /// The CPU ray caster.
+    /// The CPU ray caster (the oracle).
     Cpu,
+    /// The CPU rasterizer: the fast choice without a GPU.
+    Raster,
     /// wgpu when an adapter exists, else the CPU.
     #[default]
     Auto,
@@ -305,6 +309,7 @@ pub enum Backend {
 pub fn create_renderer(backend: Backend) -> Result<Box<dyn Renderer>, RenderError> {
     let r: Box<dyn Renderer> = match backend {
         Backend::Cpu => Box::new(CpuRenderer::new()),
+        Backend::Raster => Box::new(RasterRenderer::new()),
         Backend::Wgpu => Box::new(WgpuRenderer::new()?),
         Backend::Auto => match WgpuRenderer::new() {
             Ok(r) => Box::new(r),

@@ -1,0 +1,653 @@
+//! The CPU rasterizer: the fast backend for machines without a GPU. It rasterises every
+//! triangle with exact pixel-centre coverage (edge functions in f64, evaluated in a canonical
+//! vertex order so that a shared edge gives both triangles the same value with opposite signs,
+//! and a tie rule that hands a pixel centre on a shared edge to exactly one of them: watertight,
+//! no gaps, no double coverage), keeps the nearest planar z per pixel (the pixel-centre ray
+//! meets the triangle's plane, as the ray caster computes it), then shades each seen pixel once
+//! from the triangle it kept (a visibility buffer, like the wgpu backend's).
+//!
+//! - **Parallel and deterministic.** The frame is cut into bands of rows; each band draws the
+//!   triangles whose box meets it, in scene and triangle order, so the result does not depend
+//!   on the thread count. Shading runs over rows, silhouettes over objects, all on rayon.
+//! - **Near plane.** Triangles crossing the near plane ([`NEAR`], the wgpu backend's) are
+//!   clipped against it in the camera frame; the kept part is drawn as a fan.
+//! - **Culling.** The wgpu backend's rule ([`super::closed_outward`], [`super::box_in_front`]):
+//!   a closed, consistently oriented mesh wholly in front of the near plane skips its inward-
+//!   facing triangles, which can never be the nearest surface.
+//! - **Shading** is [`super::shade`] and [`super::linear_to_srgb`], textures
+//!   [`super::sample_texture`], exactly the CPU reference's; normals are exact f32.
+//! - **Silhouettes**: each object alone, depth only, over its region of the enlarged canvas.
+//!
+//! It is not the oracle: the ray caster ([`super::CpuRenderer`]) is, and the cross-checks hold
+//! this backend to the same agreement figures as the wgpu one.
+
+use super::{
+    box_in_front, canvas, closed_outward, linear_to_srgb, object_region, prepare_mesh,
+    sample_texture, shade, silhouette_from_region, validate_scene, Frame, Outward, PhaseTimes,
+    PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
+};
+use bico_dataset::{DepthMap, Intrinsics, Pose32};
+use glam::{DVec2, DVec3, Mat3, Vec3};
+use rayon::prelude::*;
+
+/// Near plane, metres (planar z): the wgpu backend's.
+pub const NEAR: f32 = super::gpu::NEAR;
+
+/// Rows per band of the main pass.
+const BAND_ROWS: u32 = 16;
+
+struct RasterMesh {
+    prep: PreparedMesh,
+    outward: Option<Outward>,
+}
+
+/// The CPU rasterizer backend (see the module doc).
+pub struct RasterRenderer {
+    meshes: Vec<RasterMesh>,
+    cull: bool,
+    times: PhaseTimes,
+}
+
+impl Default for RasterRenderer {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// One object of a frame in the camera frame.
+struct Placed<'a> {
+    mesh: &'a RasterMesh,
+    /// Vertex positions, camera frame (`R·p + t` in f32).
+    cam: Vec<Vec3>,
+    /// Normal matrix (inverse transpose of `R`).
+    nm: Mat3,
+    /// `Some(outward side)` when inward-facing triangles are skipped.
+    cull: Option<Outward>,
+}
+
+/// One triangle set up for one target: screen vertices with positive orientation, the pixel
+/// box it may cover (inclusive, inside the target), and the plane it lies in (camera frame).
+#[derive(Clone, Copy)]
+struct Tri {
+    s: [DVec2; 3],
+    x0: i32,
+    y0: i32,
+    x1: i32,
+    y1: i32,
+    /// Plane `n·p = nd`, camera frame.
+    n: DVec3,
+    nd: f64,
+    object: u32,
+    tri: u32,
+}
+
+/// Twice the signed area of `(a, b, p)`.
+#[inline]
+fn orient(a: DVec2, b: DVec2, p: DVec2) -> f64 {
+    (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x)
+}
+
+/// The edge function of the directed edge `a → b` at `p`, computed from the lexicographically
+/// smaller end so that `edge(a, b, p) == -edge(b, a, p)` exactly.
+#[inline]
+fn edge(a: DVec2, b: DVec2, p: DVec2) -> f64 {
+    if (a.x, a.y) < (b.x, b.y) {
+        orient(a, b, p)
+    } else {
+        -orient(b, a, p)
+    }
+}
+
+/// Whether a pixel centre exactly on the directed edge `a → b` belongs to the triangle on its
+/// left: of the two directions of an edge exactly one is accepted.
+#[inline]
+fn owns_edge(a: DVec2, b: DVec2) -> bool {
+    let d = b - a;
+    d.y > 0.0 || (d.y == 0.0 && d.x < 0.0)
+}
+
+impl Tri {
+    /// Whether pixel centre `p` is covered.
+    #[inline]
+    fn covers(&self, p: DVec2) -> bool {
+        let s = &self.s;
+        for k in 0..3 {
+            let (a, b) = (s[k], s[(k + 1) % 3]);
+            let e = edge(a, b, p);
+            if e < 0.0 || (e == 0.0 && !owns_edge(a, b)) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Planar z where the ray `d` (z = 1) meets the triangle's plane, if in front.
+    #[inline]
+    fn depth(&self, d: DVec3) -> Option<f64> {
+        let den = self.n.dot(d);
+        let z = self.nd / den;
+        (z.is_finite() && z > 0.0).then_some(z)
+    }
+}
+
+/// The camera-frame ray through pixel centre `(u, v)`, z = 1.
+#[inline]
+fn ray(k: &Intrinsics, u: f64, v: f64) -> DVec3 {
+    DVec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0)
+}
+
+/// Sets up triangle `tri` of `object` (camera-frame corners `p`) for a target seen through
+/// `k` whose pixels are `region`, pushing 0 to 2 [`Tri`]s (two when the near plane cuts it).
+fn setup(k: &Intrinsics, region: Region, p: [Vec3; 3], object: u32, tri: u32, out: &mut Vec<Tri>) {
+    let q = p.map(|v| v.as_dvec3());
+    let n = (q[1] - q[0]).cross(q[2] - q[0]);
+    let nd = n.dot(q[0]);
+    if n == DVec3::ZERO || !nd.is_finite() {
+        return;
+    }
+    let near = NEAR as f64;
+    let mut poly = [DVec3::ZERO; 4];
+    let mut len = 0;
+    if q.iter().all(|v| v.z > near) {
+        poly[..3].copy_from_slice(&q);
+        len = 3;
+    } else {
+        // Sutherland-Hodgman against z >= near.
+        for i in 0..3 {
+            let (a, b) = (q[i], q[(i + 1) % 3]);
+            let (ina, inb) = (a.z >= near, b.z >= near);
+            if ina {
+                poly[len] = a;
+                len += 1;
+            }
+            if ina != inb {
+                let t = (near - a.z) / (b.z - a.z);
+                poly[len] = a + (b - a) * t;
+                len += 1;
+            }
+        }
+        if len < 3 {
+            return;
+        }
+    }
+    let screen = |v: DVec3| DVec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy);
+    let s0 = screen(poly[0]);
+    for i in 1..len - 1 {
+        let mut s = [s0, screen(poly[i]), screen(poly[i + 1])];
+        let area = orient(s[0], s[1], s[2]);
+        if !area.is_finite() || area == 0.0 {
+            continue;
+        }
+        if area < 0.0 {
+            s.swap(1, 2);
+        }
+        let lo = s[0].min(s[1]).min(s[2]);
+        let hi = s[0].max(s[1]).max(s[2]);
+        let rx1 = (region.x0 + region.w - 1) as f64;
+        let ry1 = (region.y0 + region.h - 1) as f64;
+        let x0 = lo.x.ceil().max(region.x0 as f64);
+        let y0 = lo.y.ceil().max(region.y0 as f64);
+        let x1 = hi.x.floor().min(rx1);
+        let y1 = hi.y.floor().min(ry1);
+        if x1 < x0 || y1 < y0 {
+            continue;
+        }
+        out.push(Tri {
+            s,
+            x0: x0 as i32,
+            y0: y0 as i32,
+            x1: x1 as i32,
+            y1: y1 as i32,
+            n,
+            nd,
+            object,
+            tri,
+        });
+    }
+}
+
+impl<'a> Placed<'a> {
+    fn new(mesh: &'a RasterMesh, pose: &Pose32, cull: bool) -> Self {
+        let cam = mesh.prep.positions.iter().map(|p| pose.apply(*p)).collect();
+        let cull = if cull && box_in_front(&mesh.prep, pose, NEAR) {
+            mesh.outward
+        } else {
+            None
+        };
+        Placed {
+            mesh,
+            cam,
+            nm: pose.r.inverse().transpose(),
+            cull,
+        }
+    }
+
+    /// Sets up every drawn triangle of this object (`object` = its scene index) for `k`,
+    /// `region`, in triangle order.
+    fn triangles(&self, k: &Intrinsics, region: Region, object: u32, out: &mut Vec<Tri>) {
+        for (ti, t) in self.mesh.prep.indices.iter().enumerate() {
+            let p = t.map(|i| self.cam[i as usize]);
+            if let Some(side) = self.cull {
+                // Outward normal; the triangle faces away when it points away from the camera.
+                let n = (p[1] - p[0]).cross(p[2] - p[0]);
+                let n = match side {
+                    Outward::CounterClockwise => n,
+                    Outward::Clockwise => -n,
+                };
+                if n.dot(p[0]) > 0.0 {
+                    continue;
+                }
+            }
+            setup(k, region, p, object, ti as u32, out);
+        }
+    }
+}
+
+/// Draws `tris` into a target of `w` columns whose first row is `y0` (image row) and first
+/// column `x0`: per pixel the nearest planar z and, when `keys` is given, the (object + 1,
+/// triangle) it came from. Ties keep the first drawn triangle.
+fn draw<'t>(
+    k: &Intrinsics,
+    tris: impl IntoIterator<Item = &'t Tri>,
+    (x0, y0, w, rows): (i32, i32, usize, i32),
+    z: &mut [f32],
+    mut keys: Option<&mut [(u32, u32)]>,
+) {
+    for t in tris {
+        let ya = t.y0.max(y0);
+        let yb = t.y1.min(y0 + rows - 1);
+        for y in ya..=yb {
+            let row = (y - y0) as usize * w;
+            for x in t.x0..=t.x1 {
+                let p = DVec2::new(x as f64, y as f64);
+                if !t.covers(p) {
+                    continue;
+                }
+                let Some(d) = t.depth(ray(k, p.x, p.y)) else {
+                    continue;
+                };
+                let d = d as f32;
+                let i = row + (x - x0) as usize;
+                if d < z[i] {
+                    z[i] = d;
+                    if let Some(keys) = keys.as_deref_mut() {
+                        keys[i] = (t.object + 1, t.tri);
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl RasterRenderer {
+    /// A renderer with no meshes, culling on.
+    pub fn new() -> Self {
+        RasterRenderer {
+            meshes: Vec::new(),
+            cull: true,
+            times: PhaseTimes::default(),
+        }
+    }
+
+    /// Turns the culling of inward-facing triangles on or off (it changes no pixel; off is
+    /// for checking exactly that). Returns the new setting.
+    pub fn set_culling(&mut self, on: bool) -> bool {
+        self.cull = on;
+        on
+    }
+
+    fn place<'a>(&'a self, scene: &RenderScene, objects: usize) -> Vec<Placed<'a>> {
+        scene.objects[..objects]
+            .par_iter()
+            .map(|o| Placed::new(&self.meshes[o.mesh_index], &o.pose, self.cull))
+            .collect()
+    }
+
+    fn frame(&self, scene: &RenderScene, placed: &[Placed]) -> (Frame, [(&'static str, f64); 3]) {
+        let mut clock = std::time::Instant::now();
+        let lap = |clock: &mut std::time::Instant| {
+            let s = clock.elapsed().as_secs_f64();
+            *clock = std::time::Instant::now();
+            s
+        };
+        let k = scene.camera;
+        let (w, h) = (k.width as usize, k.height as usize);
+        // Set up each object's triangles where its box meets the image.
+        let per_object: Vec<Vec<Tri>> = placed
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let mut out = Vec::new();
+                let o = &scene.objects[i];
+                if let Some(r) = object_region(&k, &p.mesh.prep, &o.pose) {
+                    p.triangles(&k, r, i as u32, &mut out);
+                }
+                out
+            })
+            .collect();
+        // Bin them into bands of rows, in scene and triangle order.
+        let bands = k.height.div_ceil(BAND_ROWS) as usize;
+        let mut binned: Vec<Vec<&Tri>> = vec![Vec::new(); bands];
+        for t in per_object.iter().flatten() {
+            let (b0, b1) = (t.y0 as u32 / BAND_ROWS, t.y1 as u32 / BAND_ROWS);
+            for b in b0..=b1 {
+                binned[b as usize].push(t);
+            }
+        }
+        let setup_s = lap(&mut clock);
+        let mut z = vec![f32::INFINITY; w * h];
+        let mut keys = vec![(0u32, 0u32); w * h];
+        let band_len = w * BAND_ROWS as usize;
+        z.par_chunks_mut(band_len)
+            .zip(keys.par_chunks_mut(band_len))
+            .zip(binned.par_iter())
+            .enumerate()
+            .for_each(|(b, ((z, keys), tris))| {
+                let rows = (z.len() / w) as i32;
+                let y0 = b as i32 * BAND_ROWS as i32;
+                draw(&k, tris.iter().copied(), (0, y0, w, rows), z, Some(keys));
+            });
+        let raster_s = lap(&mut clock);
+        // Shade each seen pixel once.
+        let bg = scene.background;
+        let mut rgb: Vec<u8> = vec![0; 3 * w * h];
+        let mut depth = vec![0f32; w * h];
+        let mut instance = vec![0u32; w * h];
+        let mut normals = if scene.normals {
+            vec![Vec3::ZERO; w * h]
+        } else {
+            Vec::new()
+        };
+        let shade_row = |v: usize,
+                         c: &mut [u8],
+                         d: &mut [f32],
+                         ids: &mut [u32],
+                         mut ns: Option<&mut [Vec3]>| {
+            for u in 0..w {
+                let i = v * w + u;
+                let (key, tri) = keys[i];
+                if key == 0 {
+                    c[3 * u..3 * u + 3].copy_from_slice(&bg);
+                    continue;
+                }
+                let o = key as usize - 1;
+                let (col, n) = surface(scene, &placed[o], tri, ray(&k, u as f64, v as f64), z[i]);
+                c[3 * u..3 * u + 3].copy_from_slice(&col);
+                d[u] = z[i];
+                ids[u] = scene.objects[o].instance_id;
+                if let Some(ns) = ns.as_deref_mut() {
+                    ns[u] = n;
+                }
+            }
+        };
+        let rows = rgb
+            .par_chunks_mut(3 * w)
+            .zip(depth.par_chunks_mut(w))
+            .zip(instance.par_chunks_mut(w))
+            .enumerate();
+        if scene.normals {
+            rows.zip(normals.par_chunks_mut(w))
+                .for_each(|((v, ((c, d), ids)), ns)| shade_row(v, c, d, ids, Some(ns)));
+        } else {
+            rows.for_each(|(v, ((c, d), ids))| shade_row(v, c, d, ids, None));
+        }
+        let shade_s = lap(&mut clock);
+        let frame = Frame {
+            rgb: image::RgbImage::from_raw(k.width, k.height, rgb).expect("w*h*3 bytes"),
+            depth: DepthMap {
+                width: k.width,
+                height: k.height,
+                data: depth,
+            },
+            instance,
+            normals: scene.normals.then_some(normals),
+        };
+        (
+            frame,
+            [
+                ("raster frame: transform + set up + bin", setup_s),
+                ("raster frame: coverage + depth (bands)", raster_s),
+                ("raster frame: shade seen pixels (rows)", shade_s),
+            ],
+        )
+    }
+
+    fn silhouettes(
+        &self,
+        scene: &RenderScene,
+        placed: &[Placed],
+        canvas_scale: u32,
+    ) -> Result<Vec<Silhouette>, RenderError> {
+        let (ck, ox, oy) = canvas(&scene.camera, canvas_scale)?;
+        Ok(placed
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let o = &scene.objects[i];
+                let region = object_region(&ck, &p.mesh.prep, &o.pose);
+                let mut zs = Vec::new();
+                if let Some(r) = region {
+                    let mut tris = Vec::new();
+                    p.triangles(&ck, r, i as u32, &mut tris);
+                    zs = vec![f32::INFINITY; (r.w * r.h) as usize];
+                    let target = (r.x0 as i32, r.y0 as i32, r.w as usize, r.h as i32);
+                    draw(&ck, &tris, target, &mut zs, None);
+                    for z in &mut zs {
+                        if !z.is_finite() {
+                            *z = 0.0;
+                        }
+                    }
+                }
+                silhouette_from_region(i, o.instance_id, &scene.camera, region, &zs, ox, oy)
+            })
+            .collect())
+    }
+}
+
+/// Colour and camera-frame normal of triangle `tri` of `p` where the ray `d` (z = 1) meets it
+/// at planar depth `z`: barycentrics of the hit, interpolated attributes, [`shade`].
+fn surface(scene: &RenderScene, p: &Placed, tri: u32, d: DVec3, z: f32) -> ([u8; 3], Vec3) {
+    let prep = &p.mesh.prep;
+    let t = prep.indices[tri as usize];
+    let [i0, i1, i2] = t.map(|i| i as usize);
+    let [a, b, c] = [i0, i1, i2].map(|i| p.cam[i].as_dvec3());
+    let pc = d * z as f64;
+    // Barycentrics of the hit by areas in the triangle's plane, clamped to the triangle
+    // (the coverage test put the ray inside it; clamping only absorbs rounding).
+    let n = (b - a).cross(c - a);
+    let nn = n.length_squared();
+    let (mut w1, mut w2) = (1.0 / 3.0, 1.0 / 3.0);
+    if nn > 0.0 {
+        w1 = ((pc - a).cross(c - a).dot(n) / nn).clamp(0.0, 1.0);
+        w2 = ((b - a).cross(pc - a).dot(n) / nn).clamp(0.0, 1.0);
+        let sum = w1 + w2;
+        if sum > 1.0 {
+            w1 /= sum;
+            w2 /= sum;
+        }
+    }
+    let (w0, w1, w2) = ((1.0 - w1 - w2) as f32, w1 as f32, w2 as f32);
+    let nm = prep.normals[i0] * w0 + prep.normals[i1] * w1 + prep.normals[i2] * w2;
+    let pcf = pc.as_vec3();
+    let mut n = (p.nm * nm).normalize_or_zero();
+    if n.dot(-pcf) < 0.0 {
+        n = -n;
+    }
+    let albedo = if let Some(tex) = &prep.texture {
+        let uv = prep.uvs[i0] * w0 + prep.uvs[i1] * w1 + prep.uvs[i2] * w2;
+        sample_texture(tex, uv)
+    } else {
+        let al = |i: usize| Vec3::from(prep.albedo[i]);
+        (al(i0) * w0 + al(i1) * w1 + al(i2) * w2).to_array()
+    };
+    (shade(scene, pcf, n, albedo).map(linear_to_srgb), n)
+}
+
+impl Renderer for RasterRenderer {
+    fn backend_name(&self) -> String {
+        "raster (CPU rasterizer)".into()
+    }
+
+    fn set_meshes(&mut self, meshes: &[bico_dataset::Mesh]) -> Result<(), RenderError> {
+        self.meshes = meshes
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let prep = prepare_mesh(i, m)?;
+                let outward = closed_outward(&prep.positions, &prep.indices);
+                Ok(RasterMesh { prep, outward })
+            })
+            .collect::<Result<_, RenderError>>()?;
+        Ok(())
+    }
+
+    fn render(&mut self, scene: &RenderScene) -> Result<Frame, RenderError> {
+        validate_scene(scene, self.meshes.len())?;
+        let placed = self.place(scene, scene.objects.len());
+        let (frame, phases) = self.frame(scene, &placed);
+        for (name, s) in phases {
+            self.times.add(name, s);
+        }
+        Ok(frame)
+    }
+
+    fn render_silhouettes(
+        &mut self,
+        scene: &RenderScene,
+        canvas_scale: u32,
+    ) -> Result<Vec<Silhouette>, RenderError> {
+        let clock = std::time::Instant::now();
+        validate_scene(scene, self.meshes.len())?;
+        let placed = self.place(scene, scene.objects.len());
+        let out = self.silhouettes(scene, &placed, canvas_scale);
+        self.times
+            .add("raster silhouettes", clock.elapsed().as_secs_f64());
+        out
+    }
+
+    fn render_with_silhouettes(
+        &mut self,
+        scene: &RenderScene,
+        silhouettes_of: usize,
+        canvas_scale: u32,
+    ) -> Result<(Frame, Vec<Silhouette>), RenderError> {
+        validate_scene(scene, self.meshes.len())?;
+        let placed = self.place(scene, scene.objects.len());
+        let n_sil = silhouettes_of.min(placed.len());
+        let ((frame, phases), sils) = rayon::join(
+            || self.frame(scene, &placed),
+            || self.silhouettes(scene, &placed[..n_sil], canvas_scale),
+        );
+        for (name, s) in phases {
+            self.times.add(name, s);
+        }
+        Ok((frame, sils?))
+    }
+
+    fn take_phase_times(&mut self) -> PhaseTimes {
+        std::mem::take(&mut self.times)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A regular grid of `n × n` cells, each split into two triangles along a diagonal, with
+    /// its vertices exactly on pixel centres (the hardest case for the tie rule) or offset.
+    fn grid_tris(n: usize, origin: DVec2, step: f64, flip_every: usize) -> Vec<Tri> {
+        let mut out = Vec::new();
+        let v = |i: usize, j: usize| origin + DVec2::new(i as f64, j as f64) * step;
+        let region = Region {
+            x0: 0,
+            y0: 0,
+            w: 64,
+            h: 64,
+        };
+        let mut push = |a: DVec2, b: DVec2, c: DVec2| {
+            // Set up directly in screen space through a unit camera at z = 1.
+            let k = Intrinsics::new(1.0, 1.0, 0.0, 0.0, 64, 64).unwrap();
+            let p = [a, b, c].map(|s| Vec3::new(s.x as f32, s.y as f32, 1.0));
+            setup(&k, region, p, 0, out.len() as u32, &mut out);
+        };
+        for i in 0..n {
+            for j in 0..n {
+                let (a, b, c, d) = (v(i, j), v(i + 1, j), v(i + 1, j + 1), v(i, j + 1));
+                if (i + j) % flip_every.max(1) == 0 {
+                    push(a, b, c);
+                    push(a, c, d);
+                } else {
+                    push(a, b, d);
+                    push(b, c, d);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn shared_edges_cover_every_pixel_centre_exactly_once() {
+        // Vertices on pixel centres (step 4), off them by a binary fraction, and by an
+        // irrational-looking offset; diagonals in both directions.
+        for (origin, step, flip) in [
+            (DVec2::new(8.0, 8.0), 4.0, 1),
+            (DVec2::new(8.0, 8.0), 4.0, 2),
+            (DVec2::new(8.25, 7.5), 3.5, 3),
+            (DVec2::new(8.3137, 7.77), 3.0719, 2),
+        ] {
+            let n = 10;
+            let tris = grid_tris(n, origin, step, flip);
+            let end = origin + DVec2::splat(n as f64 * step);
+            for y in 0..64 {
+                for x in 0..64 {
+                    let p = DVec2::new(x as f64, y as f64);
+                    let count = tris.iter().filter(|t| t.covers(p)).count();
+                    let strictly_inside =
+                        p.x > origin.x && p.y > origin.y && p.x < end.x && p.y < end.y;
+                    if strictly_inside {
+                        assert_eq!(count, 1, "pixel {p} of grid {origin} {step} {flip}");
+                    } else {
+                        assert!(count <= 1, "pixel {p} covered {count} times");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn near_plane_cut_keeps_the_part_in_front() {
+        // A triangle from z = -1 to z = 2: only the part with z >= NEAR is set up, as at most
+        // two triangles, each in the original triangle's plane.
+        let k = Intrinsics::new(100.0, 100.0, 32.0, 32.0, 64, 64).unwrap();
+        let region = Region {
+            x0: 0,
+            y0: 0,
+            w: 64,
+            h: 64,
+        };
+        let p = [
+            Vec3::new(-0.5, -0.5, 2.0),
+            Vec3::new(0.5, -0.5, 2.0),
+            Vec3::new(0.0, 0.5, -1.0),
+        ];
+        let mut out = Vec::new();
+        setup(&k, region, p, 0, 0, &mut out);
+        assert!(!out.is_empty() && out.len() <= 2);
+        for t in &out {
+            for y in t.y0..=t.y1 {
+                for x in t.x0..=t.x1 {
+                    let d = ray(&k, x as f64, y as f64);
+                    if t.covers(DVec2::new(x as f64, y as f64)) {
+                        let z = t.depth(d).expect("in front");
+                        assert!(z >= NEAR as f64 * 0.999, "z {z} at ({x}, {y})");
+                    }
+                }
+            }
+        }
+        // Wholly behind the near plane: nothing.
+        let behind = p.map(|v| Vec3::new(v.x, v.y, 0.005));
+        let mut none = Vec::new();
+        setup(&k, region, behind, 0, 0, &mut none);
+        assert!(none.is_empty());
+    }
+}
