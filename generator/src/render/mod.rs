@@ -752,8 +752,16 @@ pub(crate) fn silhouette_from_region(
     }
 }
 
-/// sRGB (8-bit) to linear, the exact piecewise formula.
+/// sRGB (8-bit) to linear: the exact piecewise formula ([`srgb_to_linear_formula`]),
+/// tabulated.
 pub fn srgb_to_linear(c: u8) -> f32 {
+    static TABLE: std::sync::LazyLock<[f32; 256]> =
+        std::sync::LazyLock::new(|| std::array::from_fn(|c| srgb_to_linear_formula(c as u8)));
+    TABLE[c as usize]
+}
+
+/// sRGB (8-bit) to linear, the exact piecewise formula.
+fn srgb_to_linear_formula(c: u8) -> f32 {
     let c = c as f32 / 255.0;
     if c <= 0.04045 {
         c / 12.92
@@ -762,8 +770,57 @@ pub fn srgb_to_linear(c: u8) -> f32 {
     }
 }
 
-/// Linear to 8-bit sRGB, clamped, rounded to nearest (what an `Rgba8UnormSrgb` target does).
+/// Buckets of the coarse table of [`linear_to_srgb`] over [0, 1].
+const SRGB_BUCKETS: usize = 4096;
+
+/// The tables of [`linear_to_srgb`]: `thresholds[k]` is the smallest `c` in [0, 1] where
+/// [`linear_to_srgb_formula`] reaches `k + 1`; `coarse[i]` is its value at `i / SRGB_BUCKETS`.
+struct SrgbTables {
+    thresholds: [f32; 255],
+    coarse: [u8; SRGB_BUCKETS + 1],
+}
+
+static SRGB_TABLES: std::sync::LazyLock<SrgbTables> = std::sync::LazyLock::new(|| {
+    // The formula is non-decreasing in c, and non-negative f32 order as their bits do:
+    // bisect the bits of [0, 1] for each level.
+    let thresholds = std::array::from_fn(|k| {
+        let level = k as u8 + 1;
+        let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+        while lo < hi {
+            let mid = lo + (hi - lo) / 2;
+            if linear_to_srgb_formula(f32::from_bits(mid)) >= level {
+                hi = mid;
+            } else {
+                lo = mid + 1;
+            }
+        }
+        f32::from_bits(lo)
+    });
+    let coarse = std::array::from_fn(|i| linear_to_srgb_formula(i as f32 / SRGB_BUCKETS as f32));
+    SrgbTables { thresholds, coarse }
+});
+
+/// Linear to 8-bit sRGB, clamped, rounded to nearest (what an `Rgba8UnormSrgb` target does):
+/// [`linear_to_srgb_formula`], from tables (the level at the bucket's start, then up past
+/// every threshold at or below `c`; a bucket spans less than one level). The same value as the
+/// formula wherever the formula is monotonic (checked densely in the tests).
 pub fn linear_to_srgb(c: f32) -> u8 {
+    if c.is_nan() || c <= 0.0 {
+        return 0;
+    }
+    if c >= 1.0 {
+        return 255;
+    }
+    let t = &*SRGB_TABLES;
+    let mut level = t.coarse[(c * SRGB_BUCKETS as f32) as usize];
+    while level < 255 && t.thresholds[level as usize] <= c {
+        level += 1;
+    }
+    level
+}
+
+/// Linear to 8-bit sRGB, clamped, rounded to nearest: the formula (mirrored in the shaders).
+fn linear_to_srgb_formula(c: f32) -> u8 {
     let c = c.clamp(0.0, 1.0);
     let s = if c <= 0.003_130_8 {
         c * 12.92
@@ -887,6 +944,49 @@ mod tests {
         // A two-sided sheet has every edge both ways but encloses nothing.
         let p = [Vec3::ZERO, Vec3::X, Vec3::Y];
         assert_eq!(closed_outward(&p, &[[0, 1, 2], [0, 2, 1]]), None);
+    }
+
+    #[test]
+    fn srgb_tables_equal_the_formulas() {
+        for c in 0..=255u8 {
+            assert_eq!(srgb_to_linear(c), srgb_to_linear_formula(c));
+        }
+        let check = |c: f32| {
+            assert_eq!(linear_to_srgb(c), linear_to_srgb_formula(c), "c = {c:e}");
+        };
+        for c in [
+            f32::NAN,
+            f32::NEG_INFINITY,
+            -1.0,
+            -0.0,
+            0.0,
+            f32::MIN_POSITIVE,
+            1e-30,
+            0.003_130_8,
+            0.5,
+            1.0 - f32::EPSILON,
+            1.0,
+            2.0,
+            f32::INFINITY,
+        ] {
+            check(c);
+        }
+        // Around every threshold, and densely over [0, 1].
+        for &t in SRGB_TABLES.thresholds.iter() {
+            let b = t.to_bits();
+            for d in 0..=256u32 {
+                check(f32::from_bits(b.saturating_sub(d)));
+                check(f32::from_bits(b + d));
+            }
+        }
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..1_000_000 {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            check((rng >> 40) as f32 / (1u64 << 24) as f32);
+            check(f32::from_bits((rng as u32) % 1.0f32.to_bits()));
+        }
     }
 
     #[test]

@@ -23,8 +23,8 @@
 
 use super::{
     box_in_front, canvas, closed_outward, linear_to_srgb, object_region, prepare_mesh,
-    sample_texture, shade, silhouette_from_region, validate_scene, Frame, Outward, PhaseTimes,
-    PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
+    region_inside_image, sample_texture, shade, silhouette_from_region, validate_scene, Frame,
+    Outward, PhaseTimes, PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
 };
 use bico_dataset::{DepthMap, Intrinsics, Pose32};
 use glam::{DVec2, DVec3, Mat3, Vec3};
@@ -65,18 +65,54 @@ struct Placed<'a> {
     cull: Option<Outward>,
 }
 
-/// One triangle set up for one target: screen vertices with positive orientation, the pixel
-/// box it may cover (inclusive, inside the target), and the plane it lies in (camera frame).
+/// One directed edge `a → b` of a set-up triangle. Its edge function is computed from the
+/// lexicographically smaller end `lo` (`d = hi − lo`, `sign` −1 when `a` is the larger end),
+/// so that the two directions of an edge give exactly opposite values at every point.
+#[derive(Clone, Copy)]
+struct Edge {
+    lo: DVec2,
+    d: DVec2,
+    sign: f64,
+    /// [`owns_edge`]`(a, b)`.
+    owns: bool,
+}
+
+impl Edge {
+    fn new(a: DVec2, b: DVec2) -> Self {
+        let (lo, hi, sign) = if (a.x, a.y) < (b.x, b.y) {
+            (a, b, 1.0)
+        } else {
+            (b, a, -1.0)
+        };
+        Edge {
+            lo,
+            d: hi - lo,
+            sign,
+            owns: owns_edge(a, b),
+        }
+    }
+
+    /// Twice the signed area of `(a, b, p)`, canonical (see the type).
+    #[inline]
+    fn at(&self, p: DVec2) -> f64 {
+        self.sign * (self.d.x * (p.y - self.lo.y) - self.d.y * (p.x - self.lo.x))
+    }
+}
+
+/// One triangle set up for one target: the edges of its screen triangle with positive
+/// orientation, the pixel box it may cover (inclusive, inside the target), and the plane it
+/// lies in (camera frame) as the depth of the ray through a pixel centre.
 #[derive(Clone, Copy)]
 struct Tri {
-    s: [DVec2; 3],
+    e: [Edge; 3],
     x0: i32,
     y0: i32,
     x1: i32,
     y1: i32,
-    /// Plane `n·p = nd`, camera frame.
-    n: DVec3,
+    /// Plane `n·p = nd` (camera frame) met by the ray through pixel centre `(u, v)`:
+    /// `z = nd / (a·u + b·v + c)`, with `(a, b, c)` = `n` divided through the intrinsics.
     nd: f64,
+    abc: DVec3,
     object: u32,
     tri: u32,
 }
@@ -85,17 +121,6 @@ struct Tri {
 #[inline]
 fn orient(a: DVec2, b: DVec2, p: DVec2) -> f64 {
     (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x)
-}
-
-/// The edge function of the directed edge `a → b` at `p`, computed from the lexicographically
-/// smaller end so that `edge(a, b, p) == -edge(b, a, p)` exactly.
-#[inline]
-fn edge(a: DVec2, b: DVec2, p: DVec2) -> f64 {
-    if (a.x, a.y) < (b.x, b.y) {
-        orient(a, b, p)
-    } else {
-        -orient(b, a, p)
-    }
 }
 
 /// Whether a pixel centre exactly on the directed edge `a → b` belongs to the triangle on its
@@ -110,21 +135,17 @@ impl Tri {
     /// Whether pixel centre `p` is covered.
     #[inline]
     fn covers(&self, p: DVec2) -> bool {
-        let s = &self.s;
-        for k in 0..3 {
-            let (a, b) = (s[k], s[(k + 1) % 3]);
-            let e = edge(a, b, p);
-            if e < 0.0 || (e == 0.0 && !owns_edge(a, b)) {
-                return false;
-            }
-        }
-        true
+        self.e.iter().all(|e| {
+            let v = e.at(p);
+            v > 0.0 || (v == 0.0 && e.owns)
+        })
     }
 
-    /// Planar z where the ray `d` (z = 1) meets the triangle's plane, if in front.
+    /// Planar z where the ray through pixel centre `p` meets the triangle's plane, if in
+    /// front.
     #[inline]
-    fn depth(&self, d: DVec3) -> Option<f64> {
-        let den = self.n.dot(d);
+    fn depth(&self, p: DVec2) -> Option<f64> {
+        let den = self.abc.x * p.x + self.abc.y * p.y + self.abc.z;
         let z = self.nd / den;
         (z.is_finite() && z > 0.0).then_some(z)
     }
@@ -136,73 +157,107 @@ fn ray(k: &Intrinsics, u: f64, v: f64) -> DVec3 {
     DVec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0)
 }
 
-/// Sets up triangle `tri` of `object` (camera-frame corners `p`) for a target seen through
-/// `k` whose pixels are `region`, pushing 0 to 2 [`Tri`]s (two when the near plane cuts it).
-fn setup(k: &Intrinsics, region: Region, p: [Vec3; 3], object: u32, tri: u32, out: &mut Vec<Tri>) {
+/// The pixel centres `region` holds inside the box of screen triangle `s`, inclusive, when
+/// there are any.
+#[inline]
+fn pixel_box(s: &[DVec2; 3], region: Region) -> Option<[i32; 4]> {
+    let lo = s[0].min(s[1]).min(s[2]);
+    let hi = s[0].max(s[1]).max(s[2]);
+    let (rx0, ry0) = (region.x0 as f64, region.y0 as f64);
+    let (rx1, ry1) = (
+        (region.x0 + region.w - 1) as f64,
+        (region.y0 + region.h - 1) as f64,
+    );
+    // Clamped into the region first, so the integer conversions below are exact; `!(a <= b)`
+    // also rejects NaN.
+    let (lx, ly) = (lo.x.max(rx0), lo.y.max(ry0));
+    let (hx, hy) = (hi.x.min(rx1), hi.y.min(ry1));
+    if !(lx <= hx && ly <= hy) {
+        return None;
+    }
+    let ceil = |v: f64| {
+        let t = v as i32;
+        t + (v > t as f64) as i32
+    };
+    let floor = |v: f64| {
+        let t = v as i32;
+        t - (v < t as f64) as i32
+    };
+    let (x0, y0, x1, y1) = (ceil(lx), ceil(ly), floor(hx), floor(hy));
+    (x0 <= x1 && y0 <= y1).then_some([x0, y0, x1, y1])
+}
+
+/// Sets up triangle `tri` of `object` (camera-frame corners `p`, and their screen positions
+/// `s` when all three lie in front of the near plane) for a target seen through `k` whose
+/// pixels are `region`, pushing 0 to 2 [`Tri`]s (two when the near plane cuts it).
+fn setup(
+    k: &Intrinsics,
+    region: Region,
+    p: [Vec3; 3],
+    s: Option<[DVec2; 3]>,
+    (object, tri): (u32, u32),
+    out: &mut Vec<Tri>,
+) {
+    let near = NEAR as f64;
+    let screen = |v: DVec3| DVec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy);
     let q = p.map(|v| v.as_dvec3());
     let n = (q[1] - q[0]).cross(q[2] - q[0]);
     let nd = n.dot(q[0]);
     if n == DVec3::ZERO || !nd.is_finite() {
         return;
     }
-    let near = NEAR as f64;
-    let mut poly = [DVec3::ZERO; 4];
-    let mut len = 0;
-    if q.iter().all(|v| v.z > near) {
-        poly[..3].copy_from_slice(&q);
-        len = 3;
-    } else {
-        // Sutherland-Hodgman against z >= near.
-        for i in 0..3 {
-            let (a, b) = (q[i], q[(i + 1) % 3]);
-            let (ina, inb) = (a.z >= near, b.z >= near);
-            if ina {
-                poly[len] = a;
-                len += 1;
-            }
-            if ina != inb {
-                let t = (near - a.z) / (b.z - a.z);
-                poly[len] = a + (b - a) * t;
-                len += 1;
-            }
-        }
-        if len < 3 {
-            return;
-        }
-    }
-    let screen = |v: DVec3| DVec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy);
-    let s0 = screen(poly[0]);
-    for i in 1..len - 1 {
-        let mut s = [s0, screen(poly[i]), screen(poly[i + 1])];
+    // n·((u − cx)/fx, (v − cy)/fy, 1) = a·u + b·v + c.
+    let (a, b) = (n.x / k.fx, n.y / k.fy);
+    let abc = DVec3::new(a, b, n.z - a * k.cx - b * k.cy);
+    let mut push = |mut s: [DVec2; 3]| {
         let area = orient(s[0], s[1], s[2]);
         if !area.is_finite() || area == 0.0 {
-            continue;
+            return;
         }
         if area < 0.0 {
             s.swap(1, 2);
         }
-        let lo = s[0].min(s[1]).min(s[2]);
-        let hi = s[0].max(s[1]).max(s[2]);
-        let rx1 = (region.x0 + region.w - 1) as f64;
-        let ry1 = (region.y0 + region.h - 1) as f64;
-        let x0 = lo.x.ceil().max(region.x0 as f64);
-        let y0 = lo.y.ceil().max(region.y0 as f64);
-        let x1 = hi.x.floor().min(rx1);
-        let y1 = hi.y.floor().min(ry1);
-        if x1 < x0 || y1 < y0 {
-            continue;
-        }
+        let Some([x0, y0, x1, y1]) = pixel_box(&s, region) else {
+            return;
+        };
         out.push(Tri {
-            s,
-            x0: x0 as i32,
-            y0: y0 as i32,
-            x1: x1 as i32,
-            y1: y1 as i32,
-            n,
+            e: [
+                Edge::new(s[0], s[1]),
+                Edge::new(s[1], s[2]),
+                Edge::new(s[2], s[0]),
+            ],
+            x0,
+            y0,
+            x1,
+            y1,
             nd,
+            abc,
             object,
             tri,
         });
+    };
+    if let Some(s) = s {
+        push(s);
+        return;
+    }
+    // Sutherland-Hodgman against z >= near, then a fan over what is kept.
+    let mut poly = [DVec3::ZERO; 4];
+    let mut len = 0;
+    for i in 0..3 {
+        let (a, b) = (q[i], q[(i + 1) % 3]);
+        let (ina, inb) = (a.z >= near, b.z >= near);
+        if ina {
+            poly[len] = a;
+            len += 1;
+        }
+        if ina != inb {
+            let t = (near - a.z) / (b.z - a.z);
+            poly[len] = a + (b - a) * t;
+            len += 1;
+        }
+    }
+    for i in 1..len.saturating_sub(1) {
+        push([screen(poly[0]), screen(poly[i]), screen(poly[i + 1])]);
     }
 }
 
@@ -225,7 +280,25 @@ impl<'a> Placed<'a> {
     /// Sets up every drawn triangle of this object (`object` = its scene index) for `k`,
     /// `region`, in triangle order.
     fn triangles(&self, k: &Intrinsics, region: Region, object: u32, out: &mut Vec<Tri>) {
+        // Each vertex is projected once; those not in front of the near plane are cut.
+        let near = NEAR as f64;
+        let screen: Vec<Option<DVec2>> = self
+            .cam
+            .iter()
+            .map(|v| {
+                let v = v.as_dvec3();
+                (v.z > near).then(|| DVec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy))
+            })
+            .collect();
         for (ti, t) in self.mesh.prep.indices.iter().enumerate() {
+            let s = match t.map(|i| screen[i as usize]) {
+                [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+                _ => None,
+            };
+            // Most triangles of a detailed model hold no pixel centre: reject them first.
+            if s.is_some_and(|s| pixel_box(&s, region).is_none()) {
+                continue;
+            }
             let p = t.map(|i| self.cam[i as usize]);
             if let Some(side) = self.cull {
                 // Outward normal; the triangle faces away when it points away from the camera.
@@ -238,7 +311,7 @@ impl<'a> Placed<'a> {
                     continue;
                 }
             }
-            setup(k, region, p, object, ti as u32, out);
+            setup(k, region, p, s, (object, ti as u32), out);
         }
     }
 }
@@ -247,7 +320,6 @@ impl<'a> Placed<'a> {
 /// column `x0`: per pixel the nearest planar z and, when `keys` is given, the (object + 1,
 /// triangle) it came from. Ties keep the first drawn triangle.
 fn draw<'t>(
-    k: &Intrinsics,
     tris: impl IntoIterator<Item = &'t Tri>,
     (x0, y0, w, rows): (i32, i32, usize, i32),
     z: &mut [f32],
@@ -258,12 +330,12 @@ fn draw<'t>(
         let yb = t.y1.min(y0 + rows - 1);
         for y in ya..=yb {
             let row = (y - y0) as usize * w;
-            for x in t.x0..=t.x1 {
+            for x in t.x0.max(x0)..=t.x1.min(x0 + w as i32 - 1) {
                 let p = DVec2::new(x as f64, y as f64);
                 if !t.covers(p) {
                     continue;
                 }
-                let Some(d) = t.depth(ray(k, p.x, p.y)) else {
+                let Some(d) = t.depth(p) else {
                     continue;
                 };
                 let d = d as f32;
@@ -303,7 +375,59 @@ impl RasterRenderer {
             .collect()
     }
 
-    fn frame(&self, scene: &RenderScene, placed: &[Placed]) -> (Frame, [(&'static str, f64); 3]) {
+    /// The frame, and the silhouettes of the first `silhouettes_of` objects: every object is
+    /// transformed and set up for the image once, then the frame's bands and the silhouettes
+    /// run side by side.
+    fn frame_and_silhouettes(
+        &mut self,
+        scene: &RenderScene,
+        silhouettes_of: usize,
+        canvas_scale: u32,
+    ) -> Result<(Frame, Vec<Silhouette>), RenderError> {
+        let mut clock = std::time::Instant::now();
+        validate_scene(scene, self.meshes.len())?;
+        canvas(&scene.camera, canvas_scale)?;
+        let placed = self.place(scene, scene.objects.len());
+        let tris: Vec<Vec<Tri>> = placed
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| Self::image_tris(scene, p, i))
+            .collect();
+        let setup = clock.elapsed().as_secs_f64();
+        clock = std::time::Instant::now();
+        let n_sil = silhouettes_of.min(placed.len());
+        let ((frame, phases), sils) = rayon::join(
+            || self.frame(scene, &placed, &tris),
+            || self.silhouettes(scene, &placed[..n_sil], Some(&tris), canvas_scale),
+        );
+        let both = clock.elapsed().as_secs_f64();
+        self.times
+            .add("raster: transform + set up (objects)", setup);
+        for (name, s) in phases {
+            self.times.add(name, s);
+        }
+        self.times
+            .add("raster: frame and silhouettes side by side", both);
+        Ok((frame, sils?))
+    }
+
+    /// Object `i`'s triangles set up for the image, clipped to its region there.
+    fn image_tris(scene: &RenderScene, placed: &Placed, i: usize) -> Vec<Tri> {
+        let k = scene.camera;
+        let mut out = Vec::new();
+        if let Some(r) = object_region(&k, &placed.mesh.prep, &scene.objects[i].pose) {
+            placed.triangles(&k, r, i as u32, &mut out);
+        }
+        out
+    }
+
+    /// The frame from every object's image triangles (`tris[i]`, [`Self::image_tris`]).
+    fn frame(
+        &self,
+        scene: &RenderScene,
+        placed: &[Placed],
+        tris: &[Vec<Tri>],
+    ) -> (Frame, [(&'static str, f64); 2]) {
         let mut clock = std::time::Instant::now();
         let lap = |clock: &mut std::time::Instant| {
             let s = clock.elapsed().as_secs_f64();
@@ -312,29 +436,15 @@ impl RasterRenderer {
         };
         let k = scene.camera;
         let (w, h) = (k.width as usize, k.height as usize);
-        // Set up each object's triangles where its box meets the image.
-        let per_object: Vec<Vec<Tri>> = placed
-            .par_iter()
-            .enumerate()
-            .map(|(i, p)| {
-                let mut out = Vec::new();
-                let o = &scene.objects[i];
-                if let Some(r) = object_region(&k, &p.mesh.prep, &o.pose) {
-                    p.triangles(&k, r, i as u32, &mut out);
-                }
-                out
-            })
-            .collect();
         // Bin them into bands of rows, in scene and triangle order.
         let bands = k.height.div_ceil(BAND_ROWS) as usize;
         let mut binned: Vec<Vec<&Tri>> = vec![Vec::new(); bands];
-        for t in per_object.iter().flatten() {
+        for t in tris.iter().flatten() {
             let (b0, b1) = (t.y0 as u32 / BAND_ROWS, t.y1 as u32 / BAND_ROWS);
             for b in b0..=b1 {
                 binned[b as usize].push(t);
             }
         }
-        let setup_s = lap(&mut clock);
         let mut z = vec![f32::INFINITY; w * h];
         let mut keys = vec![(0u32, 0u32); w * h];
         let band_len = w * BAND_ROWS as usize;
@@ -345,7 +455,7 @@ impl RasterRenderer {
             .for_each(|(b, ((z, keys), tris))| {
                 let rows = (z.len() / w) as i32;
                 let y0 = b as i32 * BAND_ROWS as i32;
-                draw(&k, tris.iter().copied(), (0, y0, w, rows), z, Some(keys));
+                draw(tris.iter().copied(), (0, y0, w, rows), z, Some(keys));
             });
         let raster_s = lap(&mut clock);
         // Shade each seen pixel once.
@@ -405,40 +515,61 @@ impl RasterRenderer {
         (
             frame,
             [
-                ("raster frame: transform + set up + bin", setup_s),
-                ("raster frame: coverage + depth (bands)", raster_s),
+                ("raster frame: bin + coverage + depth (bands)", raster_s),
                 ("raster frame: shade seen pixels (rows)", shade_s),
             ],
         )
     }
 
+    /// The silhouettes of `placed` (the first objects of `scene`). An object wholly inside
+    /// the image ([`region_inside_image`]) is drawn from its image triangles (`image[i]`
+    /// when given, else set up here): its silhouette on any canvas is its image silhouette.
+    /// Every other object is set up on the `canvas_scale` canvas.
     fn silhouettes(
         &self,
         scene: &RenderScene,
         placed: &[Placed],
+        image: Option<&[Vec<Tri>]>,
         canvas_scale: u32,
     ) -> Result<Vec<Silhouette>, RenderError> {
-        let (ck, ox, oy) = canvas(&scene.camera, canvas_scale)?;
+        let k = scene.camera;
+        let (ck, ox, oy) = canvas(&k, canvas_scale)?;
         Ok(placed
             .par_iter()
             .enumerate()
             .map(|(i, p)| {
                 let o = &scene.objects[i];
-                let region = object_region(&ck, &p.mesh.prep, &o.pose);
-                let mut zs = Vec::new();
-                if let Some(r) = region {
-                    let mut tris = Vec::new();
-                    p.triangles(&ck, r, i as u32, &mut tris);
-                    zs = vec![f32::INFINITY; (r.w * r.h) as usize];
+                let depth_in = |r: Region, tris: &[Tri]| {
+                    let mut zs = vec![f32::INFINITY; (r.w * r.h) as usize];
                     let target = (r.x0 as i32, r.y0 as i32, r.w as usize, r.h as i32);
-                    draw(&ck, &tris, target, &mut zs, None);
+                    draw(tris, target, &mut zs, None);
                     for z in &mut zs {
                         if !z.is_finite() {
                             *z = 0.0;
                         }
                     }
+                    zs
+                };
+                if let Some(r) = region_inside_image(&k, &p.mesh.prep, &o.pose, NEAR) {
+                    let own;
+                    let tris = match image {
+                        Some(t) => &t[i],
+                        None => {
+                            own = Self::image_tris(scene, p, i);
+                            &own
+                        }
+                    };
+                    let zs = depth_in(r, tris);
+                    return silhouette_from_region(i, o.instance_id, &k, Some(r), &zs, 0, 0);
                 }
-                silhouette_from_region(i, o.instance_id, &scene.camera, region, &zs, ox, oy)
+                let region = object_region(&ck, &p.mesh.prep, &o.pose);
+                let mut zs = Vec::new();
+                if let Some(r) = region {
+                    let mut tris = Vec::new();
+                    p.triangles(&ck, r, i as u32, &mut tris);
+                    zs = depth_in(r, &tris);
+                }
+                silhouette_from_region(i, o.instance_id, &k, region, &zs, ox, oy)
             })
             .collect())
     }
@@ -502,12 +633,7 @@ impl Renderer for RasterRenderer {
     }
 
     fn render(&mut self, scene: &RenderScene) -> Result<Frame, RenderError> {
-        validate_scene(scene, self.meshes.len())?;
-        let placed = self.place(scene, scene.objects.len());
-        let (frame, phases) = self.frame(scene, &placed);
-        for (name, s) in phases {
-            self.times.add(name, s);
-        }
+        let (frame, _) = self.frame_and_silhouettes(scene, 0, 1)?;
         Ok(frame)
     }
 
@@ -519,7 +645,7 @@ impl Renderer for RasterRenderer {
         let clock = std::time::Instant::now();
         validate_scene(scene, self.meshes.len())?;
         let placed = self.place(scene, scene.objects.len());
-        let out = self.silhouettes(scene, &placed, canvas_scale);
+        let out = self.silhouettes(scene, &placed, None, canvas_scale);
         self.times
             .add("raster silhouettes", clock.elapsed().as_secs_f64());
         out
@@ -531,17 +657,7 @@ impl Renderer for RasterRenderer {
         silhouettes_of: usize,
         canvas_scale: u32,
     ) -> Result<(Frame, Vec<Silhouette>), RenderError> {
-        validate_scene(scene, self.meshes.len())?;
-        let placed = self.place(scene, scene.objects.len());
-        let n_sil = silhouettes_of.min(placed.len());
-        let ((frame, phases), sils) = rayon::join(
-            || self.frame(scene, &placed),
-            || self.silhouettes(scene, &placed[..n_sil], canvas_scale),
-        );
-        for (name, s) in phases {
-            self.times.add(name, s);
-        }
-        Ok((frame, sils?))
+        self.frame_and_silhouettes(scene, silhouettes_of, canvas_scale)
     }
 
     fn take_phase_times(&mut self) -> PhaseTimes {
@@ -568,7 +684,8 @@ mod tests {
             // Set up directly in screen space through a unit camera at z = 1.
             let k = Intrinsics::new(1.0, 1.0, 0.0, 0.0, 64, 64).unwrap();
             let p = [a, b, c].map(|s| Vec3::new(s.x as f32, s.y as f32, 1.0));
-            setup(&k, region, p, 0, out.len() as u32, &mut out);
+            let n = out.len() as u32;
+            setup(&k, region, p, Some([a, b, c]), (0, n), &mut out);
         };
         for i in 0..n {
             for j in 0..n {
@@ -583,6 +700,33 @@ mod tests {
             }
         }
         out
+    }
+
+    #[test]
+    fn edge_functions_are_exactly_antisymmetric() {
+        let pts = [
+            DVec2::new(0.1, 0.7),
+            DVec2::new(3.3, -2.9),
+            DVec2::new(1e5 + 0.3, 7.0),
+            DVec2::new(-0.0, 1.0 / 3.0),
+        ];
+        for a in pts {
+            for b in pts {
+                if a == b {
+                    continue;
+                }
+                let (ab, ba) = (Edge::new(a, b), Edge::new(b, a));
+                assert_ne!(ab.owns, ba.owns, "{a} {b}");
+                for p in pts.iter().map(|p| *p + DVec2::new(0.37, -1.1)) {
+                    assert_eq!(ab.at(p), -ba.at(p), "{a} {b} {p}");
+                    // The same sign as the plain orientation (which may round differently).
+                    let o = orient(a, b, p);
+                    if o.abs() > 1e-6 * (1.0 + p.length() * (b - a).length()) {
+                        assert_eq!(ab.at(p) > 0.0, o > 0.0);
+                    }
+                }
+            }
+        }
     }
 
     #[test]
@@ -631,14 +775,14 @@ mod tests {
             Vec3::new(0.0, 0.5, -1.0),
         ];
         let mut out = Vec::new();
-        setup(&k, region, p, 0, 0, &mut out);
+        setup(&k, region, p, None, (0, 0), &mut out);
         assert!(!out.is_empty() && out.len() <= 2);
         for t in &out {
             for y in t.y0..=t.y1 {
                 for x in t.x0..=t.x1 {
-                    let d = ray(&k, x as f64, y as f64);
-                    if t.covers(DVec2::new(x as f64, y as f64)) {
-                        let z = t.depth(d).expect("in front");
+                    let p = DVec2::new(x as f64, y as f64);
+                    if t.covers(p) {
+                        let z = t.depth(p).expect("in front");
                         assert!(z >= NEAR as f64 * 0.999, "z {z} at ({x}, {y})");
                     }
                 }
@@ -647,7 +791,7 @@ mod tests {
         // Wholly behind the near plane: nothing.
         let behind = p.map(|v| Vec3::new(v.x, v.y, 0.005));
         let mut none = Vec::new();
-        setup(&k, region, behind, 0, 0, &mut none);
+        setup(&k, region, behind, None, (0, 0), &mut none);
         assert!(none.is_empty());
     }
 }
