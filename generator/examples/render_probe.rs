@@ -6,11 +6,12 @@
 //! triangles per model (default 2000, the ~20k-triangle bench scene; 0 = the full models, the
 //! ~245k scene), `OBJS` objects per scene (default 10), `FRAMES` frames a round (default 40),
 //! `VIS=0` forces the forward main pass instead of the visibility buffer, `CULL=0` turns
-//! culling of closed meshes' inward faces off. Besides wall time it
+//! culling of closed meshes' inward faces off, `BACKEND=raster` measures the CPU rasterizer
+//! instead (`TRIS`, `OBJS`, `FRAMES` and `CULL` apply). Besides wall time it
 //! prints the process's CPU time a frame (all threads, llvmpipe's included, from
 //! /proc/self/stat), which moves less than wall time when other processes load the machine.
 use bico_generator::job::bench;
-use bico_generator::render::{Renderer, WgpuRenderer};
+use bico_generator::render::{RasterRenderer, Renderer, WgpuRenderer};
 use std::time::Instant;
 
 fn env_or(name: &str, default: usize) -> usize {
@@ -46,21 +47,31 @@ fn main() {
         meshes.iter().map(|m| bench::decimate(m, per)).collect()
     };
     let tris: usize = scene_meshes.iter().map(|m| m.indices.len()).sum();
-    let mut r = WgpuRenderer::new().expect("a wgpu adapter");
-    let vis = r.set_visibility_buffer(std::env::var("VIS").map_or(true, |v| v != "0"));
-    let cull = r.set_culling(std::env::var("CULL").map_or(true, |v| v != "0"));
-    println!(
-        "{}, {} main pass, culling {}, {tris} triangles, {objs} objects",
-        r.backend_name(),
-        if vis { "visibility-buffer" } else { "forward" },
-        if cull { "on" } else { "off" }
-    );
-    r.set_meshes(&scene_meshes).expect("meshes");
+    let cull_on = std::env::var("CULL").map_or(true, |v| v != "0");
     let cam = bench::bench_camera();
-    if std::env::var("ALT").is_ok_and(|v| v == "cull") {
-        alternate(&mut r, &scene_meshes, cam, objs, n);
-        return;
-    }
+    let mut r: Box<dyn Renderer> = if std::env::var("BACKEND").is_ok_and(|v| v == "raster") {
+        let mut r = RasterRenderer::new();
+        r.set_culling(cull_on);
+        println!("{}, {tris} triangles, {objs} objects", r.backend_name());
+        Box::new(r)
+    } else {
+        let mut r = WgpuRenderer::new().expect("a wgpu adapter");
+        let vis = r.set_visibility_buffer(std::env::var("VIS").map_or(true, |v| v != "0"));
+        let cull = r.set_culling(cull_on);
+        println!(
+            "{}, {} main pass, culling {}, {tris} triangles, {objs} objects",
+            r.backend_name(),
+            if vis { "visibility-buffer" } else { "forward" },
+            if cull { "on" } else { "off" }
+        );
+        if std::env::var("ALT").is_ok_and(|v| v == "cull") {
+            r.set_meshes(&scene_meshes).expect("meshes");
+            alternate(&mut r, &scene_meshes, cam, objs, n);
+            return;
+        }
+        Box::new(r)
+    };
+    r.set_meshes(&scene_meshes).expect("meshes");
     for mode in 0..2 {
         for rep in 0..2 {
             let t = Instant::now();

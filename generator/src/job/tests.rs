@@ -143,6 +143,52 @@ fn output_is_identical_for_one_and_two_jobs_and_after_a_resume() {
     assert_same(a.path(), c.path());
 }
 
+/// The CPU rasterizer writes a valid dataset, byte-identical for one and two jobs, whose
+/// visible masks agree with the ray caster's almost pixel for pixel.
+#[test]
+fn raster_backend_writes_a_valid_deterministic_dataset() {
+    let r = recipe(TINY);
+    let (a, b, c) = (
+        tempfile::tempdir().unwrap(),
+        tempfile::tempdir().unwrap(),
+        tempfile::tempdir().unwrap(),
+    );
+    let raster = |out: &Path, jobs| JobOptions {
+        backend: Backend::Raster,
+        ..opts(out, jobs)
+    };
+    let s = run(&r, Path::new("t"), &raster(a.path(), 1), &quiet).unwrap();
+    assert!(s.backend.starts_with("raster"), "{}", s.backend);
+    assert_eq!(s.frames_written, 5);
+    let problems = bop::validate(a.path());
+    assert!(!bop::validate::has_errors(&problems), "{problems:#?}");
+    run(&r, Path::new("t"), &raster(b.path(), 2), &quiet).unwrap();
+    assert_same(a.path(), b.path());
+    run(&r, Path::new("t"), &opts(c.path(), 1), &quiet).unwrap();
+    let (fa, fc) = (files(a.path()), files(c.path()));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fc.keys().collect::<Vec<_>>());
+    let (mut px, mut differ) = (0usize, 0usize);
+    for (k, v) in &fa {
+        if !k.to_string_lossy().contains("mask_visib") {
+            continue;
+        }
+        let ma = image::load_from_memory(v).unwrap().to_luma8();
+        let mc = image::load_from_memory(&fc[k]).unwrap().to_luma8();
+        px += ma.as_raw().iter().filter(|&&m| m > 0).count();
+        differ += ma
+            .as_raw()
+            .iter()
+            .zip(mc.as_raw())
+            .filter(|(x, y)| x != y)
+            .count();
+    }
+    assert!(px > 1000, "only {px} visible mask pixels");
+    assert!(
+        (differ as f64) <= 0.005 * px as f64,
+        "{differ} of {px} visible mask pixels differ from the ray caster's"
+    );
+}
+
 #[test]
 fn shards_are_disjoint_and_merge_into_the_one_shot_run() {
     let r = recipe(TINY);

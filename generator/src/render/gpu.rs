@@ -298,6 +298,8 @@ pub struct WgpuRenderer {
     /// The one readback buffer of a submission and its size in bytes (grown on demand).
     readback: Option<(wgpu::Buffer, u64)>,
     times: super::PhaseTimes,
+    /// The adapter is a software rasterizer (llvmpipe, WARP, SwiftShader).
+    software: bool,
 }
 
 fn padded_row(bytes: u32) -> u32 {
@@ -338,6 +340,7 @@ impl WgpuRenderer {
         };
         let info = adapter.get_info();
         let name = format!("wgpu ({}, {:?})", info.name, info.backend);
+        let software = info.device_type == wgpu::DeviceType::Cpu;
         let fold_ok = adapter
             .get_downlevel_capabilities()
             .flags
@@ -700,6 +703,7 @@ impl WgpuRenderer {
             atlas: None,
             readback: None,
             times: Default::default(),
+            software,
         })
     }
 
@@ -736,6 +740,12 @@ impl WgpuRenderer {
     pub(crate) fn culls(&self, o: &super::RenderObject) -> bool {
         let m = &self.meshes[o.mesh_index];
         self.cull && m.closed && box_in_front(&m.prep, &o.pose, NEAR)
+    }
+
+    /// Whether the adapter is a software rasterizer on the CPU (where the
+    /// [`super::RasterRenderer`] is faster).
+    pub fn is_software(&self) -> bool {
+        self.software
     }
 
     pub fn uses_visibility_buffer(&self) -> bool {

@@ -1,6 +1,8 @@
-//! Off-screen rendering of RGB-D frames with exact ground truth: one [`Renderer`] trait, two
-//! backends (wgpu, and a CPU ray caster used as the oracle and as the fallback when no GPU
-//! adapter exists), the same outputs per frame.
+//! Off-screen rendering of RGB-D frames with exact ground truth: one [`Renderer`] trait, the
+//! same outputs per frame from three backends: wgpu; a CPU ray caster ([`CpuRenderer`]), the
+//! oracle of the tests and the fallback when no GPU adapter exists; and a CPU rasterizer
+//! ([`RasterRenderer`]), the fast choice on a machine without a GPU, held to the oracle by the
+//! same cross-checks as wgpu.
 //!
 //! Conventions, shared by both backends and the rest of bico:
 //! - OpenCV camera axes (x right, y down, z forward); poses map model to camera, metres.
@@ -290,7 +292,8 @@ impl PhaseTimes {
     }
 }
 
-/// Which backend to use.
+/// Which backend to use. [`Backend::Auto`] takes wgpu whenever an adapter exists, a software
+/// one included (it then warns that [`Backend::Raster`] is faster on such a machine).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Backend {
     /// wgpu; an error when no adapter exists.
@@ -312,7 +315,16 @@ pub fn create_renderer(backend: Backend) -> Result<Box<dyn Renderer>, RenderErro
         Backend::Raster => Box::new(RasterRenderer::new()),
         Backend::Wgpu => Box::new(WgpuRenderer::new()?),
         Backend::Auto => match WgpuRenderer::new() {
-            Ok(r) => Box::new(r),
+            Ok(r) => {
+                if r.is_software() {
+                    tracing::warn!(
+                        "{} is a software rasterizer: `--backend raster` (the CPU rasterizer) \
+                         renders the same frames faster on this machine",
+                        r.backend_name()
+                    );
+                }
+                Box::new(r)
+            }
             Err(e) => {
                 tracing::info!("no wgpu adapter ({e}); falling back to the CPU renderer");
                 Box::new(CpuRenderer::new())

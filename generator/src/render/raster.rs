@@ -46,6 +46,9 @@ pub struct RasterRenderer {
     meshes: Vec<RasterMesh>,
     cull: bool,
     times: PhaseTimes,
+    /// The frame's depth and (object + 1, triangle) buffers, kept between frames so that a
+    /// steady run does not fault fresh pages in every frame.
+    scratch: (Vec<f32>, Vec<(u32, u32)>),
 }
 
 impl Default for RasterRenderer {
@@ -65,14 +68,16 @@ struct Placed<'a> {
     cull: Option<Outward>,
 }
 
-/// One directed edge `a → b` of a set-up triangle. Its edge function is computed from the
-/// lexicographically smaller end `lo` (`d = hi − lo`, `sign` −1 when `a` is the larger end),
-/// so that the two directions of an edge give exactly opposite values at every point.
+/// One directed edge `a → b` of a set-up triangle: its edge function `ex·x + ey·y + e0`,
+/// twice the signed area of `(a, b, p)`. The coefficients come from the lexicographically
+/// smaller end `lo` and `d = hi − lo`, times `sign` (−1 when `a` is the larger end), so the two
+/// directions of an edge have exactly opposite coefficients and give exactly opposite values
+/// at every point (IEEE rounding is symmetric), whatever rounding the value itself carries.
 #[derive(Clone, Copy)]
 struct Edge {
-    lo: DVec2,
-    d: DVec2,
-    sign: f64,
+    ex: f64,
+    ey: f64,
+    e0: f64,
     /// [`owns_edge`]`(a, b)`.
     owns: bool,
 }
@@ -84,18 +89,33 @@ impl Edge {
         } else {
             (b, a, -1.0)
         };
+        let d = hi - lo;
         Edge {
-            lo,
-            d: hi - lo,
-            sign,
+            ex: -sign * d.y,
+            ey: sign * d.x,
+            e0: sign * (d.y * lo.x - d.x * lo.y),
             owns: owns_edge(a, b),
         }
     }
 
-    /// Twice the signed area of `(a, b, p)`, canonical (see the type).
+    /// The part of the edge function that is constant along row `y`.
     #[inline]
+    fn row(&self, y: f64) -> f64 {
+        self.ey * y + self.e0
+    }
+
+    /// Whether the pixel centre at `x` of the row with [`Self::row`] value `r` is on the
+    /// triangle's side of the edge (on the edge: when the edge is owned).
+    #[inline]
+    fn inside(&self, x: f64, r: f64) -> bool {
+        let v = self.ex * x + r;
+        v > 0.0 || (v == 0.0 && self.owns)
+    }
+
+    /// The edge function at `p`.
+    #[cfg(test)]
     fn at(&self, p: DVec2) -> f64 {
-        self.sign * (self.d.x * (p.y - self.lo.y) - self.d.y * (p.x - self.lo.x))
+        self.ex * p.x + self.row(p.y)
     }
 }
 
@@ -132,13 +152,10 @@ fn owns_edge(a: DVec2, b: DVec2) -> bool {
 }
 
 impl Tri {
-    /// Whether pixel centre `p` is covered.
-    #[inline]
+    /// Whether pixel centre `p` is covered (the test of [`draw`]'s inner loop).
+    #[cfg(test)]
     fn covers(&self, p: DVec2) -> bool {
-        self.e.iter().all(|e| {
-            let v = e.at(p);
-            v > 0.0 || (v == 0.0 && e.owns)
-        })
+        self.e.iter().all(|e| e.inside(p.x, e.row(p.y)))
     }
 
     /// Planar z where the ray through pixel centre `p` meets the triangle's plane, if in
@@ -330,9 +347,14 @@ fn draw<'t>(
         let yb = t.y1.min(y0 + rows - 1);
         for y in ya..=yb {
             let row = (y - y0) as usize * w;
+            let yf = y as f64;
+            let r = t.e.map(|e| e.row(yf));
             for x in t.x0.max(x0)..=t.x1.min(x0 + w as i32 - 1) {
-                let p = DVec2::new(x as f64, y as f64);
-                if !t.covers(p) {
+                let p = DVec2::new(x as f64, yf);
+                if !(t.e[0].inside(p.x, r[0])
+                    && t.e[1].inside(p.x, r[1])
+                    && t.e[2].inside(p.x, r[2]))
+                {
                     continue;
                 }
                 let Some(d) = t.depth(p) else {
@@ -358,6 +380,7 @@ impl RasterRenderer {
             meshes: Vec::new(),
             cull: true,
             times: PhaseTimes::default(),
+            scratch: (Vec::new(), Vec::new()),
         }
     }
 
@@ -387,6 +410,7 @@ impl RasterRenderer {
         let mut clock = std::time::Instant::now();
         validate_scene(scene, self.meshes.len())?;
         canvas(&scene.camera, canvas_scale)?;
+        let mut scratch = std::mem::take(&mut self.scratch);
         let placed = self.place(scene, scene.objects.len());
         let tris: Vec<Vec<Tri>> = placed
             .par_iter()
@@ -397,9 +421,11 @@ impl RasterRenderer {
         clock = std::time::Instant::now();
         let n_sil = silhouettes_of.min(placed.len());
         let ((frame, phases), sils) = rayon::join(
-            || self.frame(scene, &placed, &tris),
-            || self.silhouettes(scene, &placed[..n_sil], Some(&tris), canvas_scale),
+            || Self::frame(scene, &placed, &tris, &mut scratch),
+            || Self::silhouettes(scene, &placed[..n_sil], Some(&tris), canvas_scale),
         );
+        drop((placed, tris));
+        self.scratch = scratch;
         let both = clock.elapsed().as_secs_f64();
         self.times
             .add("raster: transform + set up (objects)", setup);
@@ -423,10 +449,10 @@ impl RasterRenderer {
 
     /// The frame from every object's image triangles (`tris[i]`, [`Self::image_tris`]).
     fn frame(
-        &self,
         scene: &RenderScene,
         placed: &[Placed],
         tris: &[Vec<Tri>],
+        scratch: &mut (Vec<f32>, Vec<(u32, u32)>),
     ) -> (Frame, [(&'static str, f64); 2]) {
         let mut clock = std::time::Instant::now();
         let lap = |clock: &mut std::time::Instant| {
@@ -445,8 +471,11 @@ impl RasterRenderer {
                 binned[b as usize].push(t);
             }
         }
-        let mut z = vec![f32::INFINITY; w * h];
-        let mut keys = vec![(0u32, 0u32); w * h];
+        let (z, keys) = scratch;
+        z.clear();
+        z.resize(w * h, f32::INFINITY);
+        keys.clear();
+        keys.resize(w * h, (0, 0));
         let band_len = w * BAND_ROWS as usize;
         z.par_chunks_mut(band_len)
             .zip(keys.par_chunks_mut(band_len))
@@ -526,7 +555,6 @@ impl RasterRenderer {
     /// when given, else set up here): its silhouette on any canvas is its image silhouette.
     /// Every other object is set up on the `canvas_scale` canvas.
     fn silhouettes(
-        &self,
         scene: &RenderScene,
         placed: &[Placed],
         image: Option<&[Vec<Tri>]>,
@@ -645,7 +673,7 @@ impl Renderer for RasterRenderer {
         let clock = std::time::Instant::now();
         validate_scene(scene, self.meshes.len())?;
         let placed = self.place(scene, scene.objects.len());
-        let out = self.silhouettes(scene, &placed, None, canvas_scale);
+        let out = Self::silhouettes(scene, &placed, None, canvas_scale);
         self.times
             .add("raster silhouettes", clock.elapsed().as_secs_f64());
         out
