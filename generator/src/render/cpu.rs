@@ -8,8 +8,8 @@
 //! approximate geometry (no rasterisation shortcuts): it is the ground truth.
 
 use super::{
-    canvas, object_region, prepare_mesh, sample_texture, shade, silhouette_from_region,
-    validate_scene, Frame, PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
+    canvas, object_region, prepare_mesh, silhouette_from_region, validate_scene, Frame,
+    PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
 };
 use bico_dataset::{DepthMap, Intrinsics};
 use glam::{Mat3, Vec3};
@@ -138,21 +138,7 @@ impl CpuRenderer {
         let pc = d * hit.z; // camera-frame hit point
         let pm = p.r_inv * (pc - p.t);
         let (w0, w1, w2) = barycentric(a, b, c, pm);
-        let [i0, i1, i2] = tri.map(|i| i as usize);
-        let nm = prep.normals[i0] * w0 + prep.normals[i1] * w1 + prep.normals[i2] * w2;
-        let mut n = (p.normal_m * nm).normalize_or_zero();
-        if n.dot(-pc) < 0.0 {
-            n = -n;
-        }
-        let albedo = if let Some(tex) = &prep.texture {
-            let uv = prep.uvs[i0] * w0 + prep.uvs[i1] * w1 + prep.uvs[i2] * w2;
-            sample_texture(tex, uv)
-        } else {
-            let al = |i: usize| Vec3::from(prep.albedo[i]);
-            (al(i0) * w0 + al(i1) * w1 + al(i2) * w2).to_array()
-        };
-        let lin = shade(scene, pc, n, albedo);
-        (lin.map(super::linear_to_srgb), n)
+        super::surface_colour(scene, prep, tri, [w0, w1, w2], pc, p.normal_m)
     }
 }
 

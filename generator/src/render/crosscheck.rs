@@ -696,25 +696,11 @@ fn wgpu_culling_changes_no_pixel() {
                 continue;
             }
             gpu.set_culling(false);
-            let (fa, sa) = gpu.render_with_silhouettes(scene, n, 3).unwrap();
+            let off = gpu.render_with_silhouettes(scene, n, 3).unwrap();
             gpu.set_culling(true);
-            let (fb, sb) = gpu.render_with_silhouettes(scene, n, 3).unwrap();
-            let p = frame_diff(&scene.camera, &fa, &fb, 1e-5);
-            eprintln!("culling off vs on, {name} (vis {vis}, {culled} of {n} culled): {p:?}");
-            assert!(p.foreground > 0, "{name}: nothing rendered");
-            assert!(fa.instance == fb.instance, "{name}: ids differ: {p:?}");
-            assert!(p.depth_agree >= 0.9999, "{name}: {p:?}");
-            assert!(p.colour_mean <= 0.01, "{name}: {p:?}");
-            assert!(p.normal_mean <= 1e-3, "{name}: {p:?}");
-            // The same pixels, and depths within the written depth's 0.1 mm step: at a grazing
-            // edge pixel the dropped back face's interpolated z can undercut the front face's
-            // by rounding (tens of µm where z changes fast across the pixel).
-            let d = silhouette_diff(&sa, &sb);
-            eprintln!("  silhouettes: {d:?}");
-            assert!(
-                d.count_rel == 0.0 && d.bbox == 0 && d.mask_px == 0 && d.depth <= 1e-4,
-                "{name}: silhouettes {d:?}"
-            );
+            let on = gpu.render_with_silhouettes(scene, n, 3).unwrap();
+            let name = format!("{name} (vis {vis}, {culled} of {n} culled)");
+            assert_culling_changed_nothing(&name, scene, &off, &on);
         }
         culled
     };
@@ -754,6 +740,32 @@ fn wgpu_culling_changes_no_pixel() {
         let c = check(&mut gpu, &format!("bench decimated {f}"), &scene);
         assert!(c > 0, "no decimated bench model was culled");
     }
+}
+
+/// Culling inward faces (`on`) against drawing every triangle (`off`), frames and silhouettes
+/// of one scene: the same ids and silhouette pixels; depth, colour and normals to rounding.
+fn assert_culling_changed_nothing(
+    name: &str,
+    scene: &RenderScene,
+    (fa, sa): &(Frame, Vec<Silhouette>),
+    (fb, sb): &(Frame, Vec<Silhouette>),
+) {
+    let p = frame_diff(&scene.camera, fa, fb, 1e-5);
+    eprintln!("culling off vs on, {name}: {p:?}");
+    assert!(p.foreground > 0, "{name}: nothing rendered");
+    assert!(fa.instance == fb.instance, "{name}: ids differ: {p:?}");
+    assert!(p.depth_agree >= 0.9999, "{name}: {p:?}");
+    assert!(p.colour_mean <= 0.01, "{name}: {p:?}");
+    assert!(p.normal_mean <= 1e-3, "{name}: {p:?}");
+    // The same pixels, and depths within the written depth's 0.1 mm step: at a grazing edge
+    // pixel the dropped back face's interpolated z can undercut the front face's by rounding
+    // (tens of µm where z changes fast across the pixel).
+    let d = silhouette_diff(sa, sb);
+    eprintln!("  silhouettes: {d:?}");
+    assert!(
+        d.count_rel == 0.0 && d.bbox == 0 && d.mask_px == 0 && d.depth <= 1e-4,
+        "{name}: silhouettes {d:?}"
+    );
 }
 
 /// Only the box around the objects is read back; every other pixel, and an empty scene's
@@ -857,21 +869,11 @@ fn raster_culling_threads_and_combined_call_change_nothing() {
     let check = |r: &mut RasterRenderer, name: &str, scene: &RenderScene| {
         let n = scene.objects.len();
         r.set_culling(false);
-        let (fa, sa) = r.render_with_silhouettes(scene, n, 3).unwrap();
+        let off = r.render_with_silhouettes(scene, n, 3).unwrap();
         r.set_culling(true);
-        let (fb, sb) = r.render_with_silhouettes(scene, n, 3).unwrap();
-        let p = frame_diff(&scene.camera, &fa, &fb, 1e-5);
-        eprintln!("raster culling off vs on, {name}: {p:?}");
-        assert!(p.foreground > 0, "{name}: nothing rendered");
-        assert!(fa.instance == fb.instance, "{name}: ids differ: {p:?}");
-        assert!(p.depth_agree >= 0.9999, "{name}: {p:?}");
-        assert!(p.colour_mean <= 0.01, "{name}: {p:?}");
-        assert!(p.normal_mean <= 1e-3, "{name}: {p:?}");
-        let d = silhouette_diff(&sa, &sb);
-        assert!(
-            d.count_rel == 0.0 && d.bbox == 0 && d.mask_px == 0 && d.depth <= 1e-4,
-            "{name}: silhouettes {d:?}"
-        );
+        let on = r.render_with_silhouettes(scene, n, 3).unwrap();
+        assert_culling_changed_nothing(&format!("raster {name}"), scene, &off, &on);
+        let (fb, sb) = on;
         // One thread and three threads: the same bytes.
         for threads in [1, 3] {
             let pool = rayon::ThreadPoolBuilder::new()

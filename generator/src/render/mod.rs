@@ -881,6 +881,35 @@ pub fn shade(scene: &RenderScene, p: Vec3, n: Vec3, albedo: [f32; 3]) -> [f32; 3
     out.to_array()
 }
 
+/// The 8-bit sRGB colour and the camera-frame unit normal (turned towards the camera) of the
+/// surface point `pc` (camera frame) of triangle `tri` of `prep` with barycentric weights `w`:
+/// interpolated normal (through the normal matrix `nm`), texture or vertex albedo, [`shade`].
+/// The CPU backends' common last step.
+pub(crate) fn surface_colour(
+    scene: &RenderScene,
+    prep: &PreparedMesh,
+    tri: [u32; 3],
+    w: [f32; 3],
+    pc: Vec3,
+    nm: glam::Mat3,
+) -> ([u8; 3], Vec3) {
+    let [i0, i1, i2] = tri.map(|i| i as usize);
+    let [w0, w1, w2] = w;
+    let normal = prep.normals[i0] * w0 + prep.normals[i1] * w1 + prep.normals[i2] * w2;
+    let mut n = (nm * normal).normalize_or_zero();
+    if n.dot(-pc) < 0.0 {
+        n = -n;
+    }
+    let albedo = if let Some(tex) = &prep.texture {
+        let uv = prep.uvs[i0] * w0 + prep.uvs[i1] * w1 + prep.uvs[i2] * w2;
+        sample_texture(tex, uv)
+    } else {
+        let al = |i: usize| Vec3::from(prep.albedo[i]);
+        (al(i0) * w0 + al(i1) * w1 + al(i2) * w2).to_array()
+    };
+    (shade(scene, pc, n, albedo).map(linear_to_srgb), n)
+}
+
 /// Bilinear texture lookup in linear light with repeat addressing, `uv` with v up (texel row 0
 /// at v = 1), texel centres at half-integers, as a GPU sampler with linear filtering does.
 pub(crate) fn sample_texture(tex: &image::RgbImage, uv: Vec2) -> [f32; 3] {

@@ -14,17 +14,17 @@
 //! - **Culling.** The wgpu backend's rule ([`super::closed_outward`], [`super::box_in_front`]):
 //!   a closed, consistently oriented mesh wholly in front of the near plane skips its inward-
 //!   facing triangles, which can never be the nearest surface.
-//! - **Shading** is [`super::shade`] and [`super::linear_to_srgb`], textures
-//!   [`super::sample_texture`], exactly the CPU reference's; normals are exact f32.
+//! - **Shading** is the CPU reference's own last step ([`super::surface_colour`]: [`super::shade`],
+//!   [`super::linear_to_srgb`], [`super::sample_texture`]); normals are exact f32.
 //! - **Silhouettes**: each object alone, depth only, over its region of the enlarged canvas.
 //!
 //! It is not the oracle: the ray caster ([`super::CpuRenderer`]) is, and the cross-checks hold
 //! this backend to the same agreement figures as the wgpu one.
 
 use super::{
-    box_in_front, canvas, closed_outward, linear_to_srgb, object_region, prepare_mesh,
-    region_inside_image, sample_texture, shade, silhouette_from_region, validate_scene, Frame,
-    Outward, PhaseTimes, PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
+    box_in_front, canvas, closed_outward, object_region, prepare_mesh, region_inside_image,
+    silhouette_from_region, surface_colour, validate_scene, Frame, Outward, PhaseTimes,
+    PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
 };
 use bico_dataset::{DepthMap, Intrinsics, Pose32};
 use glam::{DVec2, DVec3, Mat3, Vec3};
@@ -604,12 +604,11 @@ impl RasterRenderer {
 }
 
 /// Colour and camera-frame normal of triangle `tri` of `p` where the ray `d` (z = 1) meets it
-/// at planar depth `z`: barycentrics of the hit, interpolated attributes, [`shade`].
+/// at planar depth `z`: barycentrics of the hit, then [`surface_colour`].
 fn surface(scene: &RenderScene, p: &Placed, tri: u32, d: DVec3, z: f32) -> ([u8; 3], Vec3) {
     let prep = &p.mesh.prep;
     let t = prep.indices[tri as usize];
-    let [i0, i1, i2] = t.map(|i| i as usize);
-    let [a, b, c] = [i0, i1, i2].map(|i| p.cam[i].as_dvec3());
+    let [a, b, c] = t.map(|i| p.cam[i as usize].as_dvec3());
     let pc = d * z as f64;
     // Barycentrics of the hit by areas in the triangle's plane, clamped to the triangle
     // (the coverage test put the ray inside it; clamping only absorbs rounding).
@@ -625,21 +624,8 @@ fn surface(scene: &RenderScene, p: &Placed, tri: u32, d: DVec3, z: f32) -> ([u8;
             w2 /= sum;
         }
     }
-    let (w0, w1, w2) = ((1.0 - w1 - w2) as f32, w1 as f32, w2 as f32);
-    let nm = prep.normals[i0] * w0 + prep.normals[i1] * w1 + prep.normals[i2] * w2;
-    let pcf = pc.as_vec3();
-    let mut n = (p.nm * nm).normalize_or_zero();
-    if n.dot(-pcf) < 0.0 {
-        n = -n;
-    }
-    let albedo = if let Some(tex) = &prep.texture {
-        let uv = prep.uvs[i0] * w0 + prep.uvs[i1] * w1 + prep.uvs[i2] * w2;
-        sample_texture(tex, uv)
-    } else {
-        let al = |i: usize| Vec3::from(prep.albedo[i]);
-        (al(i0) * w0 + al(i1) * w1 + al(i2) * w2).to_array()
-    };
-    (shade(scene, pcf, n, albedo).map(linear_to_srgb), n)
+    let w = [(1.0 - w1 - w2) as f32, w1 as f32, w2 as f32];
+    surface_colour(scene, prep, t, w, pc.as_vec3(), p.nm)
 }
 
 impl Renderer for RasterRenderer {
