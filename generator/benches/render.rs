@@ -1,11 +1,11 @@
-//! Render throughput: 640×480, 20 objects (~19k triangles), both backends, frames per second
+//! Render throughput: 640×480, 20 objects (~19k triangles), every backend, frames per second
 //! (criterion's "elements/s" with one element per frame); and the `bico bench render` scene (10
 //! real LM-O / YCB-V models from `BICO_REAL_DATA`, ~200k triangles, built-ins without it),
 //! frame + 3×-canvas silhouettes. Run: `cargo bench -p bico-generator --bench render`.
 
 use bico_dataset::{Intrinsics, Pose32};
 use bico_generator::render::{
-    CpuRenderer, Light, RenderObject, RenderScene, Renderer, WgpuRenderer,
+    CpuRenderer, Light, RasterRenderer, RenderObject, RenderScene, Renderer, WgpuRenderer,
 };
 use bico_generator::shapes;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
@@ -46,14 +46,16 @@ fn scene() -> (Vec<bico_dataset::Mesh>, RenderScene) {
 
 fn bench(c: &mut Criterion) {
     let (meshes, s) = scene();
-    let mut backends: Vec<(String, Box<dyn Renderer>)> =
-        vec![("cpu".into(), Box::new(CpuRenderer::new()))];
+    let mut backends: Vec<(String, Box<dyn Renderer>)> = vec![
+        ("cpu".into(), Box::new(CpuRenderer::new())),
+        ("raster".into(), Box::new(RasterRenderer::new())),
+    ];
     match WgpuRenderer::new() {
         Ok(r) => {
             eprintln!("wgpu adapter: {}", r.backend_name());
             backends.push(("wgpu".into(), Box::new(r)));
         }
-        Err(e) => eprintln!("no wgpu adapter ({e}); benching the CPU backend only"),
+        Err(e) => eprintln!("no wgpu adapter ({e}); benching the CPU backends only"),
     }
     let mut g = c.benchmark_group("render_640x480_20obj");
     g.throughput(Throughput::Elements(1));

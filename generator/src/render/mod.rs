@@ -4,7 +4,7 @@
 //! ([`RasterRenderer`]), the fast choice on a machine without a GPU, held to the oracle by the
 //! same cross-checks as wgpu.
 //!
-//! Conventions, shared by both backends and the rest of bico:
+//! Conventions, shared by every backend and the rest of bico:
 //! - OpenCV camera axes (x right, y down, z forward); poses map model to camera, metres.
 //! - Pixel `(u, v)` has its centre at the integer coordinates `(u, v)`: a point projecting to
 //!   `u = 10.0` is sampled by the centre of pixel column 10. The projection is built exactly from
@@ -338,7 +338,7 @@ pub fn create_renderer(backend: Backend) -> Result<Box<dyn Renderer>, RenderErro
 // ---------------------------------------------------------------------------------------------
 // Shared helpers: validation, regions, shading.
 
-/// Per-mesh data both backends derive once in `set_meshes`.
+/// Per-mesh data every backend derives once in `set_meshes`.
 #[derive(Debug, Clone)]
 pub(crate) struct PreparedMesh {
     pub positions: Vec<Vec3>,
