@@ -314,15 +314,14 @@ mod tests {
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
         /// A fronto-parallel box face is seen exactly on the pixels whose centres fall inside
-        /// the projection of its corners, at its exact planar depth, for any intrinsics.
+        /// the projection of its corners, at its exact planar depth, for any intrinsics: by
+        /// the ray caster and by the rasterizer.
         #[test]
         fn face_coverage_follows_the_intrinsics(
             fx in 80.0f64..400.0, fy in 80.0f64..400.0, cx in 5.0f64..35.0, cy in 5.0f64..25.0,
             x in -0.05f32..0.05, y in -0.05f32..0.05, z in 0.5f32..1.5,
         ) {
             let k = Intrinsics::new(fx, fy, cx, cy, 40, 30).unwrap();
-            let mut r = CpuRenderer::new();
-            r.set_meshes(&[shapes::cuboid(Vec3::new(0.06, 0.04, 0.02))]).unwrap();
             let mut scene = RenderScene::new(k);
             scene.normals = false;
             scene.objects.push(RenderObject {
@@ -330,33 +329,45 @@ mod tests {
                 pose: Pose32::new(Mat3::IDENTITY, Vec3::new(x, y, z)),
                 instance_id: 1,
             });
-            let f = r.render(&scene).unwrap();
-            let zf = (z - 0.01) as f64;
-            let (u0, u1) = (fx * (x as f64 - 0.03) / zf + cx, fx * (x as f64 + 0.03) / zf + cx);
-            let (v0, v1) = (fy * (y as f64 - 0.02) / zf + cy, fy * (y as f64 + 0.02) / zf + cy);
-            let zb = (z + 0.01) as f64;
-            let (ub0, ub1) = (fx * (x as f64 - 0.03) / zb + cx, fx * (x as f64 + 0.03) / zb + cx);
-            let (vb0, vb1) = (fy * (y as f64 - 0.02) / zb + cy, fy * (y as f64 + 0.02) / zb + cy);
-            for v in 0..30u32 {
-                for u in 0..40u32 {
-                    let (uf, vf) = (u as f64, v as f64);
-                    let margin = 1e-3;
-                    let inside = uf > u0 + margin && uf < u1 - margin && vf > v0 + margin && vf < v1 - margin;
-                    // The silhouette is the hull of the front and back faces' projections.
-                    let outside = uf < u0.min(ub0) - margin
-                        || uf > u1.max(ub1) + margin
-                        || vf < v0.min(vb0) - margin
-                        || vf > v1.max(vb1) + margin;
-                    let i = (v * 40 + u) as usize;
-                    if inside {
-                        proptest::prop_assert_eq!(f.instance[i], 1);
-                        proptest::prop_assert!((f.depth.data[i] as f64 - zf).abs() < 1e-5);
-                    } else if outside {
-                        proptest::prop_assert_eq!(f.instance[i], 0);
+            for mut r in backends() {
+                r.set_meshes(&[shapes::cuboid(Vec3::new(0.06, 0.04, 0.02))]).unwrap();
+                let f = r.render(&scene).unwrap();
+                let zf = (z - 0.01) as f64;
+                let (u0, u1) = (fx * (x as f64 - 0.03) / zf + cx, fx * (x as f64 + 0.03) / zf + cx);
+                let (v0, v1) = (fy * (y as f64 - 0.02) / zf + cy, fy * (y as f64 + 0.02) / zf + cy);
+                let zb = (z + 0.01) as f64;
+                let (ub0, ub1) = (fx * (x as f64 - 0.03) / zb + cx, fx * (x as f64 + 0.03) / zb + cx);
+                let (vb0, vb1) = (fy * (y as f64 - 0.02) / zb + cy, fy * (y as f64 + 0.02) / zb + cy);
+                for v in 0..30u32 {
+                    for u in 0..40u32 {
+                        let (uf, vf) = (u as f64, v as f64);
+                        let margin = 1e-3;
+                        let inside = uf > u0 + margin && uf < u1 - margin && vf > v0 + margin && vf < v1 - margin;
+                        // The silhouette is the hull of the front and back faces' projections.
+                        let outside = uf < u0.min(ub0) - margin
+                            || uf > u1.max(ub1) + margin
+                            || vf < v0.min(vb0) - margin
+                            || vf > v1.max(vb1) + margin;
+                        let i = (v * 40 + u) as usize;
+                        if inside {
+                            proptest::prop_assert_eq!(f.instance[i], 1);
+                            proptest::prop_assert!((f.depth.data[i] as f64 - zf).abs() < 1e-5);
+                        } else if outside {
+                            proptest::prop_assert_eq!(f.instance[i], 0);
+                        }
                     }
                 }
             }
         }
+    }
+
+    /// The ray caster (the oracle) and the rasterizer, which both tests here hold to the same
+    /// exact figures.
+    fn backends() -> [Box<dyn Renderer>; 2] {
+        [
+            Box::new(CpuRenderer::new()),
+            Box::new(crate::render::RasterRenderer::new()),
+        ]
     }
 
     #[test]
@@ -364,8 +375,6 @@ mod tests {
         // A 0.2 m cube at z = 1 m: its front face is the plane z = 0.9, seen exactly where
         // the projection of its corners says, with an off-centre principal point and fx ≠ fy.
         let k = Intrinsics::new(400.0, 300.0, 37.3, 20.6, 80, 60).unwrap();
-        let mut r = CpuRenderer::new();
-        r.set_meshes(&[shapes::cuboid(Vec3::splat(0.2))]).unwrap();
         let mut scene = RenderScene::new(k);
         scene.objects.push(RenderObject {
             mesh_index: 0,
@@ -377,34 +386,38 @@ mod tests {
             colour: [1.0; 3],
             intensity: 1.0,
         }];
-        let f = r.render(&scene).unwrap();
-        // Front face corners project to u = 400·(±0.1)/0.9 + 37.3 = 37.3 ± 44.44.
-        let (u0, u1) = (37.3 - 44.444, 37.3 + 44.444);
-        let (v0, v1) = (20.6 - 33.333, 20.6 + 33.333);
-        for v in 0..60u32 {
-            for u in 0..80u32 {
-                let inside =
-                    (u as f64) > u0 && (u as f64) < u1 && (v as f64) > v0 && (v as f64) < v1;
-                let i = (v * 80 + u) as usize;
-                assert_eq!(f.instance[i] == 7, inside, "pixel ({u}, {v})");
-                if inside {
-                    assert!((f.depth.data[i] - 0.9).abs() < 1e-5);
-                    let n = f.normals.as_ref().unwrap()[i];
-                    assert!((n - Vec3::NEG_Z).length() < 1e-5);
-                } else {
-                    assert_eq!(f.depth.data[i], 0.0);
+        for mut r in backends() {
+            r.set_meshes(&[shapes::cuboid(Vec3::splat(0.2))]).unwrap();
+            let name = r.backend_name();
+            let f = r.render(&scene).unwrap();
+            // Front face corners project to u = 400·(±0.1)/0.9 + 37.3 = 37.3 ± 44.44.
+            let (u0, u1) = (37.3 - 44.444, 37.3 + 44.444);
+            let (v0, v1) = (20.6 - 33.333, 20.6 + 33.333);
+            for v in 0..60u32 {
+                for u in 0..80u32 {
+                    let inside =
+                        (u as f64) > u0 && (u as f64) < u1 && (v as f64) > v0 && (v as f64) < v1;
+                    let i = (v * 80 + u) as usize;
+                    assert_eq!(f.instance[i] == 7, inside, "{name}: pixel ({u}, {v})");
+                    if inside {
+                        assert!((f.depth.data[i] - 0.9).abs() < 1e-5);
+                        let n = f.normals.as_ref().unwrap()[i];
+                        assert!((n - Vec3::NEG_Z).length() < 1e-5);
+                    } else {
+                        assert_eq!(f.depth.data[i], 0.0);
+                    }
                 }
             }
+            // The silhouette on the 3× canvas keeps the truncated part: the box spans
+            // u ∈ (−7.1, 81.7) (the front face is the widest), so bbox_obj is unclipped.
+            let s = r.render_silhouettes(&scene, 3).unwrap();
+            let b = s[0].bbox.unwrap();
+            assert_eq!(b, [-7, -12, 81, 53]);
+            assert!(s[0].px_count_all > s[0].px_count_in_image());
+            assert_eq!(
+                s[0].px_count_in_image(),
+                f.instance.iter().filter(|&&i| i == 7).count() as u64
+            );
         }
-        // The silhouette on the 3× canvas keeps the truncated part: the box spans
-        // u ∈ (−7.1, 81.7) (the front face is the widest), so bbox_obj is unclipped.
-        let s = r.render_silhouettes(&scene, 3).unwrap();
-        let b = s[0].bbox.unwrap();
-        assert_eq!(b, [-7, -12, 81, 53]);
-        assert!(s[0].px_count_all > s[0].px_count_in_image());
-        assert_eq!(
-            s[0].px_count_in_image(),
-            f.instance.iter().filter(|&&i| i == 7).count() as u64
-        );
     }
 }
