@@ -9,7 +9,7 @@
 
 use super::{
     canvas, object_region, prepare_mesh, silhouette_from_region, validate_scene, Frame,
-    PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
+    PreparedMesh, Region, RenderError, RenderScene, Renderer, ShadeLights, Silhouette,
 };
 use bico_dataset::{DepthMap, Intrinsics};
 use glam::{Mat3, Vec3};
@@ -131,14 +131,14 @@ impl CpuRenderer {
     }
 
     /// Colour and camera-frame normal of a hit.
-    fn surface(scene: &RenderScene, p: &Placed, d: Vec3, hit: &Hit) -> ([u8; 3], Vec3) {
+    fn surface(lights: &ShadeLights, p: &Placed, d: Vec3, hit: &Hit) -> ([u8; 3], Vec3) {
         let prep = &p.mesh.prep;
         let tri = prep.indices[hit.triangle as usize];
         let [a, b, c] = tri.map(|i| prep.positions[i as usize]);
         let pc = d * hit.z; // camera-frame hit point
         let pm = p.r_inv * (pc - p.t);
         let (w0, w1, w2) = barycentric(a, b, c, pm);
-        super::surface_colour(scene, prep, tri, [w0, w1, w2], pc, p.normal_m)
+        super::surface_colour(lights, prep, tri, [w0, w1, w2], pc, p.normal_m)
     }
 }
 
@@ -199,6 +199,7 @@ impl Renderer for CpuRenderer {
         let (w, h) = (k.width as usize, k.height as usize);
         let want_normals = scene.normals;
         let bg = scene.background;
+        let lights = ShadeLights::new(scene);
         // One row per task: (rgb, depth, ids, normals) of that row.
         let rows: Vec<Row> = (0..k.height)
             .into_par_iter()
@@ -216,7 +217,7 @@ impl Renderer for CpuRenderer {
                     match Self::trace(&placed, d, u, v) {
                         Some(hit) => {
                             let p = &placed[hit.object];
-                            let (c, n) = Self::surface(scene, p, d, &hit);
+                            let (c, n) = Self::surface(&lights, p, d, &hit);
                             rgb.extend_from_slice(&c);
                             zs[u as usize] = hit.z;
                             ids[u as usize] = p.instance_id;

@@ -316,12 +316,16 @@ pub fn create_renderer(backend: Backend) -> Result<Box<dyn Renderer>, RenderErro
         Backend::Wgpu => Box::new(WgpuRenderer::new()?),
         Backend::Auto => match WgpuRenderer::new() {
             Ok(r) => {
+                // Once a process: a study runs many jobs.
+                static HINT: std::sync::Once = std::sync::Once::new();
                 if r.is_software() {
-                    tracing::warn!(
-                        "{} is a software rasterizer: `--backend raster` (the CPU rasterizer) \
+                    HINT.call_once(|| {
+                        tracing::warn!(
+                            "{} is a software rasterizer: `--backend raster` (the CPU rasterizer) \
                          renders the same frames faster on this machine",
-                        r.backend_name()
-                    );
+                            r.backend_name()
+                        )
+                    });
                 }
                 Box::new(r)
             }
@@ -847,38 +851,78 @@ fn linear_to_srgb_formula(c: f32) -> u8 {
 /// For each light `L` (unit, towards the light) with radiance `c·intensity`:
 /// `albedo·(ambient + Σ max(n·L, 0)·c) + specular·Σ [n·L > 0] max(n·H, 0)^shininess·c`,
 /// `H = normalize(L + V)`, `V = normalize(−p)`. Point lights have no distance fall-off.
+/// (A renderer shading many points prepares the lights once with [`ShadeLights`].)
 pub fn shade(scene: &RenderScene, p: Vec3, n: Vec3, albedo: [f32; 3]) -> [f32; 3] {
-    let v = (-p).normalize_or_zero();
-    let mut diffuse = Vec3::from(scene.ambient);
-    let mut spec = Vec3::ZERO;
-    for light in scene.lights.iter().take(MAX_LIGHTS) {
-        let (l, c) = match *light {
-            Light::Point {
-                position,
-                colour,
-                intensity,
-            } => (
-                (position - p).normalize_or_zero(),
-                Vec3::from(colour) * intensity,
-            ),
-            Light::Directional {
-                direction,
-                colour,
-                intensity,
-            } => (
-                (-direction).normalize_or_zero(),
-                Vec3::from(colour) * intensity,
-            ),
-        };
-        let ndl = n.dot(l);
-        if ndl > 0.0 {
-            diffuse += c * ndl;
-            let h = (l + v).normalize_or_zero();
-            spec += c * n.dot(h).max(0.0).powf(scene.shininess);
+    ShadeLights::new(scene).shade(p, n, albedo)
+}
+
+/// A scene's lights and material prepared once for [`shade`]: each light's radiance, and a
+/// directional light's unit direction towards it (the same values [`shade`] would compute
+/// per point, so the result is the same to the bit).
+pub(crate) struct ShadeLights {
+    lights: Vec<(ShadeLight, Vec3)>,
+    ambient: Vec3,
+    specular: f32,
+    shininess: f32,
+}
+
+enum ShadeLight {
+    /// A point light at this camera-frame position.
+    At(Vec3),
+    /// A directional light: the unit vector towards it.
+    Towards(Vec3),
+}
+
+impl ShadeLights {
+    pub(crate) fn new(scene: &RenderScene) -> Self {
+        let lights = scene
+            .lights
+            .iter()
+            .take(MAX_LIGHTS)
+            .map(|light| match *light {
+                Light::Point {
+                    position,
+                    colour,
+                    intensity,
+                } => (ShadeLight::At(position), Vec3::from(colour) * intensity),
+                Light::Directional {
+                    direction,
+                    colour,
+                    intensity,
+                } => (
+                    ShadeLight::Towards((-direction).normalize_or_zero()),
+                    Vec3::from(colour) * intensity,
+                ),
+            })
+            .collect();
+        ShadeLights {
+            lights,
+            ambient: Vec3::from(scene.ambient),
+            specular: scene.specular,
+            shininess: scene.shininess,
         }
     }
-    let out = Vec3::from(albedo) * diffuse + spec * scene.specular;
-    out.to_array()
+
+    /// [`shade`] of point `p`.
+    pub(crate) fn shade(&self, p: Vec3, n: Vec3, albedo: [f32; 3]) -> [f32; 3] {
+        let v = (-p).normalize_or_zero();
+        let mut diffuse = self.ambient;
+        let mut spec = Vec3::ZERO;
+        for (light, c) in &self.lights {
+            let l = match *light {
+                ShadeLight::At(position) => (position - p).normalize_or_zero(),
+                ShadeLight::Towards(l) => l,
+            };
+            let ndl = n.dot(l);
+            if ndl > 0.0 {
+                diffuse += *c * ndl;
+                let h = (l + v).normalize_or_zero();
+                spec += *c * n.dot(h).max(0.0).powf(self.shininess);
+            }
+        }
+        let out = Vec3::from(albedo) * diffuse + spec * self.specular;
+        out.to_array()
+    }
 }
 
 /// The 8-bit sRGB colour and the camera-frame unit normal (turned towards the camera) of the
@@ -886,7 +930,7 @@ pub fn shade(scene: &RenderScene, p: Vec3, n: Vec3, albedo: [f32; 3]) -> [f32; 3
 /// interpolated normal (through the normal matrix `nm`), texture or vertex albedo, [`shade`].
 /// The CPU backends' common last step.
 pub(crate) fn surface_colour(
-    scene: &RenderScene,
+    lights: &ShadeLights,
     prep: &PreparedMesh,
     tri: [u32; 3],
     w: [f32; 3],
@@ -907,7 +951,7 @@ pub(crate) fn surface_colour(
         let al = |i: usize| Vec3::from(prep.albedo[i]);
         (al(i0) * w0 + al(i1) * w1 + al(i2) * w2).to_array()
     };
-    (shade(scene, pc, n, albedo).map(linear_to_srgb), n)
+    (lights.shade(pc, n, albedo).map(linear_to_srgb), n)
 }
 
 /// Bilinear texture lookup in linear light with repeat addressing, `uv` with v up (texel row 0
@@ -918,7 +962,8 @@ pub(crate) fn sample_texture(tex: &image::RgbImage, uv: Vec2) -> [f32; 3] {
     let t = (1.0 - uv.y) * h - 0.5;
     let (s0, t0) = (s.floor(), t.floor());
     let (fs, ft) = (s - s0, t - t0);
-    let wrap = |x: f32, n: f32| -> u32 { (x.rem_euclid(n)) as u32 % n as u32 };
+    // Repeat addressing of a whole texel coordinate (integer arithmetic: no fmod).
+    let wrap = |x: f32, n: f32| -> u32 { (x as i64).rem_euclid(n as i64) as u32 };
     let texel = |x: f32, y: f32| -> Vec3 {
         let p = tex.get_pixel(wrap(x, w), wrap(y, h)).0;
         Vec3::new(

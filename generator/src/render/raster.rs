@@ -24,7 +24,7 @@
 use super::{
     box_in_front, canvas, closed_outward, object_region, prepare_mesh, region_inside_image,
     silhouette_from_region, surface_colour, validate_scene, Frame, Outward, PhaseTimes,
-    PreparedMesh, Region, RenderError, RenderScene, Renderer, Silhouette,
+    PreparedMesh, Region, RenderError, RenderScene, Renderer, ShadeLights, Silhouette,
 };
 use bico_dataset::{DepthMap, Intrinsics, Pose32};
 use glam::{DVec2, DVec3, Mat3, Vec3};
@@ -489,6 +489,7 @@ impl RasterRenderer {
         let raster_s = lap(&mut clock);
         // Shade each seen pixel once.
         let bg = scene.background;
+        let lights = ShadeLights::new(scene);
         let mut rgb: Vec<u8> = vec![0; 3 * w * h];
         let mut depth = vec![0f32; w * h];
         let mut instance = vec![0u32; w * h];
@@ -510,7 +511,7 @@ impl RasterRenderer {
                     continue;
                 }
                 let o = key as usize - 1;
-                let (col, n) = surface(scene, &placed[o], tri, ray(&k, u as f64, v as f64), z[i]);
+                let (col, n) = surface(&lights, &placed[o], tri, ray(&k, u as f64, v as f64), z[i]);
                 c[3 * u..3 * u + 3].copy_from_slice(&col);
                 d[u] = z[i];
                 ids[u] = scene.objects[o].instance_id;
@@ -605,7 +606,7 @@ impl RasterRenderer {
 
 /// Colour and camera-frame normal of triangle `tri` of `p` where the ray `d` (z = 1) meets it
 /// at planar depth `z`: barycentrics of the hit, then [`surface_colour`].
-fn surface(scene: &RenderScene, p: &Placed, tri: u32, d: DVec3, z: f32) -> ([u8; 3], Vec3) {
+fn surface(lights: &ShadeLights, p: &Placed, tri: u32, d: DVec3, z: f32) -> ([u8; 3], Vec3) {
     let prep = &p.mesh.prep;
     let t = prep.indices[tri as usize];
     let [a, b, c] = t.map(|i| p.cam[i as usize].as_dvec3());
@@ -625,7 +626,7 @@ fn surface(scene: &RenderScene, p: &Placed, tri: u32, d: DVec3, z: f32) -> ([u8;
         }
     }
     let w = [(1.0 - w1 - w2) as f32, w1 as f32, w2 as f32];
-    surface_colour(scene, prep, t, w, pc.as_vec3(), p.nm)
+    surface_colour(lights, prep, t, w, pc.as_vec3(), p.nm)
 }
 
 impl Renderer for RasterRenderer {
