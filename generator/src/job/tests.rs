@@ -182,6 +182,7 @@ fn raster_backend_writes_a_valid_deterministic_dataset() {
             .filter(|(x, y)| x != y)
             .count();
     }
+    eprintln!("raster against the ray caster: {differ} of {px} visible mask pixels differ");
     assert!(px > 1000, "only {px} visible mask pixels");
     assert!(
         (differ as f64) <= 0.005 * px as f64,
