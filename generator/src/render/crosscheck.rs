@@ -954,3 +954,30 @@ fn raster_background_is_exact() {
         }
     }
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(16))]
+    /// On random crowded scenes of the built-in shapes (any seed, any intrinsics, and half of
+    /// them with the first object cut by the near plane), the rasterizer keeps the oracle's
+    /// agreement figures.
+    #[test]
+    fn raster_agrees_with_cpu_on_random_scenes(
+        seed in 0u64..1_000_000, n in 1usize..10,
+        fx in 90.0f64..200.0, fy in 90.0f64..200.0, cx in 30.0f64..66.0, cy in 20.0f64..52.0,
+        near in proptest::bool::ANY,
+    ) {
+        let meshes = shape_meshes();
+        let k = Intrinsics::new(fx, fy, cx, cy, 96, 72).unwrap();
+        let mut scene = random_scene(k, meshes.len(), n, seed);
+        if near {
+            // The 10 cm cube through the near plane (z from -2 to 8 cm).
+            scene.objects[0].pose.t = Vec3::new(0.01, -0.01, 0.03);
+        }
+        let mut cpu = CpuRenderer::new();
+        cpu.set_meshes(&meshes).unwrap();
+        let mut raster = RasterRenderer::new();
+        raster.set_meshes(&meshes).unwrap();
+        let a = compare(&mut cpu, &mut raster, &scene, &meshes);
+        assert_agreement(&format!("raster random seed {seed} n {n} near {near}"), &a);
+    }
+}
