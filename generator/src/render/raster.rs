@@ -168,6 +168,14 @@ impl Tri {
     }
 }
 
+/// The screen position of camera-frame point `v` (in front of the camera) through `k`. The one
+/// projection of the set-up: a vertex shared by two triangles gets the same position in both,
+/// which watertight coverage needs.
+#[inline]
+fn project(k: &Intrinsics, v: DVec3) -> DVec2 {
+    DVec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy)
+}
+
 /// The camera-frame ray through pixel centre `(u, v)`, z = 1.
 #[inline]
 fn ray(k: &Intrinsics, u: f64, v: f64) -> DVec3 {
@@ -204,21 +212,19 @@ fn pixel_box(s: &[DVec2; 3], region: Region) -> Option<[i32; 4]> {
     (x0 <= x1 && y0 <= y1).then_some([x0, y0, x1, y1])
 }
 
-/// Sets up triangle `tri` of `object` (camera-frame corners `p`, and their screen positions
-/// `s` when all three lie in front of the near plane) for a target seen through `k` whose
-/// pixels are `region`, pushing 0 to 2 [`Tri`]s (two when the near plane cuts it).
+/// Sets up triangle `tri` of `object` (camera-frame corners `q`, its plane normal
+/// `n = (q1 − q0) × (q2 − q0)`, and the corners' screen positions `s` when all three lie in
+/// front of the near plane) for a target seen through `k` whose pixels are `region`, pushing
+/// 0 to 2 [`Tri`]s (two when the near plane cuts it).
 fn setup(
     k: &Intrinsics,
     region: Region,
-    p: [Vec3; 3],
+    (q, n): ([DVec3; 3], DVec3),
     s: Option<[DVec2; 3]>,
     (object, tri): (u32, u32),
     out: &mut Vec<Tri>,
 ) {
     let near = NEAR as f64;
-    let screen = |v: DVec3| DVec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy);
-    let q = p.map(|v| v.as_dvec3());
-    let n = (q[1] - q[0]).cross(q[2] - q[0]);
     let nd = n.dot(q[0]);
     if n == DVec3::ZERO || !nd.is_finite() {
         return;
@@ -274,7 +280,11 @@ fn setup(
         }
     }
     for i in 1..len.saturating_sub(1) {
-        push([screen(poly[0]), screen(poly[i]), screen(poly[i + 1])]);
+        push([
+            project(k, poly[0]),
+            project(k, poly[i]),
+            project(k, poly[i + 1]),
+        ]);
     }
 }
 
@@ -304,7 +314,7 @@ impl<'a> Placed<'a> {
             .iter()
             .map(|v| {
                 let v = v.as_dvec3();
-                (v.z > near).then(|| DVec2::new(k.fx * v.x / v.z + k.cx, k.fy * v.y / v.z + k.cy))
+                (v.z > near).then(|| project(k, v))
             })
             .collect();
         for (ti, t) in self.mesh.prep.indices.iter().enumerate() {
@@ -316,19 +326,19 @@ impl<'a> Placed<'a> {
             if s.is_some_and(|s| pixel_box(&s, region).is_none()) {
                 continue;
             }
-            let p = t.map(|i| self.cam[i as usize]);
+            let q = t.map(|i| self.cam[i as usize].as_dvec3());
+            let n = (q[1] - q[0]).cross(q[2] - q[0]);
             if let Some(side) = self.cull {
                 // Outward normal; the triangle faces away when it points away from the camera.
-                let n = (p[1] - p[0]).cross(p[2] - p[0]);
-                let n = match side {
+                let outward = match side {
                     Outward::CounterClockwise => n,
                     Outward::Clockwise => -n,
                 };
-                if n.dot(p[0]) > 0.0 {
+                if outward.dot(q[0]) > 0.0 {
                     continue;
                 }
             }
-            setup(k, region, p, s, (object, ti as u32), out);
+            setup(k, region, (q, n), s, (object, ti as u32), out);
         }
     }
 }
@@ -684,6 +694,12 @@ impl Renderer for RasterRenderer {
 mod tests {
     use super::*;
 
+    /// The corners and plane normal [`setup`] takes, from f32 camera-frame corners.
+    fn corners(p: [Vec3; 3]) -> ([DVec3; 3], DVec3) {
+        let q = p.map(|v| v.as_dvec3());
+        (q, (q[1] - q[0]).cross(q[2] - q[0]))
+    }
+
     /// A regular grid of `n × n` cells, each split into two triangles along a diagonal, with
     /// its vertices exactly on pixel centres (the hardest case for the tie rule) or offset.
     fn grid_tris(n: usize, origin: DVec2, step: f64, flip_every: usize) -> Vec<Tri> {
@@ -700,7 +716,7 @@ mod tests {
             let k = Intrinsics::new(1.0, 1.0, 0.0, 0.0, 64, 64).unwrap();
             let p = [a, b, c].map(|s| Vec3::new(s.x as f32, s.y as f32, 1.0));
             let n = out.len() as u32;
-            setup(&k, region, p, Some([a, b, c]), (0, n), &mut out);
+            setup(&k, region, corners(p), Some([a, b, c]), (0, n), &mut out);
         };
         for i in 0..n {
             for j in 0..n {
@@ -790,7 +806,7 @@ mod tests {
             Vec3::new(0.0, 0.5, -1.0),
         ];
         let mut out = Vec::new();
-        setup(&k, region, p, None, (0, 0), &mut out);
+        setup(&k, region, corners(p), None, (0, 0), &mut out);
         assert!(!out.is_empty() && out.len() <= 2);
         for t in &out {
             for y in t.y0..=t.y1 {
@@ -806,7 +822,7 @@ mod tests {
         // Wholly behind the near plane: nothing.
         let behind = p.map(|v| Vec3::new(v.x, v.y, 0.005));
         let mut none = Vec::new();
-        setup(&k, region, behind, None, (0, 0), &mut none);
+        setup(&k, region, corners(behind), None, (0, 0), &mut none);
         assert!(none.is_empty());
     }
 }
