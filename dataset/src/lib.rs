@@ -22,3 +22,15 @@ pub use camera::{DepthMap, Intrinsics};
 pub use mesh::Mesh;
 pub use model::{ObjectModel, Symmetries};
 pub use pose::{Pose, Pose32};
+
+/// The folder of real BOP datasets that `BICO_REAL_DATA` names (the real-data tests and
+/// benchmarks read it), or `None`, after printing the skip message, when it is unset.
+pub fn real_data_dir() -> Option<std::path::PathBuf> {
+    match std::env::var_os("BICO_REAL_DATA") {
+        Some(p) => Some(std::path::PathBuf::from(p)),
+        None => {
+            eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+            None
+        }
+    }
+}

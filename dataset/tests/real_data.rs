@@ -3,20 +3,8 @@
 //!
 //! The folder comes from `BICO_REAL_DATA`; without it the tests print a skip message.
 
-use std::path::PathBuf;
-
 use bico_dataset::bop::Dataset;
 use bico_dataset::mesh::Mesh;
-
-fn real_data() -> Option<PathBuf> {
-    match std::env::var_os("BICO_REAL_DATA") {
-        Some(p) => Some(PathBuf::from(p)),
-        None => {
-            eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
-            None
-        }
-    }
-}
 
 /// A z-buffer of densely sampled surface points: for each pixel the nearest sample's planar z.
 /// Samples are dense enough (≥ 4 per pixel of the silhouette) that every visible pixel is hit.
@@ -41,7 +29,9 @@ fn splat_depth(
 
 #[test]
 fn every_real_frame_loads_and_models_fit_the_depth() {
-    let Some(root) = real_data() else { return };
+    let Some(root) = bico_dataset::real_data_dir() else {
+        return;
+    };
     let mut checked_instances = 0usize;
     for name in ["lm", "lmo", "ycbv"] {
         let ds = Dataset::open(&root.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));

@@ -8,23 +8,12 @@
 //! CPU backends only.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 
 use bico_dataset::bop::Dataset;
 use bico_dataset::mesh::Mesh;
 use bico_generator::render::{
     CpuRenderer, RasterRenderer, RenderObject, RenderScene, Renderer, WgpuRenderer,
 };
-
-fn real_data() -> Option<PathBuf> {
-    match std::env::var_os("BICO_REAL_DATA") {
-        Some(p) => Some(PathBuf::from(p)),
-        None => {
-            eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
-            None
-        }
-    }
-}
 
 /// Per checked instance: (frame name, obj_id, pixels compared, median |Δz| in mm, fraction of
 /// the real visible mask the render gives to that instance).
@@ -121,7 +110,9 @@ fn assert_checks(backend: &str, checks: &[Check]) {
 
 #[test]
 fn rendered_depth_matches_the_real_sensor_depth() {
-    let Some(root) = real_data() else { return };
+    let Some(root) = bico_dataset::real_data_dir() else {
+        return;
+    };
     let mut backends: Vec<Box<dyn Renderer>> = vec![Box::new(RasterRenderer::new())];
     match WgpuRenderer::new() {
         Ok(r) => backends.push(Box::new(r)),

@@ -541,20 +541,11 @@ impl Scene {
 mod tests {
     use super::*;
 
-    /// The real shared data folder, or `None` (with the skip message) when unset.
-    pub(crate) fn real_data() -> Option<PathBuf> {
-        match std::env::var_os("BICO_REAL_DATA") {
-            Some(p) => Some(PathBuf::from(p)),
-            None => {
-                eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
-                None
-            }
-        }
-    }
-
     #[test]
     fn real_lm_opens() {
-        let Some(root) = real_data() else { return };
+        let Some(root) = crate::real_data_dir() else {
+            return;
+        };
         let ds = Dataset::open(&root.join("lm")).unwrap();
         assert_eq!(ds.splits().len(), 1);
         let sc = ds.split("test").unwrap().scene(6).unwrap();
@@ -584,7 +575,9 @@ mod tests {
 
     #[test]
     fn real_lmo_opens_rgb_only_with_warning_path() {
-        let Some(root) = real_data() else { return };
+        let Some(root) = crate::real_data_dir() else {
+            return;
+        };
         let ds = Dataset::open(&root.join("lmo")).unwrap();
         let sc = ds.split("test").unwrap().scene(2).unwrap();
         assert_eq!(sc.frame_ids().unwrap(), &[3, 224, 494, 691, 867, 1144]);
@@ -615,7 +608,9 @@ mod tests {
 
     #[test]
     fn real_ycbv_opens() {
-        let Some(root) = real_data() else { return };
+        let Some(root) = crate::real_data_dir() else {
+            return;
+        };
         let ds = Dataset::open(&root.join("ycbv")).unwrap();
         let split = ds.split("test").unwrap();
         assert_eq!(split.scenes().len(), 6);

@@ -683,16 +683,6 @@ mod tests {
         }
     }
 
-    fn real_data() -> Option<PathBuf> {
-        match std::env::var_os("BICO_REAL_DATA") {
-            Some(d) => Some(PathBuf::from(d)),
-            None => {
-                eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
-                None
-            }
-        }
-    }
-
     fn models_info(dir: &Path) -> serde_json::Map<String, serde_json::Value> {
         let text = std::fs::read_to_string(dir.join("models_info.json")).unwrap();
         serde_json::from_str(&text).unwrap()
@@ -700,7 +690,9 @@ mod tests {
 
     #[test]
     fn real_lmo_models_load_and_diameters_match() {
-        let Some(root) = real_data() else { return };
+        let Some(root) = crate::real_data_dir() else {
+            return;
+        };
         let dir = root.join("lmo/models");
         let info = models_info(&dir);
         assert_eq!(info.len(), 8);
@@ -735,7 +727,9 @@ mod tests {
 
     #[test]
     fn real_ycbv_models_load() {
-        let Some(root) = real_data() else { return };
+        let Some(root) = crate::real_data_dir() else {
+            return;
+        };
         let dir = root.join("ycbv/models");
         let info = models_info(&dir);
         assert_eq!(info.len(), 17);

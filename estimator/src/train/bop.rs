@@ -409,16 +409,6 @@ mod tests {
         ));
     }
 
-    fn real_data() -> Option<PathBuf> {
-        match std::env::var_os("BICO_REAL_DATA") {
-            Some(p) => Some(PathBuf::from(p)),
-            None => {
-                eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
-                None
-            }
-        }
-    }
-
     fn toy_net() -> BicoNetConfig {
         let mut c = BicoNetConfig::toy(1);
         c.n_points = 64;
@@ -429,7 +419,9 @@ mod tests {
 
     #[test]
     fn real_frames_train_resume_and_refuse_test_validation() {
-        let Some(root) = real_data() else { return };
+        let Some(root) = bico_dataset::real_data_dir() else {
+            return;
+        };
         let out = tempfile::tempdir().unwrap();
         // YCB-V obj 5 appears in scenes 1, 2 and 50 (two frames each): one scene is held out.
         let mut cfg = TrainConfig::new(root.join("ycbv"), out.path());
@@ -473,7 +465,9 @@ mod tests {
     #[test]
     #[ignore]
     fn overfits_real_frames_with_the_small_network() {
-        let Some(root) = real_data() else { return };
+        let Some(root) = bico_dataset::real_data_dir() else {
+            return;
+        };
         let out = tempfile::tempdir().unwrap();
         let mut cfg = TrainConfig::new(root.join("ycbv"), out.path());
         cfg.split = "test".into();
