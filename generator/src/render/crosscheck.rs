@@ -266,16 +266,25 @@ fn wgpu_matches_cpu_on_built_in_shapes() {
     assert!(seen.len() >= 5, "only {seen:?} visible");
     let Some(mut gpu) = gpu_or_skip() else { return };
     gpu.set_meshes(&meshes).unwrap();
-    for seed in 1..=3u64 {
-        let scene = random_scene(k, meshes.len(), 8, seed);
+    for (name, scene) in shape_scenes(k, meshes.len()) {
         let a = compare(&mut cpu, &mut gpu, &scene, &meshes);
-        assert_agreement(&format!("shapes seed {seed}"), &a);
+        assert_agreement(&name, &a);
     }
-    // A truncated object: the silhouettes must agree off the image too.
-    let mut scene = random_scene(k, meshes.len(), 3, 9);
+}
+
+/// The cross-checks' scenes of the built-in shapes seen through `k`: three crowded random
+/// ones, and one with a truncated object (the silhouettes must agree off the image too).
+fn shape_scenes(k: Intrinsics, mesh_count: usize) -> Vec<(String, RenderScene)> {
+    let mut out: Vec<(String, RenderScene)> = (1..=3u64)
+        .map(|seed| {
+            let scene = random_scene(k, mesh_count, 8, seed);
+            (format!("shapes seed {seed}"), scene)
+        })
+        .collect();
+    let mut scene = random_scene(k, mesh_count, 3, 9);
     scene.objects[0].pose.t = Vec3::new(-0.2, 0.05, 0.6);
-    let a = compare(&mut cpu, &mut gpu, &scene, &meshes);
-    assert_agreement("truncated", &a);
+    out.push(("truncated".into(), scene));
+    out
 }
 
 /// Largest differences between two silhouette lists of one scene.
@@ -829,20 +838,15 @@ fn raster_matches_cpu_on_built_in_shapes() {
     cpu.set_meshes(&meshes).unwrap();
     let mut raster = RasterRenderer::new();
     raster.set_meshes(&meshes).unwrap();
-    for seed in 1..=3u64 {
-        let scene = random_scene(k, meshes.len(), 8, seed);
-        let a = compare(&mut cpu, &mut raster, &scene, &meshes);
-        assert_agreement(&format!("raster shapes seed {seed}"), &a);
-    }
-    let mut scene = random_scene(k, meshes.len(), 3, 9);
-    scene.objects[0].pose.t = Vec3::new(-0.2, 0.05, 0.6);
-    let a = compare(&mut cpu, &mut raster, &scene, &meshes);
-    assert_agreement("raster truncated", &a);
+    let mut scenes = shape_scenes(k, meshes.len());
     // An object cut by the near plane (its inside shows): both must see the same cut.
     let mut scene = random_scene(k, meshes.len(), 3, 5);
     scene.objects[0].pose.t = Vec3::new(0.0, 0.0, 0.035);
-    let a = compare(&mut cpu, &mut raster, &scene, &meshes);
-    assert_agreement("raster through the near plane", &a);
+    scenes.push(("through the near plane".into(), scene));
+    for (name, scene) in scenes {
+        let a = compare(&mut cpu, &mut raster, &scene, &meshes);
+        assert_agreement(&format!("raster {name}"), &a);
+    }
 }
 
 #[test]
