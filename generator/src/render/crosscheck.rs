@@ -17,8 +17,13 @@ struct Agreement {
     /// Largest |Δ visib_fract| over instances (exact, BOP δ-test).
     visib_max: f64,
     visib_bop_max: f64,
-    /// Largest relative difference of px_count_all.
+    /// Largest relative difference of px_count_all, less the object's near-tie pixels (see
+    /// [`near_tie_pixels`]): a flip there is rounding in the f32 oracle, not a coverage error.
     px_all_rel: f64,
+    /// Near-tie canvas pixels summed over the objects, and the largest |Δ px_count_all|, to
+    /// show how much of the allowance a scene used.
+    px_all_ties: u64,
+    px_all_diff_max: u64,
 }
 
 /// Pixel-by-pixel comparison of two frames of one scene.
@@ -26,11 +31,16 @@ struct Agreement {
 struct FrameDiff {
     /// Pixels where either frame sees an object.
     foreground: usize,
-    /// Of those, the fraction where both give the same id.
+    /// Of those, the fraction where both give the same id or the pixel is a near tie.
     id_agree: f64,
-    /// Pixels where both see the same object.
+    /// Pixels where both see the same object at the same surface (near ties that hit
+    /// different surfaces left out).
     same: usize,
-    /// Of those, the fraction with |Δz| within the tolerance given to [`frame_diff`].
+    /// Pixels where the two differ (id, or depth beyond the tolerance) whose centre lies
+    /// within [`NEAR_TIE_PX`] of a projected mesh edge: there the answer is decided by
+    /// rounding, and either is right.
+    ties: usize,
+    /// Of `same`, the fraction with |Δz| within the tolerance given to [`frame_diff`].
     depth_agree: f64,
     /// Largest |Δz| over `same`, metres.
     depth_max: f64,
@@ -50,9 +60,17 @@ struct FrameDiff {
 const GRAZING: f32 = 0.01;
 
 /// Compares frames `a` and `b` of a scene seen through `k`, depth agreeing within `depth_tol`
-/// metres.
-fn frame_diff(k: &Intrinsics, a: &Frame, b: &Frame, depth_tol: f64) -> FrameDiff {
+/// metres. `is_tie(i)` says whether pixel `i` is a near tie (see [`FrameDiff::ties`]); it is
+/// asked only where the frames differ.
+fn frame_diff(
+    k: &Intrinsics,
+    a: &Frame,
+    b: &Frame,
+    depth_tol: f64,
+    is_tie: &dyn Fn(usize) -> bool,
+) -> FrameDiff {
     let mut p = FrameDiff::default();
+    let (mut same_id, mut id_ties) = (0usize, 0usize);
     let (mut dz_ok, mut col, mut ang) = (0usize, 0f64, 0f64);
     let (na, nb) = (a.normals.as_ref().unwrap(), b.normals.as_ref().unwrap());
     let (ca, cb) = (a.rgb.as_raw(), b.rgb.as_raw());
@@ -63,10 +81,21 @@ fn frame_diff(k: &Intrinsics, a: &Frame, b: &Frame, depth_tol: f64) -> FrameDiff
         }
         p.foreground += 1;
         if ia != ib {
+            if is_tie(i) {
+                p.ties += 1;
+                id_ties += 1;
+            }
+            continue;
+        }
+        same_id += 1;
+        let dz = (a.depth.data[i] - b.depth.data[i]).abs() as f64;
+        if dz > depth_tol && is_tie(i) {
+            // The ray grazes an edge where the object folds: one frame saw the front
+            // surface, the other the one behind it. Nothing to compare there.
+            p.ties += 1;
             continue;
         }
         p.same += 1;
-        let dz = (a.depth.data[i] - b.depth.data[i]).abs() as f64;
         p.depth_max = p.depth_max.max(dz);
         if dz <= depth_tol {
             dz_ok += 1;
@@ -87,11 +116,16 @@ fn frame_diff(k: &Intrinsics, a: &Frame, b: &Frame, depth_tol: f64) -> FrameDiff
         ang += t;
     }
     let same = p.same.max(1) as f64;
-    p.id_agree = p.same as f64 / p.foreground.max(1) as f64;
+    p.id_agree = (same_id + id_ties) as f64 / p.foreground.max(1) as f64;
     p.depth_agree = dz_ok as f64 / same;
     p.colour_mean = col / same;
     p.normal_mean = ang / same;
     p
+}
+
+/// No pixel is a near tie: for two paths of one renderer, which must agree everywhere.
+fn no_ties(_: usize) -> bool {
+    false
 }
 
 fn compare(
@@ -106,10 +140,22 @@ fn compare(
     let (fg, sg) = gpu
         .render_with_silhouettes(scene, scene.objects.len(), 3)
         .unwrap();
+    let k = scene.camera;
+    let ties = std::cell::OnceCell::new();
+    let is_tie = |i: usize| {
+        ties.get_or_init(|| {
+            (0..scene.objects.len())
+                .flat_map(|o| near_tie_pixels(&k, scene, meshes, o, NEAR_TIE_PX))
+                .map(|(u, v)| v as usize * k.width as usize + u as usize)
+                .collect::<std::collections::HashSet<usize>>()
+        })
+        .contains(&i)
+    };
     let mut a = Agreement {
-        frame: frame_diff(&scene.camera, &fc, &fg, 1e-3),
+        frame: frame_diff(&k, &fc, &fg, 1e-3, &is_tie),
         ..Default::default()
     };
+    let (canvas3, _, _) = canvas(&k, 3).unwrap();
     let opts = VisibilityOptions {
         surface_samples: 0,
         ..Default::default()
@@ -123,12 +169,93 @@ fn compare(
         a.visib_bop_max = a
             .visib_bop_max
             .max((c.gt_info_bop.visib_fract - g.gt_info_bop.visib_fract).abs());
-        let (pa, pb) = (c.gt_info.px_count_all as f64, g.gt_info.px_count_all as f64);
-        if pa.max(pb) > 0.0 {
-            a.px_all_rel = a.px_all_rel.max((pa - pb).abs() / pa.max(pb));
+        let (pa, pb) = (c.gt_info.px_count_all, g.gt_info.px_count_all);
+        let diff = pa.abs_diff(pb);
+        a.px_all_diff_max = a.px_all_diff_max.max(diff);
+        if diff > 0 {
+            let ties = near_tie_pixels(&canvas3, scene, meshes, c.object, NEAR_TIE_PX).len() as u64;
+            a.px_all_ties += ties;
+            let unexplained = diff.saturating_sub(ties) as f64;
+            a.px_all_rel = a.px_all_rel.max(unexplained / pa.max(pb) as f64);
         }
     }
     a
+}
+
+/// Distance in pixels from a pixel centre to a projected mesh edge below which the coverage
+/// answer is within rounding: the CPU oracle intersects in f32, whose error at these scenes is
+/// about 1e-5 px (a metre away, fx up to 600 on the canvas), so 1e-3 px leaves a factor of 100.
+const NEAR_TIE_PX: f64 = 1e-3;
+
+/// Pixel centres of a camera `k` (the scene's, or its silhouette canvas) that lie within `eps`
+/// pixels of a projected edge of object `object`, with the pose applied in f64. Only these may
+/// change side between two correct renderers; every other pixel has one exact answer.
+fn near_tie_pixels(
+    k: &Intrinsics,
+    scene: &RenderScene,
+    meshes: &[Mesh],
+    object: usize,
+    eps: f64,
+) -> std::collections::HashSet<(u32, u32)> {
+    let o = &scene.objects[object];
+    let m = &meshes[o.mesh_index];
+    let (r, t) = (o.pose.r, o.pose.t);
+    let cam: Vec<[f64; 3]> = m
+        .positions
+        .iter()
+        .map(|p| {
+            [0, 1, 2].map(|row| {
+                r.col(0)[row] as f64 * p.x as f64
+                    + r.col(1)[row] as f64 * p.y as f64
+                    + r.col(2)[row] as f64 * p.z as f64
+                    + t[row] as f64
+            })
+        })
+        .collect();
+    // Only the part of an edge in front of the camera projects; 1 mm is nearer than either
+    // renderer draws.
+    const Z_MIN: f64 = 1e-3;
+    let project = |p: [f64; 3]| [k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy];
+    let mut ties = std::collections::HashSet::new();
+    for tri in &m.indices {
+        for (i, j) in [(0, 1), (1, 2), (2, 0)] {
+            let (mut a, mut b) = (cam[tri[i] as usize], cam[tri[j] as usize]);
+            if a[2] < Z_MIN && b[2] < Z_MIN {
+                continue;
+            }
+            if a[2] < Z_MIN || b[2] < Z_MIN {
+                if a[2] < Z_MIN {
+                    std::mem::swap(&mut a, &mut b);
+                }
+                let s = (a[2] - Z_MIN) / (a[2] - b[2]);
+                b = [0, 1, 2].map(|c| a[c] + s * (b[c] - a[c]));
+            }
+            let (pa, pb) = (project(a), project(b));
+            let lo = |c: usize| (pa[c].min(pb[c]) - 1.0).floor().max(0.0);
+            let hi = |c: usize, n: u32| (pa[c].max(pb[c]) + 1.0).ceil().min(n as f64 - 1.0);
+            let (x0, x1, y0, y1) = (lo(0), hi(0, k.width), lo(1), hi(1, k.height));
+            let (dx, dy) = (pb[0] - pa[0], pb[1] - pa[1]);
+            let len2 = dx * dx + dy * dy;
+            let mut y = y0;
+            while y <= y1 {
+                let mut x = x0;
+                while x <= x1 {
+                    let s = if len2 > 0.0 {
+                        (((x - pa[0]) * dx + (y - pa[1]) * dy) / len2).clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    };
+                    let (ex, ey) = (pa[0] + s * dx - x, pa[1] + s * dy - y);
+                    if ex * ex + ey * ey < eps * eps {
+                        ties.insert((x as u32, y as u32));
+                    }
+                    x += 1.0;
+                }
+                y += 1.0;
+            }
+        }
+    }
+    ties
 }
 
 fn assert_agreement(name: &str, a: &Agreement) {
@@ -156,7 +283,7 @@ fn assert_agreement(name: &str, a: &Agreement) {
     );
     assert!(
         a.px_all_rel <= 0.01,
-        "{name}: px_count_all differs by {}",
+        "{name}: px_count_all differs by {} beyond its near-tie pixels",
         a.px_all_rel
     );
     assert!(
@@ -619,7 +746,7 @@ fn assert_paths_agree(gpu: &mut WgpuRenderer, name: &str, scene: &RenderScene) {
     assert!(gpu.set_visibility_buffer(true));
     let (fv, sv) = gpu.render_with_silhouettes(scene, n, 3).unwrap();
     assert!(fv == gpu.render(scene).unwrap(), "{name}: render() differs");
-    let p = frame_diff(&scene.camera, &ff, &fv, 1e-4);
+    let p = frame_diff(&scene.camera, &ff, &fv, 1e-4, &no_ties);
     eprintln!("forward vs visibility buffer, {name}: {p:?}");
     assert!(p.foreground > 0, "{name}: nothing rendered");
     // Same rasterisation (one `clip_of`), same depth test, same draw order: the ids of both
@@ -759,7 +886,7 @@ fn assert_culling_changed_nothing(
     (fa, sa): &(Frame, Vec<Silhouette>),
     (fb, sb): &(Frame, Vec<Silhouette>),
 ) {
-    let p = frame_diff(&scene.camera, fa, fb, 1e-5);
+    let p = frame_diff(&scene.camera, fa, fb, 1e-5, &no_ties);
     eprintln!("culling off vs on, {name}: {p:?}");
     assert!(p.foreground > 0, "{name}: nothing rendered");
     assert!(fa.instance == fb.instance, "{name}: ids differ: {p:?}");
