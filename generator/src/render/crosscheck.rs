@@ -231,27 +231,28 @@ fn near_tie_pixels(
                 b = [0, 1, 2].map(|c| a[c] + s * (b[c] - a[c]));
             }
             let (pa, pb) = (project(a), project(b));
-            let lo = |c: usize| (pa[c].min(pb[c]) - 1.0).floor().max(0.0);
+            // Pixel centres sit at integer coordinates; one pixel of margin around the edge.
+            let lo = |c: usize| (pa[c].min(pb[c]) - 1.0).floor().max(0.0) as u32;
             let hi = |c: usize, n: u32| (pa[c].max(pb[c]) + 1.0).ceil().min(n as f64 - 1.0);
-            let (x0, x1, y0, y1) = (lo(0), hi(0, k.width), lo(1), hi(1, k.height));
+            let (x1, y1) = (hi(0, k.width), hi(1, k.height));
+            if x1 < 0.0 || y1 < 0.0 {
+                continue;
+            }
             let (dx, dy) = (pb[0] - pa[0], pb[1] - pa[1]);
             let len2 = dx * dx + dy * dy;
-            let mut y = y0;
-            while y <= y1 {
-                let mut x = x0;
-                while x <= x1 {
+            for y in lo(1)..=y1 as u32 {
+                for x in lo(0)..=x1 as u32 {
+                    let (xf, yf) = (x as f64, y as f64);
                     let s = if len2 > 0.0 {
-                        (((x - pa[0]) * dx + (y - pa[1]) * dy) / len2).clamp(0.0, 1.0)
+                        (((xf - pa[0]) * dx + (yf - pa[1]) * dy) / len2).clamp(0.0, 1.0)
                     } else {
                         0.0
                     };
-                    let (ex, ey) = (pa[0] + s * dx - x, pa[1] + s * dy - y);
+                    let (ex, ey) = (pa[0] + s * dx - xf, pa[1] + s * dy - yf);
                     if ex * ex + ey * ey < eps * eps {
-                        ties.insert((x as u32, y as u32));
+                        ties.insert((x, y));
                     }
-                    x += 1.0;
                 }
-                y += 1.0;
             }
         }
     }
@@ -296,6 +297,21 @@ fn assert_agreement(name: &str, a: &Agreement) {
         "{name}: mean normal angle {}",
         a.frame.normal_mean
     );
+}
+
+/// The bench's models decimated to ~2000 triangles (the 20k-triangle bench scene) and its
+/// first `n` scenes, as `bico bench render` draws them.
+fn decimated_bench_scenes(n: usize) -> (Vec<Mesh>, Vec<RenderScene>) {
+    let (full, _) = crate::job::bench::bench_models(None).unwrap();
+    let small: Vec<Mesh> = full
+        .iter()
+        .map(|m| crate::job::bench::decimate(m, 2000))
+        .collect();
+    let cam = crate::job::bench::bench_camera();
+    let scenes = (0..n)
+        .map(|f| crate::job::bench::bench_scene(&small, cam, f))
+        .collect();
+    (small, scenes)
 }
 
 /// The wgpu renderer, or `None` (with a note on stderr) when no adapter exists.
@@ -864,16 +880,10 @@ fn wgpu_culling_changes_no_pixel() {
         gpu.set_meshes(&meshes).unwrap();
         check(&mut gpu, name, &scene);
     }
-    let (full, _) = crate::job::bench::bench_models(None).unwrap();
-    let small: Vec<Mesh> = full
-        .iter()
-        .map(|m| crate::job::bench::decimate(m, 2000))
-        .collect();
+    let (small, scenes) = decimated_bench_scenes(3);
     gpu.set_meshes(&small).unwrap();
-    let cam = crate::job::bench::bench_camera();
-    for f in 0..3 {
-        let scene = crate::job::bench::bench_scene(&small, cam, f);
-        let c = check(&mut gpu, &format!("bench decimated {f}"), &scene);
+    for (f, scene) in scenes.iter().enumerate() {
+        let c = check(&mut gpu, &format!("bench decimated {f}"), scene);
         assert!(c > 0, "no decimated bench model was culled");
     }
 }
@@ -1032,16 +1042,10 @@ fn raster_culling_threads_and_combined_call_change_nothing() {
     let mut scene = random_scene(k, meshes.len(), 4, 9);
     scene.objects[0].pose.t = Vec3::new(0.0, 0.0, 0.03);
     check(&mut r, "through the near plane", &scene);
-    let (full, _) = crate::job::bench::bench_models(None).unwrap();
-    let small: Vec<Mesh> = full
-        .iter()
-        .map(|m| crate::job::bench::decimate(m, 2000))
-        .collect();
+    let (small, scenes) = decimated_bench_scenes(2);
     r.set_meshes(&small).unwrap();
-    let cam = crate::job::bench::bench_camera();
-    for f in 0..2 {
-        let scene = crate::job::bench::bench_scene(&small, cam, f);
-        check(&mut r, &format!("bench decimated {f}"), &scene);
+    for (f, scene) in scenes.iter().enumerate() {
+        check(&mut r, &format!("bench decimated {f}"), scene);
     }
     if let Some(frames) = two_real_frames() {
         for (name, scene, meshes) in frames {
