@@ -280,6 +280,22 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// The study's own training loop (instance sampling from disk, symmetric objects, the
+    /// validation points, checkpoints) on a freshly generated training set of a study recipe:
+    /// instances/s of the whole loop and of the optimiser steps alone, and peak RSS.
+    ///
+    /// Example: bico bench train-loop --recipe scenes/study-quick.toml --frames 80 --epochs 1
+    TrainLoop {
+        /// Study recipe whose training data, objects, image size and `[train]` section are used.
+        #[arg(long, default_value = "scenes/study-quick.toml")]
+        recipe: PathBuf,
+        /// Training frames to generate.
+        #[arg(long, default_value_t = 80)]
+        frames: usize,
+        /// Epochs to train.
+        #[arg(long, default_value_t = 1)]
+        epochs: usize,
+    },
     /// The overfitting check at full size: the small network on a few generated frames of one
     /// built-in object (validated on themselves) until the mean ADD-S falls under the goal;
     /// prints the epoch and wall time at which it did.
@@ -359,4 +375,25 @@ pub struct TrainArgs {
     /// Turn off training augmentation.
     #[arg(long)]
     pub no_augment: bool,
+    /// Learning rate after the warm-up (the reference trains at 1e-4).
+    #[arg(long, default_value_t = bico_estimator::train::bop::DEFAULT_LR)]
+    pub lr: f64,
+    /// Linear warm-up, optimiser steps.
+    #[arg(long, default_value_t = bico_estimator::train::bop::DEFAULT_WARMUP_STEPS)]
+    pub warmup_steps: usize,
+    /// Schedule after the warm-up: short (constant, then a cosine decay over the last 40 % of
+    /// the steps), paper (x0.3, x0.1, x0.03, x0.01 at the reference's epochs 10, 20, 30, 40),
+    /// scaled (the reference's five parts squeezed into --epochs).
+    #[arg(long, default_value = "short", value_parser = ["short", "paper", "scaled"])]
+    pub schedule: String,
+    /// Symmetric objects: nearest (each branch against the GT-equivalent pose nearest its
+    /// prediction, from models_info symmetries) or mean (the paper's mean-predicted-pose rule).
+    #[arg(long, default_value = "nearest", value_parser = ["nearest", "mean"])]
+    pub sym_rule: String,
+    /// Validate every this many optimiser steps as well as at each epoch's end (0: epoch ends).
+    #[arg(long, default_value_t = 0)]
+    pub val_every: usize,
+    /// Validate PoseReg only (skip the point-pair branches and the ensemble).
+    #[arg(long)]
+    pub no_val_full: bool,
 }

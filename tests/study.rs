@@ -90,6 +90,15 @@ fn strip_times(mut v: serde_json::Value) -> serde_json::Value {
             s["skipped"] = false.into();
         }
     }
+    // The training log's step times and throughput are timings too.
+    if let Some(t) = v.get_mut("training").filter(|t| t.is_object()) {
+        t["step_instances_per_s"] = 0.into();
+        if let Some(steps) = t.get_mut("steps").and_then(|s| s.as_array_mut()) {
+            for s in steps {
+                s["seconds"] = 0.into();
+            }
+        }
+    }
     v
 }
 
@@ -121,6 +130,11 @@ fn tiny_study_end_to_end() {
     assert!(report.join("report.md").is_file());
     let md = std::fs::read_to_string(report.join("report.md")).unwrap();
     assert!(md.contains("## Ablation") && md.contains("full − pose-reg"));
+    // Learning is visible: the Training section, its plots, and the logs in results.json.
+    assert!(md.contains("## Training") && md.contains("## Per object"));
+    for stem in ["training_loss", "training_accuracy", "training_rotation"] {
+        assert!(report.join(format!("{stem}.png")).is_file(), "{stem}");
+    }
     for sweep in ["occlusion", "noise_kinect_axial"] {
         for stem in [
             "adds_auc",
@@ -140,6 +154,12 @@ fn tiny_study_end_to_end() {
     assert!(!overlays.is_empty());
 
     let r = read_json(&out.join("results.json"));
+    let training = &r["training"];
+    assert!(
+        !training["steps"].as_array().unwrap().is_empty()
+            && !training["val"].as_array().unwrap().is_empty(),
+        "results.json carries the training log"
+    );
     let mut all = Vec::new();
     numbers(&r, &mut all);
     assert!(all.len() > 100 && all.iter().all(|x| x.is_finite()));

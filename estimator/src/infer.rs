@@ -336,6 +336,10 @@ pub fn infer_instance(
                     };
                     ransac(&model, &scene, &cfg)?.pose
                 }
+                Method::FullIcp => {
+                    let init = average_poses(&set, v.mode)?;
+                    refine_point_to_plane(s, &init, &opts.icp).unwrap_or(init)
+                }
                 _ => average_poses(&set, v.mode)?,
             };
             let score = inlier_fraction(p, &pose, opts.score_inlier_m);
@@ -347,6 +351,39 @@ pub fn infer_instance(
         })
         .collect()
 }
+
+/// The point-to-plane ICP refinement of `full+icp`: the sampled model points with their
+/// normals against the observed points, from `init` (centred frame), pairs within 2 cm (or
+/// the configured distance if smaller). `None` when ICP fails (then the unrefined pose
+/// stands).
+fn refine_point_to_plane(s: &InstanceSample, init: &Pose, icp_cfg: &IcpConfig) -> Option<Pose> {
+    let m = s.m_points();
+    let model: Vec<Vec3> = (0..m).map(|i| v3(&s.model_geo, i, 6)).collect();
+    let normals: Vec<Vec3> = (0..m)
+        .map(|i| {
+            Vec3::new(
+                s.model_geo[6 * i + 3],
+                s.model_geo[6 * i + 4],
+                s.model_geo[6 * i + 5],
+            )
+        })
+        .collect();
+    let scene: Vec<Vec3> = (0..s.n_points()).map(|i| v3(&s.scene_geo, i, 6)).collect();
+    let cfg = IcpConfig {
+        metric: crate::baseline::IcpMetric::PointToPlane,
+        max_correspondence_m: icp_cfg
+            .max_correspondence_m
+            .min(REFINE_MAX_CORRESPONDENCE_M),
+        ..*icp_cfg
+    };
+    icp(&model, Some(&normals), &scene, init, &cfg)
+        .ok()
+        .map(|r| r.pose)
+        .filter(|p| p.is_finite())
+}
+
+/// Pair distance of the `full+icp` refinement, metres: it starts near the answer.
+pub const REFINE_MAX_CORRESPONDENCE_M: f32 = 0.02;
 
 /// One variant's estimates over a split.
 #[derive(Debug, Clone)]

@@ -85,9 +85,12 @@ pub struct LossTargets {
     pub gt_trans: Tensor<2>,
     /// Per instance: use ADD-S (symmetric object, epoch ≥ 1). Length B.
     pub adds: Vec<bool>,
-    /// Reference pose of the correspondence targets; `None` means the GT pose. Set it with
-    /// [`LossTargets::with_mean_pose_reference`] for symmetric objects after epoch 0.
-    pub reference: Option<(Tensor<3>, Tensor<2>)>,
+    /// Reference pose of the BCM-S targets; `None` means the GT pose. Set it with
+    /// [`LossTargets::with_mean_pose_reference`] for symmetric objects after epoch 0 (the
+    /// paper's rule) or per branch with the nearest-equivalent rule.
+    pub reference_s: Option<(Tensor<3>, Tensor<2>)>,
+    /// Reference pose of the BCM-M targets; `None` means the GT pose.
+    pub reference_m: Option<(Tensor<3>, Tensor<2>)>,
 }
 
 impl LossTargets {
@@ -104,20 +107,21 @@ impl LossTargets {
             burn::tensor::TensorData::new(self.adds.clone(), [b]),
             &device,
         );
-        let r = self
-            .gt_rot
-            .clone()
-            .mask_where(mask.clone().reshape([b, 1, 1]).expand([b, 3, 3]), r_bar);
-        let t = self
-            .gt_trans
-            .clone()
-            .mask_where(mask.reshape([b, 1]).expand([b, 3]), t_bar);
-        self.reference = Some((r, t));
+        let m3 = mask.clone().reshape([b, 1, 1]).expand([b, 3, 3]);
+        let m2 = mask.reshape([b, 1]).expand([b, 3]);
+        // Instances without the flag keep whatever reference they had (GT or nearest).
+        let (rs, ts) = self.reference_pose(&self.reference_s);
+        let (rm, tm) = self.reference_pose(&self.reference_m);
+        self.reference_s = Some((
+            rs.mask_where(m3.clone(), r_bar.clone()),
+            ts.mask_where(m2.clone(), t_bar.clone()),
+        ));
+        self.reference_m = Some((rm.mask_where(m3, r_bar), tm.mask_where(m2, t_bar)));
         self
     }
 
-    fn reference_pose(&self) -> (Tensor<3>, Tensor<2>) {
-        match &self.reference {
+    fn reference_pose(&self, which: &Option<(Tensor<3>, Tensor<2>)>) -> (Tensor<3>, Tensor<2>) {
+        match which {
             Some((r, t)) => (r.clone(), t.clone()),
             None => (self.gt_rot.clone(), self.gt_trans.clone()),
         }
@@ -253,11 +257,13 @@ pub fn bico_loss(out: &BicoOutput, targets: &LossTargets) -> LossTensors {
         targets.gt_trans.clone(),
         &targets.adds,
     );
-    let (r, t) = targets.reference_pose();
+    // Row vectors: R^T v  ==  v_row · R ;  R v  ==  v_row · R^T.
+    let (r, t) = targets.reference_pose(&targets.reference_s);
     let t3 = t.unsqueeze_dim::<3>(1); // [B, 1, 3]
-                                      // Row vectors: R^T v  ==  v_row · R ;  R v  ==  v_row · R^T.
-    let s_xyz = (targets.scene_points.clone() - t3.clone()).matmul(r.clone());
-    let s_nrm = targets.scene_normals.clone().matmul(r.clone());
+    let s_xyz = (targets.scene_points.clone() - t3).matmul(r.clone());
+    let s_nrm = targets.scene_normals.clone().matmul(r);
+    let (r, t) = targets.reference_pose(&targets.reference_m);
+    let t3 = t.unsqueeze_dim::<3>(1);
     let m_xyz = targets
         .model_points
         .clone()

@@ -146,10 +146,14 @@ pub enum SampleError {
     },
     /// No depth image, or fewer valid masked depth pixels than `min_valid_points` (training
     /// skips the instance, evaluation counts a failure).
-    #[error("{inst}: no valid depth inside the mask")]
+    #[error("{inst}: {found} valid depth pixels inside the mask and crop, {need} needed")]
     NoValidDepth {
         /// The instance.
         inst: InstanceRef,
+        /// Valid masked depth pixels found (0 without a depth image or mask pixels).
+        found: usize,
+        /// The minimum asked for.
+        need: usize,
     },
     /// The object is not in the model cache.
     #[error("obj {obj_id} is not in the model cache")]
@@ -224,6 +228,10 @@ pub struct InstanceSample {
     pub gt: Option<Pose>,
     /// The object is symmetric (ADD-S).
     pub symmetric: bool,
+    /// The object's symmetry set, identity first (empty without symmetries; shared).
+    pub symmetries: std::sync::Arc<Vec<crate::dataset::pose::Pose>>,
+    /// The object's diameter, metres (for the 0.1 d thresholds).
+    pub diameter: f64,
     /// Valid masked depth pixels before choosing N (after occluder pasting).
     pub valid_points: usize,
 }
@@ -318,6 +326,8 @@ impl InstanceSample {
                 .collect(),
             gt: Some(*truth),
             symmetric: false,
+            symmetries: std::sync::Arc::new(Vec::new()),
+            diameter: 0.12,
             valid_points: n,
         }
     }
@@ -479,7 +489,11 @@ pub fn sample_instance(
     };
     let k = sc.camera(inst.im)?;
     let Some(depth) = sc.depth(inst.im)? else {
-        return Err(SampleError::NoValidDepth { inst: inst.clone() });
+        return Err(SampleError::NoValidDepth {
+            inst: inst.clone(),
+            found: 0,
+            need: cfg.min_valid_points.max(1),
+        });
     };
     let gt_id = inst.gt_id as u32;
     let mask = match sc.mask_visib(inst.im, gt_id)? {
@@ -514,38 +528,52 @@ pub fn sample_instance(
     let aug = cfg.augment.as_ref();
 
     // Box from the mask (what a detector would give), noised when augmenting.
-    let Some(mut bbox) = crop::mask_box(mask.as_raw(), w as usize) else {
-        return Err(SampleError::NoValidDepth { inst: inst.clone() });
+    let need = cfg.min_valid_points.max(1);
+    let Some(box0) = crop::mask_box(mask.as_raw(), w as usize) else {
+        return Err(SampleError::NoValidDepth {
+            inst: inst.clone(),
+            found: 0,
+            need,
+        });
     };
-    if let Some(a) = aug {
-        bbox = augment::jitter_box(bbox, a.box_noise_px, &mut rng);
-    }
-    let win = crop::window(&cfg.crop, bbox, w, h);
-
-    // Valid pixels inside the crop, row-major.
-    let mut valid = Vec::new();
-    let (v0, v1) = (win.top.max(0), (win.top + win.src_h).min(h as i64));
-    let (u0, u1) = (win.left.max(0), (win.left + win.src_w).min(w as i64));
-    for v in v0..v1 {
-        for u in u0..u1 {
-            let (uu, vv) = (u as u32, v as u32);
-            if mask.get_pixel(uu, vv)[0] == 0 {
-                continue;
-            }
-            let z = depth.get(uu, vv);
-            if z.is_finite() && z > 0.0 {
-                if let Some(idx) = win.index_of(u, v) {
-                    valid.push(ValidPixel {
-                        u: uu,
-                        v: vv,
-                        idx,
-                        z,
-                    });
+    // Valid pixels inside the crop window, row-major.
+    let valid_in = |win: &crop::Window| {
+        let mut valid = Vec::new();
+        let (v0, v1) = (win.top.max(0), (win.top + win.src_h).min(h as i64));
+        let (u0, u1) = (win.left.max(0), (win.left + win.src_w).min(w as i64));
+        for v in v0..v1 {
+            for u in u0..u1 {
+                let (uu, vv) = (u as u32, v as u32);
+                if mask.get_pixel(uu, vv)[0] == 0 {
+                    continue;
+                }
+                let z = depth.get(uu, vv);
+                if z.is_finite() && z > 0.0 {
+                    if let Some(idx) = win.index_of(u, v) {
+                        valid.push(ValidPixel {
+                            u: uu,
+                            v: vv,
+                            idx,
+                            z,
+                        });
+                    }
                 }
             }
         }
+        valid
+    };
+    let mut bbox = box0;
+    if let Some(a) = aug {
+        bbox = augment::jitter_box(bbox, a.box_noise_px, &mut rng);
     }
-    let need = cfg.min_valid_points.max(1);
+    let mut win = crop::window(&cfg.crop, bbox, w, h);
+    let mut valid = valid_in(&win);
+    if valid.len() < need && bbox != box0 {
+        // The box noise pushed the window off a small object: an instance that is usable
+        // without the noise is never thrown away (the same seed still gives the same sample).
+        win = crop::window(&cfg.crop, box0, w, h);
+        valid = valid_in(&win);
+    }
 
     // Image crop and the augmentations that edit it.
     let mut img = crop_rgb(&rgb, &win, (0.0, 0.0));
@@ -591,7 +619,11 @@ pub fn sample_instance(
         augment::pixel_noise(&mut img, a.pixel_noise, &mut rng);
     }
     if valid.len() < need {
-        return Err(SampleError::NoValidDepth { inst: inst.clone() });
+        return Err(SampleError::NoValidDepth {
+            inst: inst.clone(),
+            found: valid.len(),
+            need,
+        });
     }
 
     // N points, back-projected with the full-image intrinsics, centred.
@@ -659,6 +691,8 @@ pub fn sample_instance(
         loss_points,
         gt: Some(gt),
         symmetric: model.symmetric,
+        symmetries: model.symmetries.clone(),
+        diameter: model.diameter,
         valid_points: valid.len(),
     })
 }
@@ -713,6 +747,7 @@ pub fn collate(samples: &[InstanceSample]) -> Result<Batch, SampleError> {
         gt_trans: Vec::with_capacity(b * 3),
         classes: Vec::with_capacity(b),
         adds: vec![false; b],
+        symmetries: Vec::with_capacity(b),
     };
     for s in samples {
         let dims = (s.height, s.width, s.n_points(), s.m_points(), s.k_points());
@@ -743,6 +778,7 @@ pub fn collate(samples: &[InstanceSample]) -> Result<Batch, SampleError> {
         batch.model_rgb.extend_from_slice(&s.model_rgb);
         batch.loss_points.extend_from_slice(&s.loss_points);
         batch.classes.push(s.class as i64);
+        batch.symmetries.push(s.symmetries.clone());
     }
     batch
         .validate()

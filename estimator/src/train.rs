@@ -1,16 +1,18 @@
-//! Training BiCo-Net (estimator-spec §4–§5): the loop ([`fit`]) over any [`TrainData`], with
-//! Adam at 1e-4 and the reference step schedule scaled to the epoch count ([`schedule`]),
-//! gradient accumulation, the mean-predicted-pose targets for symmetric objects from epoch 1 on,
-//! validation ADD(-S) of the PoseReg pose every epoch ([`validate`]), `RUN/best.ckpt` chosen on
-//! validation, `RUN/last.ckpt` (weights and Adam state) for resuming, and the CSV logs
-//! ([`logs`]).
+//! Training BiCo-Net (the paper's §3.4 losses, its training set-up): the loop ([`fit`]) over
+//! any [`TrainData`], with Adam, a per-step learning-rate schedule with warm-up
+//! ([`schedule`]: the reference's step decays, or a warm-up / constant / cosine schedule for
+//! short CPU runs), gradient accumulation, two rules for symmetric objects, validation of
+//! PoseReg and the full pipeline every `val_every` steps and at every epoch's end
+//! ([`validate`]), `RUN/best.ckpt` chosen on epoch-end validation, `RUN/last.ckpt` (weights and
+//! Adam state) for resuming, and the CSV logs ([`logs`]).
 //!
-//! Symmetric objects: from the second epoch (index 1) on, their pose loss is ADD-S and the
-//! BCM-S / BCM-M targets are built from the detached mean predicted pose R̄ = (1/N) Σ R(q_i)
-//! (element-wise, not re-orthonormalised), t̄ = (1/N) Σ (p_i + Δ_i), exactly as the reference
-//! `loss.py` does (estimator-spec §4): the spec means the mean prediction itself, not the
-//! nearest symmetric equivalent of it, so that is what [`crate::loss`] implements and what the
-//! loop switches on.
+//! Symmetric objects ([`SymRule`]):
+//! - `nearest` (default): from the first step, each branch is supervised against the
+//!   ground-truth-equivalent pose (from the `models_info.json` symmetries) nearest its current
+//!   prediction ([`symmetry`]);
+//! - `mean`: the reference `loss.py` rule: from the second epoch (index 1) on, the pose loss is
+//!   ADD-S and the BCM-S / BCM-M targets are built from the detached mean predicted pose
+//!   R̄ = (1/N) Σ R(q_i) (element-wise, not re-orthonormalised), t̄ = (1/N) Σ (p_i + Δ_i).
 //!
 //! This module must never read the test split for validation, never draw an unseeded random
 //! number, and never leave a partial file in the run folder.
@@ -21,14 +23,16 @@ pub mod fit;
 pub mod init;
 pub mod logs;
 pub mod schedule;
+pub mod symmetry;
 pub mod validate;
 
 use std::path::PathBuf;
 
+pub use crate::train_step::SymRule;
 pub use bop::{train, NetSize, TrainConfig, ValSource};
 pub use data::{Item, SyntheticData, TrainData};
 pub use fit::{fit, EpochRecord, FitConfig, BEST_CKPT, LAST_CKPT, LOG_CSV, VAL_CSV};
-pub use schedule::{learning_rate, lr_multiplier};
+pub use schedule::{learning_rate, lr_multiplier, LrSchedule, ScheduleKind};
 pub use validate::ValMetrics;
 
 use crate::loss::LossTerms;
@@ -65,6 +69,11 @@ pub enum TrainEvent {
         terms: LossTerms,
         /// Learning rate.
         lr: f64,
+    },
+    /// After a mid-epoch validation point (every `val_every` steps).
+    Validation {
+        /// Its summary.
+        val: ValMetrics,
     },
     /// After each epoch's validation and checkpoints.
     EpochEnd {

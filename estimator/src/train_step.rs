@@ -5,8 +5,13 @@
 //! free of burn. This module must never choose the learning-rate schedule, shuffle data or
 //! write files: the trainer does.
 
+use std::sync::Arc;
+
+use bico_dataset::pose::Pose;
 use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
+use glam::{DVec3, Vec3};
+use serde::{Deserialize, Serialize};
 
 use crate::loss::{bico_loss, LossTargets, LossTensors, LossTerms};
 use crate::net::{BicoNet, BicoOutput};
@@ -51,6 +56,51 @@ pub struct Batch {
     /// Per instance: ADD-S pose loss and mean-predicted-pose correspondence targets (set it for
     /// symmetric objects from epoch 1 on), [B].
     pub adds: Vec<bool>,
+    /// Per instance: the model-frame symmetry set of its object, identity first
+    /// ([`crate::train::symmetry::training_set`]); empty for an object without symmetries.
+    /// Used by [`SymRule::Nearest`]. [B].
+    pub symmetries: Vec<Arc<Vec<Pose>>>,
+}
+
+/// How symmetric objects are supervised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SymRule {
+    /// The paper's rule: plain ADD and GT targets in the first epoch, then the ADD-S pose loss
+    /// and the detached mean predicted pose (not projected) as the correspondence reference.
+    Mean,
+    /// Every branch against the ground-truth-equivalent pose nearest its current prediction,
+    /// from the object's symmetry set, from the first step on
+    /// ([`crate::train::symmetry`]). Objects flagged symmetric without a symmetry set fall
+    /// back to the paper's rule.
+    #[default]
+    Nearest,
+}
+
+impl SymRule {
+    /// The names accepted by [`std::str::FromStr`].
+    pub const NAMES: [&'static str; 2] = ["mean", "nearest"];
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            SymRule::Mean => "mean",
+            SymRule::Nearest => "nearest",
+        }
+    }
+}
+
+impl std::str::FromStr for SymRule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "mean" | "paper" => Ok(SymRule::Mean),
+            "nearest" => Ok(SymRule::Nearest),
+            other => Err(format!(
+                "unknown symmetric rule `{other}` (expected mean or nearest)"
+            )),
+        }
+    }
 }
 
 /// A malformed batch: a vector whose length does not match the stated sizes.
@@ -88,7 +138,7 @@ impl Batch {
     /// Checks every vector length against the sizes.
     pub fn validate(&self) -> Result<(), BatchError> {
         let (b, n, m, k) = (self.batch, self.n_points, self.m_points, self.k_points);
-        let checks: [(&'static str, usize, usize); 11] = [
+        let checks: [(&'static str, usize, usize); 12] = [
             ("image", self.image.len(), b * 3 * self.height * self.width),
             ("choose", self.choose.len(), b * n),
             ("scene_geo", self.scene_geo.len(), b * n * 6),
@@ -99,6 +149,7 @@ impl Batch {
             ("gt_trans", self.gt_trans.len(), b * 3),
             ("classes", self.classes.len(), b),
             ("adds", self.adds.len(), b),
+            ("symmetries", self.symmetries.len(), b),
             ("batch", b.min(1), 1),
         ];
         for (field, found, expected) in checks {
@@ -142,7 +193,8 @@ impl Batch {
                 device,
             ),
             adds: self.adds.clone(),
-            reference: None,
+            reference_s: None,
+            reference_m: None,
         };
         Ok(BatchTensors {
             image: Tensor::<4>::from_data(
@@ -170,9 +222,16 @@ pub fn adam() -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(1e-8).init()
 }
 
-/// Forward and loss of one uploaded batch; the correspondence targets use the mean predicted
-/// pose for the instances with `adds` set.
-pub fn forward_loss(model: &BicoNet, t: &BatchTensors) -> (BicoOutput, LossTensors) {
+/// Forward and loss of one uploaded batch (`host` is the batch it was uploaded from) under
+/// `rule`: with [`SymRule::Nearest`] the pose target and the BCM-S / BCM-M references of
+/// instances with a symmetry set are the nearest equivalents of their GT; instances with
+/// `adds` set get the mean-predicted-pose reference (the paper's rule).
+pub fn forward_loss(
+    model: &BicoNet,
+    t: &BatchTensors,
+    host: &Batch,
+    rule: SymRule,
+) -> (BicoOutput, LossTensors) {
     let out = model.forward_classes(
         t.image.clone(),
         t.choose.clone(),
@@ -181,9 +240,91 @@ pub fn forward_loss(model: &BicoNet, t: &BatchTensors) -> (BicoOutput, LossTenso
         t.model_rgb.clone(),
         t.classes.clone(),
     );
-    let targets = t.targets.clone().with_mean_pose_reference(&out);
+    let mut targets = t.targets.clone();
+    if rule == SymRule::Nearest && host.symmetries.iter().any(|s| s.len() > 1) {
+        targets = nearest_targets(targets, &out, host);
+    }
+    let targets = targets.with_mean_pose_reference(&out);
     let loss = bico_loss(&out, &targets);
     (out, loss)
+}
+
+fn host_vec(t: Tensor<3>) -> Vec<f32> {
+    t.detach()
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap_or_default()
+}
+
+fn points(v: &[f32], stride: usize, count: usize) -> Vec<Vec3> {
+    (0..count)
+        .map(|i| Vec3::new(v[stride * i], v[stride * i + 1], v[stride * i + 2]))
+        .collect()
+}
+
+fn pose_rows(p: &Pose) -> ([f32; 9], [f32; 3]) {
+    let r = p.r.transpose(); // glam is column-major: rows of R are columns of Rᵀ
+    let a = r.to_cols_array();
+    (
+        std::array::from_fn(|i| a[i] as f32),
+        [p.t.x as f32, p.t.y as f32, p.t.z as f32],
+    )
+}
+
+/// The nearest-equivalent pose target and references of every instance with a symmetry set
+/// ([`crate::train::symmetry`]), chosen from the detached outputs.
+fn nearest_targets(mut targets: LossTargets, out: &BicoOutput, host: &Batch) -> LossTargets {
+    use crate::train::symmetry::{
+        nearest_for_model_coords, nearest_for_scene_coords, nearest_to_pose,
+    };
+    let (b, n, m, k) = (host.batch, host.n_points, host.m_points, host.k_points);
+    let quat = host_vec(out.pose_quat.clone());
+    let trans = host_vec(out.pose_trans.clone());
+    let pred_m = host_vec(out.bcm_s_coords.clone());
+    let pred_s = host_vec(out.bcm_m_coords.clone());
+    let (mut pose_r, mut pose_t) = (host.gt_rot.clone(), host.gt_trans.clone());
+    let (mut s_r, mut s_t) = (host.gt_rot.clone(), host.gt_trans.clone());
+    let (mut m_r, mut m_t) = (host.gt_rot.clone(), host.gt_trans.clone());
+    for i in 0..b {
+        let set = &host.symmetries[i];
+        if set.len() <= 1 || quat.len() < b * n * 4 {
+            continue;
+        }
+        let rows: [f64; 9] = std::array::from_fn(|j| host.gt_rot[9 * i + j] as f64);
+        let g = &host.gt_trans[3 * i..3 * i + 3];
+        let gt = Pose::new(
+            bico_dataset::pose::mat3_from_row_major(&rows),
+            DVec3::new(g[0] as f64, g[1] as f64, g[2] as f64),
+        );
+        let scene = points(&host.scene_geo[i * n * 6..(i + 1) * n * 6], 6, n);
+        let model = points(&host.model_geo[i * m * 6..(i + 1) * m * 6], 6, m);
+        let loss_pts = points(&host.loss_points[i * k * 3..(i + 1) * k * 3], 3, k);
+        let write = |r: &mut Vec<f32>, t: &mut Vec<f32>, s: &Pose| {
+            let (rr, tt) = pose_rows(&gt.compose(s));
+            r[9 * i..9 * i + 9].copy_from_slice(&rr);
+            t[3 * i..3 * i + 3].copy_from_slice(&tt);
+        };
+        if let Some(est) =
+            crate::train::validate::mean_pose_reg(&quat, &trans, &host.scene_geo, n, i)
+        {
+            let j = nearest_to_pose(&gt, set, &est, &loss_pts);
+            write(&mut pose_r, &mut pose_t, &set[j]);
+        }
+        let pm = points(&pred_m[i * n * 3..(i + 1) * n * 3], 3, n);
+        let j = nearest_for_model_coords(&gt, set, &scene, &pm);
+        write(&mut s_r, &mut s_t, &set[j]);
+        let ps = points(&pred_s[i * m * 3..(i + 1) * m * 3], 3, m);
+        let j = nearest_for_scene_coords(&gt, set, &model, &ps);
+        write(&mut m_r, &mut m_t, &set[j]);
+    }
+    let device = targets.gt_rot.device();
+    let r3 = |v: Vec<f32>| Tensor::<3>::from_data(TensorData::new(v, [b, 3, 3]), &device);
+    let t2 = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [b, 3]), &device);
+    targets.gt_rot = r3(pose_r);
+    targets.gt_trans = t2(pose_t);
+    targets.reference_s = Some((r3(s_r), t2(s_t)));
+    targets.reference_m = Some((r3(m_r), t2(m_t)));
+    targets
 }
 
 /// A failed training step.
@@ -212,8 +353,8 @@ fn finite(t: &LossTerms) -> bool {
 }
 
 /// One Adam step on one batch at learning rate `lr`, on `device` (an autodiff device, e.g.
-/// `Device::flex().autodiff()`). On a non-finite loss no step is taken and the unchanged model
-/// comes back with the error.
+/// `Device::flex().autodiff()`), symmetric objects under [`SymRule::Nearest`]. On a non-finite
+/// loss no step is taken and the unchanged model comes back with the error.
 pub fn train_step(
     model: BicoNet,
     optim: &mut ModuleOptimizer,
@@ -221,18 +362,26 @@ pub fn train_step(
     lr: f64,
     device: &Device,
 ) -> (BicoNet, Result<LossTerms, StepError>) {
-    let (model, r) = train_step_accumulated(model, optim, std::slice::from_ref(batch), lr, device);
+    let (model, r) = train_step_accumulated(
+        model,
+        optim,
+        std::slice::from_ref(batch),
+        lr,
+        SymRule::Nearest,
+        device,
+    );
     (model, r.map(|v| v[0]))
 }
 
 /// One Adam step on gradients summed over `micro` micro-batches (the reference sums the
-/// gradients of 8 frames before each step). Returns the terms of each micro-batch. On a
-/// malformed batch or a non-finite loss no step is taken.
+/// gradients of 8 frames before each step), symmetric objects under `rule`. Returns the terms
+/// of each micro-batch. On a malformed batch or a non-finite loss no step is taken.
 pub fn train_step_accumulated(
     model: BicoNet,
     optim: &mut ModuleOptimizer,
     micro: &[Batch],
     lr: f64,
+    rule: SymRule,
     device: &Device,
 ) -> (BicoNet, Result<Vec<LossTerms>, StepError>) {
     if micro.is_empty() {
@@ -245,7 +394,7 @@ pub fn train_step_accumulated(
             Ok(t) => t,
             Err(e) => return (model, Err(e.into())),
         };
-        let (_, loss) = forward_loss(&model, &t);
+        let (_, loss) = forward_loss(&model, &t, batch, rule);
         let terms = loss.terms();
         if !finite(&terms) {
             return (model, Err(StepError::NonFinite { index, terms }));
@@ -313,6 +462,7 @@ impl Batch {
             gt_trans: Vec::with_capacity(batch * 3),
             classes: vec![0; batch],
             adds: vec![false; batch],
+            symmetries: (0..batch).map(|_| Arc::new(Vec::new())).collect(),
         };
         let axes = [0.05f32, 0.04, 0.03];
         for _ in 0..batch {

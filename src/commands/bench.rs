@@ -43,6 +43,72 @@ pub fn train(config: &str, batch: usize, steps: usize, seed: u64) -> anyhow::Res
     Ok(ExitCode::SUCCESS)
 }
 
+/// Peak resident memory of this process (VmHWM), MiB, where /proc tells it.
+fn peak_rss_mib() -> Option<f64> {
+    let st = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = st.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// `bico bench train-loop`: the study's training loop on `frames` freshly generated frames of
+/// `recipe`'s training set, `epochs` epochs; prints the whole loop's and the steps' instances/s
+/// and the peak RSS.
+pub fn train_loop(
+    recipe: &std::path::Path,
+    frames: usize,
+    epochs: usize,
+) -> anyhow::Result<ExitCode> {
+    use crate::study::recipe::StudyRecipe;
+    anyhow::ensure!(
+        frames > 0 && epochs > 0,
+        "--frames and --epochs must be at least 1"
+    );
+    let mut s = StudyRecipe::load(recipe)?;
+    s.train.epochs = epochs;
+    let work = std::env::temp_dir().join(format!("bico-train-loop-{}", std::process::id()));
+    let r = train_loop_in(&s, recipe, frames, epochs, &work);
+    let _ = std::fs::remove_dir_all(&work);
+    r
+}
+
+fn train_loop_in(
+    s: &crate::study::recipe::StudyRecipe,
+    recipe: &std::path::Path,
+    frames: usize,
+    epochs: usize,
+    work: &std::path::Path,
+) -> anyhow::Result<ExitCode> {
+    use crate::study::{estimate, generate};
+    let mut t = generate::targets(s, recipe, &work.join("data"))?
+        .into_iter()
+        .find(|t| t.name == "train")
+        .ok_or_else(|| anyhow::anyhow!("{}: no training set", recipe.display()))?;
+    t.recipe.frames = frames as u32;
+    let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let t_gen = std::time::Instant::now();
+    generate::run_target(&t, jobs)?;
+    let gen_s = t_gen.elapsed().as_secs_f64();
+    let run = work.join("run");
+    let t0 = std::time::Instant::now();
+    estimate::train(s, &t.dir, &run)?;
+    let wall = t0.elapsed().as_secs_f64();
+    let log = crate::study::run::training_log(&run)?.unwrap_or_default();
+    let instances: usize = log.steps.iter().map(|r| r.instances).sum();
+    println!(
+        "train loop ({}, {frames} frames generated in {gen_s:.1} s, {epochs} epochs, {} steps, {} validation points): \
+         {:.1} instances/s over the whole loop (sampling, steps, validation, checkpoints), \
+         {:.1} instances/s in optimiser steps; peak RSS {:.0} MiB",
+        recipe.display(),
+        log.steps.len(),
+        log.val.len(),
+        instances as f64 / wall,
+        log.step_instances_per_s,
+        peak_rss_mib().unwrap_or(f64::NAN)
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 /// `bico bench score`: the time of matching and scoring `n` estimates.
 pub fn score(n: usize, seed: u64) -> anyhow::Result<ExitCode> {
     use bico_dataset::eval;

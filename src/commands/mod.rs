@@ -137,6 +137,11 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
                 steps,
                 seed,
             } => bench::train(&config, batch, steps, seed),
+            BenchWhat::TrainLoop {
+                recipe,
+                frames,
+                epochs,
+            } => bench::train_loop(&recipe, frames, epochs),
         },
     }
 }

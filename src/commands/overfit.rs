@@ -74,10 +74,15 @@ pub fn run(a: &OverfitArgs) -> anyhow::Result<ExitCode> {
     let o = result?;
     if let Some(b) = &o.best {
         println!(
-            "overfit: best epoch {}: mean ADD-S {:.4} m, ADD(-S) {:.4} m, ADD-S AUC {:.1}, {:.0} s, {:.1} instances/s",
+            "overfit: best epoch {}: mean ADD(-S) {:.4} m (ADD for a non-symmetric object), ADD-S {:.4} m, \
+             ADD(-S) < 0.1 d {:.0} %, median rotation error {:.1} deg (symmetric: {:.1}), ADD-S AUC {:.1}, \
+             {:.0} s, {:.1} instances/s",
             b.epoch + 1,
-            b.adds_mean,
             b.add_s_mean,
+            b.adds_mean,
+            100.0 * b.pose_reg.add_s_lt_01d,
+            b.pose_reg.nonsym_rot_med_deg,
+            b.pose_reg.sym_rot_med_deg,
             b.adds_auc,
             o.seconds,
             o.instances_per_s
@@ -152,6 +157,9 @@ fn run_in(a: &OverfitArgs, work: &Path, verbose: bool) -> anyhow::Result<Outcome
     cfg.base_lr = a.lr;
     cfg.epochs = a.epochs;
     cfg.seed = a.seed;
+    // Judged on PoseReg (ADD and rotation error); the point-pair branches would only slow
+    // every epoch's validation.
+    cfg.val_full = false;
     let first_hit: RefCell<Option<(usize, f64, f64)>> = RefCell::new(None);
     let t0 = Instant::now();
     let progress = |e: TrainEvent| {
@@ -164,10 +172,13 @@ fn run_in(a: &OverfitArgs, work: &Path, verbose: bool) -> anyhow::Result<Outcome
             let secs = t0.elapsed().as_secs_f64();
             if verbose && epoch % 10 == 9 {
                 println!(
-                    "overfit: epoch {}: mean ADD-S {:.4} m, ADD-S AUC {:.1}, {secs:.0} s",
+                    "overfit: epoch {}: mean ADD {:.4} m (ADD-S {:.4} m, met by a random rotation on \
+                     a mug), ADD < 0.1 d {:.0} %, median rotation error {:.1} deg, {secs:.0} s",
                     epoch + 1,
+                    v.add_s_mean,
                     v.adds_mean,
-                    v.adds_auc
+                    100.0 * v.pose_reg.add_s_lt_01d,
+                    v.pose_reg.nonsym_rot_med_deg
                 );
             }
             let mut hit = first_hit.borrow_mut();

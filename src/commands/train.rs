@@ -41,6 +41,15 @@ pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
     };
     c.max_val = a.max_val;
     c.augment = !a.no_augment;
+    c.base_lr = a.lr;
+    c.warmup_steps = a.warmup_steps;
+    c.schedule = a.schedule.parse().map_err(anyhow::Error::msg)?;
+    c.sym_rule = a.sym_rule.parse().map_err(anyhow::Error::msg)?;
+    c.val_every = a.val_every;
+    c.val_full = !a.no_val_full;
+    if !(c.base_lr.is_finite() && c.base_lr > 0.0 && c.base_lr <= 1.0) {
+        bail!("--lr {}: must be in (0, 1]", c.base_lr);
+    }
     Ok(c)
 }
 
@@ -65,6 +74,26 @@ pub fn run(a: &TrainArgs) -> anyhow::Result<ExitCode> {
             .map_or("-".to_string(), |e| e.to_string())
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// One line of validation figures: PoseReg's and the full pipeline's ADD(-S) < 0.1 d, the
+/// non-symmetric ADD < 0.1 d and median rotation error, and the ADD-S AUC.
+pub fn val_line(v: &bico_estimator::train::ValMetrics) -> String {
+    let acc = |a: &bico_estimator::train::validate::Accuracy| {
+        format!(
+            "ADD(-S)<0.1d {:.1}%, non-sym ADD<0.1d {:.1}%, rot med {:.1} deg (sym {:.1}), ADD-S AUC {:.1}",
+            100.0 * a.add_s_lt_01d,
+            100.0 * a.nonsym_add_lt_01d,
+            a.nonsym_rot_med_deg,
+            a.sym_rot_med_deg,
+            a.adds_auc
+        )
+    };
+    let mut s = format!("val PoseReg {}", acc(&v.pose_reg));
+    if let Some(f) = &v.full {
+        s.push_str(&format!("; full {}", acc(f)));
+    }
+    s
 }
 
 /// A progress reporter for [`train`]: a step bar with the running loss, and one line per epoch
@@ -101,6 +130,9 @@ pub fn train_progress(bar: &ProgressBar) -> impl Fn(TrainEvent) + '_ {
                 terms.total, terms.pose
             ));
         }
+        TrainEvent::Validation { val } => {
+            bar.println(format!("step {}: {}", val.step, val_line(&val)));
+        }
         TrainEvent::EpochEnd {
             epoch,
             instances,
@@ -109,13 +141,7 @@ pub fn train_progress(bar: &ProgressBar) -> impl Fn(TrainEvent) + '_ {
             best,
         } => {
             let v = match val {
-                Some(v) => format!(
-                "val ADD-S AUC {:.2}, ADD(-S) AUC {:.2}, ADD-S<2cm {:.1}%, mean ADD(-S) {:.4} m",
-                v.adds_auc,
-                v.add_s_auc,
-                100.0 * v.adds_lt_2cm,
-                v.add_s_mean
-            ),
+                Some(v) => val_line(&v),
                 None => "no validation".into(),
             };
             bar.println(format!(

@@ -10,7 +10,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 use super::plots::{write_plot, LinePlot, Series};
-use crate::study::results::{Cell, Interval, StudyResults, Sweep};
+use crate::study::results::{
+    Cell, Interval, StudyResults, Sweep, TrainStep, TrainingLog, ValPoint,
+};
 use crate::study::stats::{threshold_curve, Metric};
 
 /// `value [lo, hi]` with one decimal, or a dash for an empty sample.
@@ -83,9 +85,10 @@ fn sweep_plot(r: &StudyResults, sweep: &Sweep, m: Metric) -> LinePlot {
         x_label: sweep.axis.clone(),
         y_label: m.label().to_string(),
         x_range,
-        y_range: (0.0, 100.0),
+        y_range: m.range(),
         series,
         legend_right: false,
+        log_x: false,
     }
 }
 
@@ -128,6 +131,7 @@ fn curve_plot(r: &StudyResults, sweep: &Sweep) -> LinePlot {
         y_range: (0.0, 100.0),
         series,
         legend_right: true,
+        log_x: false,
     }
 }
 
@@ -178,10 +182,18 @@ pub fn render_markdown(r: &StudyResults) -> String {
         );
     }
     let _ = writeln!(s, "| **total** | **{total:.1}** | |\n");
+    if let Some(t) = &r.training {
+        training_section(&mut s, t);
+    }
 
     // Table 5 of the paper: every variant on the clean bin and pooled over each sweep.
     let _ = writeln!(s, "## Ablation (Table 5 style)\n");
-    for m in [Metric::AddsAuc, Metric::AdLt01d] {
+    for m in [
+        Metric::AddsAuc,
+        Metric::AdLt01d,
+        Metric::NonsymAddLt01d,
+        Metric::NonsymReMedian,
+    ] {
         let mut header = format!("| variant ({}) |", m.label());
         let mut rule = "|---|".to_string();
         let clean = r
@@ -216,6 +228,8 @@ pub fn render_markdown(r: &StudyResults) -> String {
         }
         let _ = writeln!(s);
     }
+
+    per_object_section(&mut s, r);
 
     let _ = writeln!(s, "## Paired significance\n");
     if r.paired.is_empty() {
@@ -348,6 +362,220 @@ fn is_real(sw: &Sweep) -> bool {
     sw.name == crate::study::generate::REAL_SWEEP
 }
 
+/// The training plots' file stems.
+pub const TRAINING_PLOTS: [&str; 3] = ["training_loss", "training_accuracy", "training_rotation"];
+
+/// Means of `v` over consecutive windows of `w` steps, at the window's last step (+1, so the
+/// first step sits at x = 1 on a log axis).
+fn smoothed(steps: &[TrainStep], w: usize, f: impl Fn(&TrainStep) -> f64) -> Vec<(f64, f64)> {
+    steps
+        .chunks(w.max(1))
+        .map(|c| {
+            let m = c.iter().map(&f).sum::<f64>() / c.len() as f64;
+            ((c[c.len() - 1].step + 1) as f64, m)
+        })
+        .collect()
+}
+
+/// The three learning-curve plots: loss terms, validation accuracy, validation rotation error.
+fn training_plots(t: &TrainingLog) -> Vec<(String, LinePlot)> {
+    let last = t.steps.last().map_or(1, |s| s.step + 1).max(2) as f64;
+    let w = t.steps.len().div_ceil(150);
+    let loss = |name: &str, f: fn(&TrainStep) -> f64| Series {
+        name: name.to_string(),
+        points: smoothed(&t.steps, w, f),
+        band: Vec::new(),
+    };
+    let loss_series = vec![
+        loss("total", |s| s.total),
+        loss("pose (ADD), m", |s| s.pose),
+        loss("BCM-S xyz, m", |s| s.bcm_s),
+        loss("BCM-M xyz, m", |s| s.bcm_m),
+    ];
+    let y_max = loss_series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .fold(0.0f64, f64::max)
+        .max(1e-3);
+    let val = |name: &str, scale: f64, f: fn(&ValPoint) -> Option<f64>| Series {
+        name: name.to_string(),
+        points: t
+            .val
+            .iter()
+            .filter_map(|v| f(v).map(|y| (v.step.max(1) as f64, scale * y)))
+            .collect(),
+        band: Vec::new(),
+    };
+    let plot = |title: &str, y_label: &str, y_range: (f64, f64), series: Vec<Series>| LinePlot {
+        title: title.to_string(),
+        x_label: "optimiser step".into(),
+        y_label: y_label.to_string(),
+        x_range: (1.0, last),
+        y_range,
+        series: series
+            .into_iter()
+            .filter(|s| !s.points.is_empty())
+            .collect(),
+        legend_right: false,
+        log_x: true,
+    };
+    vec![
+        (
+            TRAINING_PLOTS[0].to_string(),
+            plot(
+                "Training loss (mean per window)",
+                "loss",
+                (0.0, y_max),
+                loss_series,
+            ),
+        ),
+        (
+            TRAINING_PLOTS[1].to_string(),
+            plot(
+                "Validation accuracy",
+                "%",
+                (0.0, 100.0),
+                vec![
+                    val("PoseReg ADD(-S) < 0.1 d", 100.0, |v| {
+                        v.pose_reg_add_s_lt_01d
+                    }),
+                    val("full ADD(-S) < 0.1 d", 100.0, |v| v.full_add_s_lt_01d),
+                    val("PoseReg non-sym ADD < 0.1 d", 100.0, |v| {
+                        v.pose_reg_nonsym_add_lt_01d
+                    }),
+                    val("full non-sym ADD < 0.1 d", 100.0, |v| {
+                        v.full_nonsym_add_lt_01d
+                    }),
+                    val("full ADD-S AUC", 1.0, |v| v.full_adds_auc),
+                ],
+            ),
+        ),
+        (
+            TRAINING_PLOTS[2].to_string(),
+            plot(
+                "Validation rotation error, non-symmetric objects",
+                "median rotation error (deg)",
+                (0.0, 180.0),
+                vec![
+                    val("PoseReg", 1.0, |v| v.pose_reg_nonsym_re_median_deg),
+                    val("full", 1.0, |v| v.full_nonsym_re_median_deg),
+                ],
+            ),
+        ),
+    ]
+}
+
+/// The clean bin's figures per object: ADD(-S) < 0.1 d for every variant, and for the
+/// non-symmetric objects the median rotation error (no intervals: the counts are small).
+fn per_object_section(s: &mut String, r: &StudyResults) {
+    let Some((sw, b)) = r
+        .sweeps
+        .first()
+        .and_then(|sw| sw.bins.first().map(|b| (sw, b)))
+    else {
+        return;
+    };
+    let mut objs: Vec<(u32, bool)> = b
+        .cells
+        .iter()
+        .flat_map(|c| c.instances.iter().map(|i| (i.obj_id, i.symmetric)))
+        .collect();
+    objs.sort_unstable();
+    objs.dedup_by_key(|o| o.0);
+    if objs.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "## Per object ({} {})\n\nADD(-S) < 0.1 d in percent (ADD-S for the symmetric objects, \
+         marked *), then the median rotation error in degrees for the non-symmetric ones (a \
+         failure counts as 180).\n",
+        sw.name, b.label
+    );
+    let mut header = "| object | n |".to_string();
+    let mut rule = "|---|---:|".to_string();
+    for v in &r.variants {
+        let _ = write!(header, " {v} |");
+        rule.push_str("---|");
+    }
+    let _ = writeln!(s, "{header}\n{rule}");
+    for (obj, sym) in objs {
+        let n = b.cells.first().map_or(0, |c| {
+            c.instances.iter().filter(|i| i.obj_id == obj).count()
+        });
+        let mut row = format!("| {obj}{} | {n} |", if sym { "*" } else { "" });
+        for v in &r.variants {
+            let text = StudyResults::cell(b, v).map_or("–".to_string(), |c| {
+                let rows: Vec<_> = c.instances.iter().filter(|i| i.obj_id == obj).collect();
+                if rows.is_empty() {
+                    return "–".to_string();
+                }
+                let hit = rows.iter().filter(|i| i.ad_rel_or_inf() < 0.1).count();
+                let pct = 100.0 * hit as f64 / rows.len() as f64;
+                if sym {
+                    format!("{pct:.0}")
+                } else {
+                    let mut re: Vec<f64> = rows.iter().map(|i| i.re_deg.unwrap_or(180.0)).collect();
+                    re.sort_by(f64::total_cmp);
+                    let k = re.len();
+                    let med = if k % 2 == 1 {
+                        re[k / 2]
+                    } else {
+                        0.5 * (re[k / 2 - 1] + re[k / 2])
+                    };
+                    format!("{pct:.0}, {med:.0}°")
+                }
+            });
+            let _ = write!(row, " {text} |");
+        }
+        let _ = writeln!(s, "{row}");
+    }
+    let _ = writeln!(s);
+}
+
+/// The report's "Training" section.
+fn training_section(s: &mut String, t: &TrainingLog) {
+    let _ = writeln!(
+        s,
+        "## Training
+
+{} optimiser steps at {:.1} instances/s of optimiser steps (data loading          and validation excluded). Validation: held-out frames of the training split, never the          test sweeps; percentages of those instances, rotation errors in degrees (medians over the          non-symmetric objects).
+",
+        t.steps.len(),
+        t.step_instances_per_s
+    );
+    for stem in TRAINING_PLOTS {
+        let _ = writeln!(
+            s,
+            "![{stem}]({stem}.png) ([SVG]({stem}.svg))
+"
+        );
+    }
+    let pct = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{:.1}", 100.0 * x));
+    let deg = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{x:.1}"));
+    let _ = writeln!(
+        s,
+        "| step | epoch | n | PoseReg ADD(-S) < 0.1 d | full ADD(-S) < 0.1 d | PoseReg non-sym ADD < 0.1 d | full non-sym ADD < 0.1 d | PoseReg non-sym RE | full non-sym RE |\n\
+         |---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for v in &t.val {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            v.step,
+            v.epoch,
+            v.instances,
+            pct(v.pose_reg_add_s_lt_01d),
+            pct(v.full_add_s_lt_01d),
+            pct(v.pose_reg_nonsym_add_lt_01d),
+            pct(v.full_nonsym_add_lt_01d),
+            deg(v.pose_reg_nonsym_re_median_deg),
+            deg(v.full_nonsym_re_median_deg)
+        );
+    }
+    let _ = writeln!(s);
+}
+
 /// Writes `report.md` and every plot into `report_dir` (created if missing).
 pub fn write_report(r: &StudyResults, report_dir: &Path) -> anyhow::Result<ReportFiles> {
     std::fs::create_dir_all(report_dir)
@@ -364,6 +592,12 @@ pub fn write_report(r: &StudyResults, report_dir: &Path) -> anyhow::Result<Repor
         let stem = curve_plot_stem(&sw.name);
         write_plot(&curve_plot(r, sw), report_dir, &stem)?;
         files.plots.push(stem);
+    }
+    if let Some(t) = &r.training {
+        for (stem, plot) in training_plots(t) {
+            write_plot(&plot, report_dir, &stem)?;
+            files.plots.push(stem);
+        }
     }
     let md = report_dir.join("report.md");
     bico_dataset::io::write_atomic(&md, render_markdown(r).as_bytes())

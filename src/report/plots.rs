@@ -41,6 +41,9 @@ pub struct LinePlot {
     pub series: Vec<Series>,
     /// Legend in the lower right corner instead of the lower left.
     pub legend_right: bool,
+    /// A logarithmic x axis (x values and range must be positive; ticks at powers of ten
+    /// and their 2 and 5 multiples).
+    pub log_x: bool,
 }
 
 /// A tick label: at most two decimals, trailing zeros dropped.
@@ -89,6 +92,9 @@ where
 {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing plot {:?}: {e}", plot.title);
     root.fill(&WHITE).map_err(e)?;
+    if plot.log_x {
+        return draw_log_x(root, plot);
+    }
     let x = widen(plot.x_range);
     let y = widen(plot.y_range);
     let mut chart = ChartBuilder::on(root)
@@ -103,7 +109,7 @@ where
         .x_desc(plot.x_label.as_str())
         .y_desc(plot.y_label.as_str())
         .label_style(("sans-serif", 12))
-        .x_label_formatter(&tick)
+        .x_label_formatter(&x_tick)
         .y_label_formatter(&tick)
         .axis_desc_style(("sans-serif", 16))
         .light_line_style(RGBColor(235, 235, 235))
@@ -154,6 +160,52 @@ where
     }
     root.present().map_err(e)?;
     Ok(())
+}
+
+/// [`draw`] with a logarithmic x axis: the same plot in log10(x), with ticks labelled by x.
+fn draw_log_x<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    plot: &LinePlot,
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let lg = |v: f64| v.max(1e-12).log10();
+    let mut p = plot.clone();
+    p.log_x = false;
+    p.x_range = (
+        lg(plot.x_range.0),
+        lg(plot.x_range.1.max(plot.x_range.0 * 1.0001)),
+    );
+    for s in &mut p.series {
+        s.points.retain(|q| q.0 > 0.0);
+        s.points.iter_mut().for_each(|q| q.0 = lg(q.0));
+        s.band.retain(|q| q.0 > 0.0);
+        s.band.iter_mut().for_each(|q| q.0 = lg(q.0));
+    }
+    p.x_label = format!("{} (log scale)", plot.x_label);
+    LOG_TICKS.with(|t| t.set(true));
+    let r = draw(root, &p);
+    LOG_TICKS.with(|t| t.set(false));
+    r
+}
+
+thread_local! {
+    /// While set, x tick labels are 10^v (drawing a log-x plot).
+    static LOG_TICKS: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn x_tick(v: &f64) -> String {
+    if LOG_TICKS.with(|t| t.get()) {
+        let x = 10f64.powf(*v);
+        if x >= 100.0 {
+            format!("{:.0}", x)
+        } else {
+            tick(&((x * 100.0).round() / 100.0))
+        }
+    } else {
+        tick(v)
+    }
 }
 
 /// Renders `plot` to PNG bytes.
@@ -215,6 +267,7 @@ mod tests {
                 })
                 .collect(),
             legend_right: false,
+            log_x: false,
         }
     }
 
@@ -260,6 +313,7 @@ mod tests {
                 band: vec![(1.0, 40.0, 60.0)],
             }],
             legend_right: true,
+            log_x: false,
         };
         let dir = tempfile::tempdir().unwrap();
         write_plot(&plot, dir.path(), "p").unwrap();

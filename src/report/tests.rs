@@ -83,6 +83,7 @@ pub fn synthetic_results(seed_salt: u64) -> StudyResults {
         sweeps,
         paired,
         real_skipped: None,
+        training: None,
     }
 }
 
@@ -139,6 +140,9 @@ fn report_writes_markdown_and_decodable_plots() {
         &format!("{}.png", sweep_plot_stem("occlusion", Metric::AddsAuc)),
         &format!("{}.png", curve_plot_stem("noise_kinect_v1")),
         "failed)",
+        "## Per object (occlusion",
+        "non-symmetric ADD < 0.1 d (%)",
+        "non-symmetric median rotation error (deg)",
     ] {
         assert!(md.contains(needle), "missing {needle:?}");
     }
@@ -154,8 +158,8 @@ fn comparing_a_study_with_itself_gives_zero_differences() {
     let r = synthetic_results(0);
     let c = compare(&r, &r);
     assert!(c.recipe_differences.is_empty());
-    // 2 sweeps: (3 + 1) and (2 + 1) bins, 3 variants, 3 metrics.
-    assert_eq!(c.rows.len(), (4 + 3) * 3 * 3);
+    // 2 sweeps: (3 + 1) and (2 + 1) bins, 3 variants, every metric.
+    assert_eq!(c.rows.len(), (4 + 3) * 3 * Metric::ALL.len());
     assert!(c.rows.iter().all(|row| row.diff == 0.0 && !row.disjoint));
 }
 
@@ -186,4 +190,67 @@ fn comparing_two_different_studies_shows_the_change() {
     let md = write_comparison(&c, dir.path()).unwrap();
     assert!(md.contains("study.seed"));
     assert!(dir.path().join("compare.json").exists());
+}
+
+#[test]
+fn training_section_has_learning_curves_on_a_log_axis() {
+    let mut r = synthetic_results(0);
+    let steps: Vec<TrainStep> = (0..400)
+        .map(|i| TrainStep {
+            step: i,
+            epoch: i / 100,
+            total: 0.5 / (1.0 + i as f64 * 0.01),
+            pose: 0.1,
+            bcm_s: 0.05,
+            bcm_m: 0.05,
+            normal_s: 1.0,
+            normal_m: 1.0,
+            lr: 1e-3,
+            seconds: 0.4,
+            instances: 8,
+        })
+        .collect();
+    let val: Vec<ValPoint> = [50usize, 100, 200, 400]
+        .iter()
+        .map(|&s| ValPoint {
+            step: s,
+            epoch: (s - 1) / 100,
+            instances: 64,
+            pose_reg_add_s_lt_01d: Some(s as f64 / 1000.0),
+            pose_reg_nonsym_add_lt_01d: Some(s as f64 / 2000.0),
+            pose_reg_nonsym_re_median_deg: Some(120.0 - s as f64 / 10.0),
+            pose_reg_adds_auc: Some(70.0),
+            full_add_s_lt_01d: Some(s as f64 / 800.0),
+            full_nonsym_add_lt_01d: None,
+            full_nonsym_re_median_deg: Some(100.0),
+            full_adds_auc: Some(75.0),
+        })
+        .collect();
+    r.training = Some(TrainingLog {
+        steps,
+        val,
+        step_instances_per_s: 20.0,
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let files = write_report(&r, dir.path()).unwrap();
+    for stem in super::markdown::TRAINING_PLOTS {
+        assert!(files.plots.iter().any(|p| p == stem), "{stem}");
+        let png = image::open(dir.path().join(format!("{stem}.png"))).unwrap();
+        assert!(png.width() > 100);
+        let svg = std::fs::read_to_string(dir.path().join(format!("{stem}.svg"))).unwrap();
+        // Log-scale ticks: 1, 10 and 100 steps are labelled.
+        assert!(svg.contains("(log scale)"), "{stem}");
+    }
+    let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    assert!(md.contains("## Training"));
+    assert!(md.contains("400 optimiser steps at 20.0 instances/s"));
+    // The last validation point's row: PoseReg 40.0 %, full 50.0 %, full non-sym "–".
+    assert!(
+        md.contains("| 400 | 3 | 64 | 40.0 | 50.0 | 20.0 | – | 80.0 | 100.0 |"),
+        "{md}"
+    );
+    // It survives results.json.
+    let p = dir.path().join("results.json");
+    r.save(&p).unwrap();
+    assert_eq!(StudyResults::load(&p).unwrap().training, r.training);
 }

@@ -39,6 +39,12 @@ pub fn train_with(
     cfg.seed = seed;
     cfg.crop = Some(s.train.crop);
     cfg.split = "train_pbr".into();
+    cfg.base_lr = s.train.lr;
+    cfg.warmup_steps = s.train.warmup_steps;
+    cfg.schedule = s.train.schedule;
+    cfg.sym_rule = s.train.sym_rule;
+    cfg.val_every = s.train.val_every;
+    cfg.max_val = s.train.max_val;
     let bar = indicatif::ProgressBar::hidden();
     let progress = crate::commands::train::train_progress(&bar);
     let summary = train_network(&cfg, &progress)

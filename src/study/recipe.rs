@@ -183,6 +183,40 @@ pub struct TrainSettings {
     pub batch: usize,
     /// Training seed; derived from the study seed when absent.
     pub seed: Option<u64>,
+    /// Learning rate after the warm-up.
+    #[serde(default = "default_lr")]
+    pub lr: f64,
+    /// Linear warm-up, optimiser steps.
+    #[serde(default = "default_warmup")]
+    pub warmup_steps: usize,
+    /// Schedule shape: `short` (constant, then a cosine decay over the last 40 %), `paper`
+    /// (the reference's decays at its epochs 10/20/30/40) or `scaled`.
+    #[serde(default)]
+    pub schedule: bico_estimator::train::ScheduleKind,
+    /// Symmetric objects: `nearest` (GT-equivalent nearest each branch's prediction) or
+    /// `mean` (the paper's rule).
+    #[serde(default)]
+    pub sym_rule: bico_estimator::train::SymRule,
+    /// Validation (and a training-log row) every this many optimiser steps, besides each
+    /// epoch's end; 0 = epoch ends only.
+    #[serde(default = "default_val_every")]
+    pub val_every: usize,
+    /// Validation instances per validation point (evenly spread; 0 = all).
+    #[serde(default = "default_max_val")]
+    pub max_val: usize,
+}
+
+fn default_lr() -> f64 {
+    bico_estimator::train::bop::DEFAULT_LR
+}
+fn default_warmup() -> usize {
+    bico_estimator::train::bop::DEFAULT_WARMUP_STEPS
+}
+fn default_val_every() -> usize {
+    50
+}
+fn default_max_val() -> usize {
+    64
 }
 
 fn default_config() -> String {
@@ -214,9 +248,9 @@ fn default_overlay_variant() -> String {
 }
 
 /// The variants the estimator offers (estimator::infer's names).
-pub const KNOWN_VARIANTS: [&str; 11] = [
-    "pose-reg", "bcm-s", "bcm-s-pr", "bcm-m", "bcm-m-pr", "bcm", "full", "ransac", "ransac-s",
-    "ransac-m", "icp",
+pub const KNOWN_VARIANTS: [&str; 12] = [
+    "pose-reg", "bcm-s", "bcm-s-pr", "bcm-m", "bcm-m-pr", "bcm", "full", "full+icp", "ransac",
+    "ransac-s", "ransac-m", "icp",
 ];
 
 /// A stage seed derived from the master seed and a stage name (FNV-1a of the name, mixed).
@@ -447,6 +481,12 @@ impl StudyRecipe {
         if self.train.batch == 0 {
             return bad("train.batch", "must be at least 1".into());
         }
+        if !(self.train.lr.is_finite() && self.train.lr > 0.0 && self.train.lr <= 1.0) {
+            return bad(
+                "train.lr",
+                format!("{} is not a learning rate in (0, 1]", self.train.lr),
+            );
+        }
         if self.evaluate.variants.is_empty() {
             return bad("evaluate.variants", "needs at least one variant".into());
         }
@@ -553,6 +593,8 @@ variants = ["pose-reg", "full", "icp"]
             ("frames = 4", "frames = 0", "train_data.frames"),
             ("[0.5, 0.6]", "[0.6, 0.5]", "occlusion.bins[1]"),
             ("epochs = 1", "epochs = 1\ncrop = 4", "train.crop"),
+            ("epochs = 1", "epochs = 1\nlr = -0.1", "train.lr"),
+            ("epochs = 1", "epochs = 1\nlr = nan", "train.lr"),
             ("\"icp\"]", "\"icp\", \"magic\"]", "evaluate.variants[3]"),
             (
                 "levels = [0.0, 2.0]",

@@ -49,6 +49,76 @@ pub struct StudyResults {
     /// Why the recipe's `[real]` section was not run, when it was not.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub real_skipped: Option<String>,
+    /// The training run's learning curves (from `OUT/run/log.csv` and `val.csv`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training: Option<TrainingLog>,
+}
+
+/// The learning curves of the study's network: every optimiser step's loss terms and rate,
+/// and every validation point (PoseReg and the full pipeline on held-out training frames).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct TrainingLog {
+    /// One row per optimiser step.
+    pub steps: Vec<TrainStep>,
+    /// One row per validation point (every `val_every` steps and each epoch's end).
+    pub val: Vec<ValPoint>,
+    /// Instances per second of optimiser steps (loading and validation excluded).
+    pub step_instances_per_s: f64,
+}
+
+/// One optimiser step of [`TrainingLog`]; losses in metres (the normal terms unitless).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrainStep {
+    /// 0-based step over the run.
+    pub step: usize,
+    /// 0-based epoch.
+    pub epoch: usize,
+    /// Weighted total loss.
+    pub total: f64,
+    /// PoseReg (ADD) term.
+    pub pose: f64,
+    /// BCM-S coordinate term.
+    pub bcm_s: f64,
+    /// BCM-M coordinate term.
+    pub bcm_m: f64,
+    /// BCM-S normal term.
+    pub normal_s: f64,
+    /// BCM-M normal term.
+    pub normal_m: f64,
+    /// Learning rate.
+    pub lr: f64,
+    /// Step wall time, seconds.
+    pub seconds: f64,
+    /// Instances in the step.
+    pub instances: usize,
+}
+
+/// One validation point of [`TrainingLog`]. Fractions in [0, 1], angles in degrees; a figure
+/// without instances (e.g. no non-symmetric object) is absent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ValPoint {
+    /// Optimiser steps before it.
+    pub step: usize,
+    /// 0-based epoch.
+    pub epoch: usize,
+    /// Validation instances.
+    pub instances: usize,
+    /// PoseReg: ADD(-S) < 0.1 d.
+    pub pose_reg_add_s_lt_01d: Option<f64>,
+    /// PoseReg: ADD < 0.1 d, non-symmetric objects.
+    pub pose_reg_nonsym_add_lt_01d: Option<f64>,
+    /// PoseReg: median rotation error, non-symmetric objects.
+    pub pose_reg_nonsym_re_median_deg: Option<f64>,
+    /// PoseReg: ADD-S AUC, percent.
+    pub pose_reg_adds_auc: Option<f64>,
+    /// Full pipeline: ADD(-S) < 0.1 d.
+    pub full_add_s_lt_01d: Option<f64>,
+    /// Full pipeline: ADD < 0.1 d, non-symmetric objects.
+    pub full_nonsym_add_lt_01d: Option<f64>,
+    /// Full pipeline: median rotation error, non-symmetric objects.
+    pub full_nonsym_re_median_deg: Option<f64>,
+    /// Full pipeline: ADD-S AUC, percent.
+    pub full_adds_auc: Option<f64>,
 }
 
 /// Time of one stage.
@@ -114,12 +184,18 @@ pub struct CellMetrics {
     pub adds_lt_2cm: Interval,
     /// ADD(-S) < 0.1 diameter, percent.
     pub ad_lt_01d: Interval,
+    /// ADD < 0.1 diameter of the non-symmetric objects alone, percent (n = 0 without any).
+    #[serde(default)]
+    pub nonsym_add_lt_01d: Interval,
+    /// Median rotation error of the non-symmetric objects, degrees (a failure counts as 180).
+    #[serde(default)]
+    pub nonsym_re_median_deg: Interval,
     /// Median ADD-S of matched instances, metres (absent when none matched).
     pub median_adds_m: Option<f64>,
 }
 
 /// A statistic with its 95 % percentile-bootstrap interval and sample count.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Interval {
     /// The statistic on the full sample.
     pub value: f64,
@@ -150,6 +226,12 @@ pub struct InstanceResult {
     pub ad_m: Option<f64>,
     /// Object diameter, metres.
     pub diameter_m: f64,
+    /// The object is symmetric (ADD-S inside ADD(-S)); its rotation error is then not counted.
+    #[serde(default)]
+    pub symmetric: bool,
+    /// Rotation error, degrees; `None` when the variant gave no estimate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub re_deg: Option<f64>,
 }
 
 impl InstanceResult {

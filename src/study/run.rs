@@ -229,6 +229,7 @@ pub fn run_study(
     });
     results.stages = times;
     results.real_skipped = real_skipped;
+    results.training = training_log(&paths.run)?;
     let t0 = Instant::now();
     crate::report::markdown::write_report(&results, &paths.report)?;
     results.stages.push(StageTime {
@@ -354,7 +355,7 @@ pub fn collect(
                 .collect();
             for bin in bins {
                 let label = bin.map_or("all".to_string(), |b| b.label.clone());
-                for m in [Metric::AddsAuc, Metric::AddsLt2cm] {
+                for m in [Metric::AddsAuc, Metric::AddsLt2cm, Metric::AdLt01d] {
                     let seed = derive_seed(
                         boot,
                         &format!("paired/{}/{label}/{a}/{b}/{}", sw.name, m.key()),
@@ -388,12 +389,75 @@ pub fn collect(
         sweeps,
         paired,
         real_skipped: None,
+        training: None,
     })
 }
 
+/// The learning curves of the run folder `run` (`None` when it has no logs).
+pub fn training_log(run: &Path) -> anyhow::Result<Option<TrainingLog>> {
+    use bico_estimator::train::logs::{read_log, read_val};
+    let (log, val) = (
+        run.join(bico_estimator::train::LOG_CSV),
+        run.join(bico_estimator::train::VAL_CSV),
+    );
+    if !log.is_file() {
+        return Ok(None);
+    }
+    let steps = read_log(&log, usize::MAX)?;
+    let vals = if val.is_file() {
+        read_val(&val, usize::MAX)?
+    } else {
+        Vec::new()
+    };
+    let fin = |v: f64| v.is_finite().then_some(v);
+    let secs: f64 = steps.iter().map(|r| r.seconds).sum();
+    let inst: usize = steps.iter().map(|r| r.instances).sum();
+    Ok(Some(TrainingLog {
+        steps: steps
+            .iter()
+            .map(|r| TrainStep {
+                step: r.step,
+                epoch: r.epoch,
+                total: r.terms.total as f64,
+                pose: r.terms.pose as f64,
+                bcm_s: r.terms.bcm_s as f64,
+                bcm_m: r.terms.bcm_m as f64,
+                normal_s: r.terms.normal_s as f64,
+                normal_m: r.terms.normal_m as f64,
+                lr: r.lr,
+                seconds: r.seconds,
+                instances: r.instances,
+            })
+            .filter(|s| {
+                [s.total, s.pose, s.bcm_s, s.bcm_m, s.normal_s, s.normal_m]
+                    .iter()
+                    .all(|v| v.is_finite())
+            })
+            .collect(),
+        val: vals
+            .iter()
+            .map(|v| ValPoint {
+                step: v.step,
+                epoch: v.epoch,
+                instances: v.instances,
+                pose_reg_add_s_lt_01d: fin(v.pose_reg.add_s_lt_01d),
+                pose_reg_nonsym_add_lt_01d: fin(v.pose_reg.nonsym_add_lt_01d),
+                pose_reg_nonsym_re_median_deg: fin(v.pose_reg.nonsym_rot_med_deg),
+                pose_reg_adds_auc: fin(v.pose_reg.adds_auc),
+                full_add_s_lt_01d: v.full.and_then(|f| fin(f.add_s_lt_01d)),
+                full_nonsym_add_lt_01d: v.full.and_then(|f| fin(f.nonsym_add_lt_01d)),
+                full_nonsym_re_median_deg: v.full.and_then(|f| fin(f.nonsym_rot_med_deg)),
+                full_adds_auc: v.full.and_then(|f| fin(f.adds_auc)),
+            })
+            .collect(),
+        step_instances_per_s: if secs > 0.0 { inst as f64 / secs } else { 0.0 },
+    }))
+}
+
 /// The paired tests the report shows: the ensemble against PoseReg alone, point pairs against
-/// RANSAC on the same correspondences, and the ensemble against the classical ICP baseline and
-/// both random baselines, for the variants that were evaluated.
+/// RANSAC on the same correspondences, the ensemble against the classical ICP baseline and
+/// both random baselines, and `full+icp` against `full` and `icp`, for the variants that were
+/// evaluated.
 pub fn comparison_pairs(variants: &[String]) -> Vec<(String, String)> {
     let has = |v: &str| variants.iter().any(|x| x == v);
     let pp = ["bcm", "bcm-s", "bcm-m"].into_iter().find(|v| has(v));
@@ -406,6 +470,12 @@ pub fn comparison_pairs(variants: &[String]) -> Vec<(String, String)> {
     }
     if has("full") && has("icp") {
         out.push(("full".to_string(), "icp".to_string()));
+    }
+    // The refinement against what it refines and against the training-free ICP.
+    for other in ["full", "icp"] {
+        if has("full+icp") && has(other) {
+            out.push(("full+icp".to_string(), other.to_string()));
+        }
     }
     for baseline in [RANDOM_VARIANT, RANDOM_SCENE_VARIANT] {
         if has("full") && has(baseline) {

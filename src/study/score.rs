@@ -57,11 +57,12 @@ pub fn score_rows(
 ) -> anyhow::Result<Vec<InstanceResult>> {
     let report = eval::score_bop(ds, split, ests, None)
         .with_context(|| format!("scoring split {split} of {}", ds.root().display()))?;
+    let sym = eval::default_symmetric_ids(ds);
     Ok(report
         .instances
         .iter()
         .filter(|r| filter.contains(r.visib_fract))
-        .map(|r| to_row(r, diam))
+        .map(|r| to_row(r, diam, &sym))
         .collect())
 }
 
@@ -69,7 +70,7 @@ fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
-fn to_row(r: &InstanceErrors, diam: &BTreeMap<u32, f64>) -> InstanceResult {
+fn to_row(r: &InstanceErrors, diam: &BTreeMap<u32, f64>, sym: &[u32]) -> InstanceResult {
     let ok = r.matched;
     InstanceResult {
         scene_id: r.scene_id,
@@ -80,6 +81,8 @@ fn to_row(r: &InstanceErrors, diam: &BTreeMap<u32, f64>) -> InstanceResult {
         adds_m: if ok { finite(r.adds) } else { None },
         ad_m: if ok { finite(r.ad) } else { None },
         diameter_m: diam.get(&r.obj_id).copied().unwrap_or(0.0),
+        symmetric: sym.contains(&r.obj_id),
+        re_deg: if ok { finite(r.re_deg) } else { None },
     }
 }
 

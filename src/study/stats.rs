@@ -20,11 +20,29 @@ pub enum Metric {
     AddsLt2cm,
     /// ADD(-S) < 0.1 diameter.
     AdLt01d,
+    /// ADD < 0.1 diameter, non-symmetric objects alone.
+    NonsymAddLt01d,
+    /// Median rotation error of the non-symmetric objects, degrees (a failure counts as 180).
+    NonsymReMedian,
 }
 
 impl Metric {
-    /// All three, in report order.
-    pub const ALL: [Metric; 3] = [Metric::AddsAuc, Metric::AddsLt2cm, Metric::AdLt01d];
+    /// All of them, in report order.
+    pub const ALL: [Metric; 5] = [
+        Metric::AddsAuc,
+        Metric::AddsLt2cm,
+        Metric::AdLt01d,
+        Metric::NonsymAddLt01d,
+        Metric::NonsymReMedian,
+    ];
+
+    /// The plot's y range: percent, or degrees for the rotation error.
+    pub fn range(self) -> (f64, f64) {
+        match self {
+            Metric::NonsymReMedian => (0.0, 180.0),
+            _ => (0.0, 100.0),
+        }
+    }
 
     /// Key used in results.json and file names.
     pub fn key(self) -> &'static str {
@@ -32,6 +50,8 @@ impl Metric {
             Metric::AddsAuc => "adds_auc",
             Metric::AddsLt2cm => "adds_lt_2cm",
             Metric::AdLt01d => "ad_lt_01d",
+            Metric::NonsymAddLt01d => "nonsym_add_lt_01d",
+            Metric::NonsymReMedian => "nonsym_re_median",
         }
     }
 
@@ -41,6 +61,8 @@ impl Metric {
             Metric::AddsAuc => "ADD-S AUC (%)",
             Metric::AddsLt2cm => "ADD-S < 2 cm (%)",
             Metric::AdLt01d => "ADD(-S) < 0.1 d (%)",
+            Metric::NonsymAddLt01d => "non-symmetric ADD < 0.1 d (%)",
+            Metric::NonsymReMedian => "non-symmetric median rotation error (deg)",
         }
     }
 
@@ -49,6 +71,16 @@ impl Metric {
         match self {
             Metric::AddsAuc | Metric::AddsLt2cm => rows.iter().map(|r| r.adds_or_inf()).collect(),
             Metric::AdLt01d => rows.iter().map(|r| r.ad_rel_or_inf()).collect(),
+            Metric::NonsymAddLt01d => rows
+                .iter()
+                .filter(|r| !r.symmetric)
+                .map(|r| r.ad_rel_or_inf())
+                .collect(),
+            Metric::NonsymReMedian => rows
+                .iter()
+                .filter(|r| !r.symmetric)
+                .map(|r| r.re_deg.unwrap_or(180.0))
+                .collect(),
         }
     }
 
@@ -57,7 +89,8 @@ impl Metric {
         match self {
             Metric::AddsAuc => auc_ycb(values, YCB_AUC_MAX_M),
             Metric::AddsLt2cm => 100.0 * fraction_below(values, ADDS_2CM_THRESHOLD_M),
-            Metric::AdLt01d => 100.0 * fraction_below(values, 0.1),
+            Metric::AdLt01d | Metric::NonsymAddLt01d => 100.0 * fraction_below(values, 0.1),
+            Metric::NonsymReMedian => median(values),
         }
     }
 
@@ -67,7 +100,24 @@ impl Metric {
             Metric::AddsAuc => &m.adds_auc,
             Metric::AddsLt2cm => &m.adds_lt_2cm,
             Metric::AdLt01d => &m.ad_lt_01d,
+            Metric::NonsymAddLt01d => &m.nonsym_add_lt_01d,
+            Metric::NonsymReMedian => &m.nonsym_re_median_deg,
         }
+    }
+}
+
+/// The median of `v` (NaN for an empty slice).
+fn median(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let k = s.len();
+    if k % 2 == 1 {
+        s[k / 2]
+    } else {
+        0.5 * (s[k / 2 - 1] + s[k / 2])
     }
 }
 
@@ -113,6 +163,8 @@ pub fn cell_metrics(rows: &[InstanceResult], resamples: usize, seed: u64) -> Cel
         adds_auc: interval(Metric::AddsAuc, rows, resamples, seed),
         adds_lt_2cm: interval(Metric::AddsLt2cm, rows, resamples, seed ^ 0x2c),
         ad_lt_01d: interval(Metric::AdLt01d, rows, resamples, seed ^ 0x01d),
+        nonsym_add_lt_01d: interval(Metric::NonsymAddLt01d, rows, resamples, seed ^ 0x4d01),
+        nonsym_re_median_deg: interval(Metric::NonsymReMedian, rows, resamples, seed ^ 0x8e),
         median_adds_m,
     }
 }
@@ -229,6 +281,8 @@ pub(crate) mod tests {
                     adds_m: (!failed).then_some(e),
                     ad_m: (!failed).then_some(e * 1.5),
                     diameter_m: 0.1,
+                    symmetric: i % 3 == 0,
+                    re_deg: (!failed).then_some(100.0 * e),
                 }
             })
             .collect()
@@ -252,6 +306,28 @@ pub(crate) mod tests {
         // 5 of 40 failed: at most 87.5 % can be below any threshold.
         assert!(m.adds_lt_2cm.value <= 87.5 + 1e-9);
         assert!(m.median_adds_m.unwrap() > 0.0);
+        // The non-symmetric figures count the rows of objects 2 and 3 only (obj 1 + i % 3 with
+        // i % 3 == 0 symmetric): 26 of 40.
+        let nonsym: Vec<&InstanceResult> = rows.iter().filter(|r| !r.symmetric).collect();
+        assert_eq!(m.nonsym_add_lt_01d.n, nonsym.len());
+        assert_eq!(m.nonsym_re_median_deg.n, nonsym.len());
+        let below = nonsym.iter().filter(|r| r.ad_rel_or_inf() < 0.1).count();
+        let want = 100.0 * below as f64 / nonsym.len() as f64;
+        assert!((m.nonsym_add_lt_01d.value - want).abs() < 1e-9);
+        let mut re: Vec<f64> = nonsym.iter().map(|r| r.re_deg.unwrap_or(180.0)).collect();
+        re.sort_by(f64::total_cmp);
+        let k = re.len();
+        let med = if k % 2 == 1 {
+            re[k / 2]
+        } else {
+            0.5 * (re[k / 2 - 1] + re[k / 2])
+        };
+        assert!((m.nonsym_re_median_deg.value - med).abs() < 1e-9);
+        let iv = m.nonsym_re_median_deg;
+        assert!(
+            iv.lo <= iv.value + 1e-9 && iv.value <= iv.hi + 1e-9,
+            "{iv:?}"
+        );
     }
 
     #[test]

@@ -25,6 +25,10 @@ pub enum Method {
     Bcm,
     /// `full` (default): T_PR ∪ T_BCM-S ∪ T_BCM-M, the paper's final pose.
     Full,
+    /// `full+icp`: the `full` pose refined by point-to-plane ICP of the model points (with
+    /// their normals) to the observed points, what a practitioner runs after a network (the
+    /// paper's predecessors refine with ICP).
+    FullIcp,
     /// `ransac`: least-squares RANSAC (Kabsch on 3-point sets) on the BCM-S and BCM-M
     /// correspondences together, instead of point pairs.
     Ransac,
@@ -39,7 +43,7 @@ pub enum Method {
 
 impl Method {
     /// Every method, in documentation order.
-    pub const ALL: [Method; 11] = [
+    pub const ALL: [Method; 12] = [
         Method::PoseReg,
         Method::BcmS,
         Method::BcmSPr,
@@ -47,6 +51,7 @@ impl Method {
         Method::BcmMPr,
         Method::Bcm,
         Method::Full,
+        Method::FullIcp,
         Method::Ransac,
         Method::RansacS,
         Method::RansacM,
@@ -63,6 +68,7 @@ impl Method {
             Method::BcmMPr => "bcm-m-pr",
             Method::Bcm => "bcm",
             Method::Full => "full",
+            Method::FullIcp => "full+icp",
             Method::Ransac => "ransac",
             Method::RansacS => "ransac-s",
             Method::RansacM => "ransac-m",
@@ -79,7 +85,7 @@ impl Method {
     pub fn uses_pr(self) -> bool {
         matches!(
             self,
-            Method::PoseReg | Method::BcmSPr | Method::BcmMPr | Method::Full
+            Method::PoseReg | Method::BcmSPr | Method::BcmMPr | Method::Full | Method::FullIcp
         )
     }
 
@@ -87,7 +93,7 @@ impl Method {
     pub fn uses_bcm_s(self) -> bool {
         matches!(
             self,
-            Method::BcmS | Method::BcmSPr | Method::Bcm | Method::Full
+            Method::BcmS | Method::BcmSPr | Method::Bcm | Method::Full | Method::FullIcp
         )
     }
 
@@ -95,7 +101,7 @@ impl Method {
     pub fn uses_bcm_m(self) -> bool {
         matches!(
             self,
-            Method::BcmM | Method::BcmMPr | Method::Bcm | Method::Full
+            Method::BcmM | Method::BcmMPr | Method::Bcm | Method::Full | Method::FullIcp
         )
     }
 }

@@ -105,7 +105,21 @@ pub struct BicoNetConfig {
     pub global_m: [usize; 2],
     /// Hidden widths of every head's 4-layer MLP (1024, 512, 128).
     pub head: [usize; 3],
+    /// Length unit of the network's geometry: scene and CAD xyz enter multiplied by it, and
+    /// the predicted coordinates and translation offsets come out divided by it, so the loss
+    /// and every caller stay in metres. 1 (metres, the reference's) for `paper` and for
+    /// checkpoints written before this setting existed.
+    #[serde(default = "unit_geo_scale")]
+    pub geo_scale: f32,
 }
+
+fn unit_geo_scale() -> f32 {
+    1.0
+}
+
+/// The `small` network's [`BicoNetConfig::geo_scale`] (see `docs/training.md` for the
+/// measurement that chose it).
+pub const SMALL_GEO_SCALE: f32 = 1.0;
 
 impl BicoNetConfig {
     /// The reference layer sizes (estimator-spec §3) for `n_classes` objects: about 36.36 M
@@ -146,6 +160,7 @@ impl BicoNetConfig {
             pose_s: [512, 1024],
             global_m: [512, 512],
             head: [1024, 512, 128],
+            geo_scale: 1.0,
         }
     }
 
@@ -220,6 +235,7 @@ impl BicoNetConfig {
             pose_s: [128, 256],
             global_m: [128, 128],
             head: [256, 128, 64],
+            geo_scale: SMALL_GEO_SCALE,
         }
     }
 
@@ -239,6 +255,9 @@ impl BicoNetConfig {
         }
         if self.image.psp_sizes.is_empty() || self.image.psp_sizes.contains(&0) {
             return Err("psp_sizes must be non-empty and positive".into());
+        }
+        if !(self.geo_scale.is_finite() && self.geo_scale > 0.0) {
+            return Err(format!("geo_scale {} must be positive", self.geo_scale));
         }
         if self.image.blocks.contains(&0) {
             return Err("every ResNet layer needs at least one block".into());

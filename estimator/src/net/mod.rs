@@ -137,11 +137,18 @@ impl BicoNet {
         model_rgb: Tensor<3>,
         classes: Tensor<1, Int>,
     ) -> BicoOutput {
+        let s = self.config.geo_scale;
         let col = gather_pixels(self.cnn.forward(img), choose);
-        let f_s = self.feat.forward(scene_geo, col);
-        let f_m = self.modelfeat.forward(model_geo, model_rgb);
+        let f_s = self.feat.forward(scale_xyz(scene_geo, s), col);
+        let f_m = self.modelfeat.forward(scale_xyz(model_geo, s), model_rgb);
         let globals = self.global_features(&f_s, &f_m);
-        self.heads(f_s, f_m, globals, &classes)
+        let mut out = self.heads(f_s, f_m, globals, &classes);
+        if s != 1.0 {
+            out.bcm_s_coords = out.bcm_s_coords.div_scalar(s);
+            out.bcm_m_coords = out.bcm_m_coords.div_scalar(s);
+            out.pose_trans = out.pose_trans.div_scalar(s);
+        }
+        out
     }
 
     /// The pooled global features (g^S, p^S, g^M), each [B, 1, C], from F^S [B, N, C_s] and
@@ -198,6 +205,15 @@ pub struct GlobalFeatures {
     pub p_s: Tensor<3>,
     /// g^M (model context, used by PoseReg).
     pub g_m: Tensor<3>,
+}
+
+/// `geo` [B, P, 6] (xyz + normal) with xyz multiplied by `s` (unchanged for 1).
+fn scale_xyz(geo: Tensor<3>, s: f32) -> Tensor<3> {
+    if s == 1.0 {
+        return geo;
+    }
+    let xyz = geo.clone().narrow(2, 0, 3).mul_scalar(s);
+    Tensor::cat(vec![xyz, geo.narrow(2, 3, 3)], 2)
 }
 
 /// Picks each scene point's pixel embedding: `emb` [B, E, H, W], `choose` [B, N] row-major

@@ -5,7 +5,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 
 use super::*;
 use crate::loss::{bico_loss, pose_loss, quat_to_matrix, LossTargets};
-use crate::train_step::{adam, forward_loss, train_step, train_step_accumulated, Batch};
+use crate::train_step::{adam, forward_loss, train_step, train_step_accumulated, Batch, SymRule};
 
 /// The small topology at toy widths, for debug-mode tests.
 fn tiny() -> BicoNetConfig {
@@ -71,6 +71,7 @@ fn small_forward_shapes_and_unit_outputs() {
     one.gt_trans.truncate(3);
     one.classes = vec![2];
     one.adds = vec![false];
+    one.symmetries.truncate(1);
     let single = run(&model, &one, &device);
     let a = host(out.pose_trans.narrow(0, 0, 1));
     let b = host(single.pose_trans);
@@ -434,6 +435,7 @@ fn accumulated_duplicate_batches_step_like_one() {
         &mut adam(),
         &[batch.clone(), batch.clone()],
         1e-3,
+        SymRule::Nearest,
         &device,
     );
     assert_eq!(r2.unwrap().len(), 2);
@@ -568,7 +570,7 @@ fn forward_loss_is_finite_on_small_config() {
     let mut batch = tiny_batch(&c, 2, 3);
     batch.adds = vec![true, false];
     let t = batch.to_tensors(&device).unwrap();
-    let (_, loss) = forward_loss(&model, &t);
+    let (_, loss) = forward_loss(&model, &t, &batch, SymRule::Mean);
     let terms = loss.terms();
     assert!(terms.total.is_finite() && terms.total > 0.0, "{terms:?}");
     let sum = terms.pose + terms.bcm_s + terms.bcm_m + 0.05 * (terms.normal_s + terms.normal_m);

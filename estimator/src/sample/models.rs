@@ -43,6 +43,9 @@ pub struct CachedModel {
     /// True for objects listed as symmetric in dataset_info.json or with symmetries in
     /// models_info.json.
     pub symmetric: bool,
+    /// The symmetry set of models_info.json for training and symmetric errors, identity first
+    /// ([`crate::train::symmetry::training_set`]); empty without symmetries.
+    pub symmetries: std::sync::Arc<Vec<crate::dataset::pose::Pose>>,
 }
 
 /// The cached models of a run, by obj_id.
@@ -128,6 +131,7 @@ impl CachedModel {
             loss_points,
             diameter: diameter.unwrap_or_else(|| mesh.diameter() as f64),
             symmetric,
+            symmetries: std::sync::Arc::new(Vec::new()),
         })
     }
 }
@@ -153,12 +157,9 @@ impl ModelCache {
             let mesh = Mesh::load(&path, 1e-3)?;
             let info = ds.models_info().and_then(|mi| mi.get(&obj_id));
             let diameter = info.map(|i| i.diameter * 1e-3);
-            let sym_info = ds
-                .info_symmetries(obj_id)
-                .map(|s| !s.is_empty())
-                .unwrap_or(false);
-            let symmetric = symmetric_ids.contains(&obj_id) || sym_info;
-            let m = CachedModel::from_mesh(
+            let sym = ds.info_symmetries(obj_id).unwrap_or_default();
+            let symmetric = symmetric_ids.contains(&obj_id) || !sym.is_empty();
+            let mut m = CachedModel::from_mesh(
                 obj_id,
                 &mesh,
                 POOL_FACTOR * m_points.max(1),
@@ -167,6 +168,7 @@ impl ModelCache {
                 symmetric,
                 seed,
             )?;
+            m.symmetries = std::sync::Arc::new(crate::train::symmetry::training_set(&sym));
             models.insert(obj_id, m);
         }
         Ok(Self {

@@ -19,7 +19,16 @@ use crate::sample::{
     collate, list_instances, sample_instance, Augment, CropMode, InstanceRef, ModelCache,
     SampleConfig, SampleError,
 };
-use crate::train_step::BASE_LR;
+use crate::train_step::SymRule;
+
+use super::schedule::ScheduleKind;
+
+/// The default learning rate after the warm-up (the reference's is 1e-4: see
+/// `docs/training.md` for the sweep that chose this one for short CPU runs).
+pub const DEFAULT_LR: f64 = 1e-3;
+
+/// The default warm-up, optimiser steps.
+pub const DEFAULT_WARMUP_STEPS: usize = 100;
 
 use super::data::{Item, TrainData};
 use super::fit::{fit, mix, EpochRecord, FitConfig, LAST_CKPT};
@@ -78,8 +87,19 @@ pub struct TrainConfig {
     pub augment: bool,
     /// At most this many validation instances per epoch, evenly spread (default 64; 0 = all).
     pub max_val: usize,
-    /// Base learning rate (default 1e-4).
+    /// Learning rate after the warm-up (default [`DEFAULT_LR`]).
     pub base_lr: f64,
+    /// Linear warm-up steps (default [`DEFAULT_WARMUP_STEPS`]).
+    pub warmup_steps: usize,
+    /// Schedule shape (default [`ScheduleKind::Short`]).
+    pub schedule: ScheduleKind,
+    /// Symmetric-object rule (default [`SymRule::Nearest`]).
+    pub sym_rule: SymRule,
+    /// Validate every this many optimiser steps as well as at each epoch's end (default 0:
+    /// epoch ends only).
+    pub val_every: usize,
+    /// Validate the full pipeline too (default true).
+    pub val_full: bool,
     /// Fewer valid depth pixels than this and an instance is skipped (default 50).
     pub min_valid_points: usize,
 }
@@ -101,7 +121,12 @@ impl TrainConfig {
             crop: Some(96),
             augment: true,
             max_val: 64,
-            base_lr: BASE_LR,
+            base_lr: DEFAULT_LR,
+            warmup_steps: DEFAULT_WARMUP_STEPS,
+            schedule: ScheduleKind::Short,
+            sym_rule: SymRule::Nearest,
+            val_every: 0,
+            val_full: true,
             min_valid_points: 50,
         }
     }
@@ -142,15 +167,20 @@ impl BopData {
     ) -> Result<Option<Item>, TrainError> {
         match sample_instance(&self.ds, inst, class, &self.models, cfg, seed) {
             Ok(s) => {
-                let symmetric = s.symmetric;
+                let (symmetric, diameter) = (s.symmetric, s.diameter);
                 let batch = collate(std::slice::from_ref(&s))?;
                 Ok(Some(Item {
                     batch,
                     label: inst.to_string(),
                     symmetric,
+                    diameter,
                 }))
             }
-            Err(SampleError::NoValidDepth { .. }) => Ok(None),
+            Err(e @ SampleError::NoValidDepth { .. }) => {
+                // Counted by the trainer; the reason per instance at debug level.
+                tracing::debug!("skipped: {e}");
+                Ok(None)
+            }
             Err(e) => Err(e.into()),
         }
     }
@@ -355,6 +385,11 @@ pub fn train(cfg: &TrainConfig, progress: &dyn Fn(TrainEvent)) -> Result<TrainSu
         accum: cfg.accum,
         seed: cfg.seed,
         base_lr: cfg.base_lr,
+        warmup_steps: cfg.warmup_steps,
+        schedule: cfg.schedule,
+        sym_rule: cfg.sym_rule,
+        val_every: cfg.val_every,
+        val_full: cfg.val_full,
         max_val: cfg.max_val,
         out: cfg.out.clone(),
         start_epoch: start,

@@ -19,6 +19,8 @@ pub struct Item {
     pub label: String,
     /// Symmetric object: ADD-S pose loss and mean-predicted-pose targets from epoch 1 on.
     pub symmetric: bool,
+    /// The object's diameter, metres (the 0.1 d thresholds of validation).
+    pub diameter: f64,
 }
 
 /// A source of training and validation instances. `Sync`: instances are loaded in parallel.
@@ -68,6 +70,7 @@ pub fn stack(parts: &[&Batch]) -> Option<Batch> {
         gt_trans: Vec::new(),
         classes: Vec::new(),
         adds: Vec::new(),
+        symmetries: Vec::new(),
     };
     for b in parts {
         out.batch += b.batch;
@@ -81,6 +84,7 @@ pub fn stack(parts: &[&Batch]) -> Option<Batch> {
         out.gt_trans.extend_from_slice(&b.gt_trans);
         out.classes.extend_from_slice(&b.classes);
         out.adds.extend_from_slice(&b.adds);
+        out.symmetries.extend_from_slice(&b.symmetries);
     }
     Some(out)
 }
@@ -101,6 +105,23 @@ pub fn group_by_size(items: &[Item], batch: usize) -> Vec<Vec<usize>> {
         }
     }
     groups
+}
+
+/// The diameter of [`Batch::synthetic`]'s ellipsoid (semi-axes 5, 4, 3 cm), metres.
+pub const SYNTHETIC_DIAMETER: f64 = 0.1;
+
+/// The symmetry set of [`Batch::synthetic`]'s ellipsoid: the identity and the half-turns
+/// about its three axes.
+pub fn ellipsoid_symmetries() -> std::sync::Arc<Vec<bico_dataset::Pose>> {
+    use bico_dataset::Pose;
+    use glam::{DMat3, DVec3};
+    let half = |a: DVec3| Pose::new(DMat3::from_axis_angle(a, std::f64::consts::PI), DVec3::ZERO);
+    std::sync::Arc::new(vec![
+        Pose::IDENTITY,
+        half(DVec3::X),
+        half(DVec3::Y),
+        half(DVec3::Z),
+    ])
 }
 
 /// Synthetic instances ([`Batch::synthetic`]: an ellipsoid seen from a random pose), a fixed set
@@ -158,7 +179,7 @@ impl SyntheticData {
     }
 
     fn make(&self, seed: u64) -> Batch {
-        Batch::synthetic(
+        let mut b = Batch::synthetic(
             1,
             self.crop,
             self.crop,
@@ -166,7 +187,11 @@ impl SyntheticData {
             self.m_points,
             self.k_points,
             seed,
-        )
+        );
+        if self.symmetric {
+            b.symmetries = vec![ellipsoid_symmetries()];
+        }
+        b
     }
 }
 
@@ -189,6 +214,7 @@ impl TrainData for SyntheticData {
             batch,
             label: format!("synthetic/train/{index}"),
             symmetric: self.symmetric,
+            diameter: SYNTHETIC_DIAMETER,
         }))
     }
     fn val_item(&self, index: usize) -> Result<Option<Item>, TrainError> {
@@ -204,6 +230,7 @@ impl TrainData for SyntheticData {
             batch,
             label: format!("synthetic/val/{index}"),
             symmetric: self.symmetric,
+            diameter: SYNTHETIC_DIAMETER,
         }))
     }
 }
@@ -232,6 +259,7 @@ mod tests {
             batch: Batch::synthetic(1, crop, crop, 4, 4, 2, seed),
             label: String::new(),
             symmetric: false,
+            diameter: 0.1,
         };
         let items = vec![item(8, 0), item(16, 1), item(8, 2), item(8, 3), item(16, 4)];
         let g = group_by_size(&items, 2);

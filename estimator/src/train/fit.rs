@@ -18,14 +18,15 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use crate::infer::InferOptions;
 use crate::loss::LossTerms;
 use crate::net::{load_checkpoint, save_checkpoint, BicoNet, BicoNetConfig};
-use crate::train_step::{adam, train_step_accumulated, Batch, StepError};
+use crate::train_step::{adam, train_step_accumulated, Batch, StepError, SymRule};
 
 use super::data::{group_by_size, stack, Item, TrainData};
 use super::logs::{self, StepRow};
-use super::schedule::learning_rate;
-use super::validate::{evaluate_batch, InstanceErrors, ValMetrics};
+use super::schedule::{LrSchedule, ScheduleKind};
+use super::validate::{evaluate_batch, Accuracy, InstanceErrors, ValMetrics};
 use super::{TrainError, TrainEvent, TrainSummary};
 
 pub use crate::run::{BEST_CKPT, LAST_CKPT, LOG_CSV, VAL_CSV};
@@ -43,8 +44,18 @@ pub struct FitConfig {
     pub accum: usize,
     /// Seed of everything random.
     pub seed: u64,
-    /// Learning rate of the first fifth of the run (1e-4 in the reference).
+    /// Learning rate after the warm-up (1e-4 in the reference).
     pub base_lr: f64,
+    /// Linear warm-up steps.
+    pub warmup_steps: usize,
+    /// The shape of the learning-rate schedule.
+    pub schedule: ScheduleKind,
+    /// How symmetric objects are supervised.
+    pub sym_rule: SymRule,
+    /// Validate every this many optimiser steps too (0: at each epoch's end only).
+    pub val_every: usize,
+    /// Validate the full pipeline (point-pair branches and ensemble) too, not only PoseReg.
+    pub val_full: bool,
     /// At most this many validation instances per epoch (evenly spread; 0 = all).
     pub max_val: usize,
     /// The run folder (created if missing).
@@ -106,8 +117,10 @@ where
 }
 
 /// Stacks the groups into micro-batches, setting the ADD-S flag of symmetric objects from
-/// epoch 1 on (estimator-spec §4: epoch 0 is the warm-up with plain ADD and GT targets).
-fn micro_batches(items: &[Item], groups: &[Vec<usize>], epoch: usize) -> Vec<Batch> {
+/// epoch 1 on (estimator-spec §4: epoch 0 is the warm-up with plain ADD and GT targets) under
+/// the paper's rule; under the nearest rule only symmetric objects without a symmetry set get
+/// it (they fall back to the paper's rule).
+fn micro_batches(items: &[Item], groups: &[Vec<usize>], epoch: usize, rule: SymRule) -> Vec<Batch> {
     groups
         .iter()
         .filter_map(|g| {
@@ -116,8 +129,11 @@ fn micro_batches(items: &[Item], groups: &[Vec<usize>], epoch: usize) -> Vec<Bat
             b.adds = g
                 .iter()
                 .flat_map(|&i| {
-                    let sym = items[i].symmetric && epoch >= 1;
-                    std::iter::repeat_n(sym, items[i].batch.batch)
+                    let it = &items[i];
+                    let has_set = it.batch.symmetries.iter().all(|s| s.len() > 1);
+                    let paper = rule == SymRule::Mean || !has_set;
+                    let sym = it.symmetric && epoch >= 1 && paper;
+                    std::iter::repeat_n(sym, it.batch.batch)
                 })
                 .collect();
             Some(b)
@@ -140,48 +156,80 @@ fn weighted_mean(terms: &[LossTerms], weights: &[usize]) -> LossTerms {
     m
 }
 
-/// Validates `model` (inference device) on the chosen validation instances.
-fn validate(
-    model: &BicoNet,
-    data: &dyn TrainData,
-    indices: &[usize],
-    batch: usize,
-    epoch: usize,
-    device: &Device,
-) -> Result<ValMetrics, TrainError> {
-    let t0 = Instant::now();
+/// The validation instances, loaded once for the whole run (they are never augmented) and
+/// stacked into batches, with the count of skipped ones.
+struct ValSet {
+    batches: Vec<ValBatch>,
+    skipped: usize,
+}
+
+/// A validation batch with its instances' symmetric flags, diameters and labels.
+type ValBatch = (Batch, Vec<bool>, Vec<f64>, Vec<String>);
+
+fn load_val(data: &dyn TrainData, indices: &[usize], batch: usize) -> Result<ValSet, TrainError> {
     let (items, skipped) = load_all(indices, |i| data.val_item(i))?;
-    let mut errors: Vec<InstanceErrors> = Vec::with_capacity(items.len());
+    let mut batches = Vec::new();
     for g in group_by_size(&items, batch) {
         let parts: Vec<&Batch> = g.iter().map(|&i| &items[i].batch).collect();
         let Some(b) = stack(&parts) else { continue };
         let sym: Vec<bool> = g.iter().map(|&i| items[i].symmetric).collect();
-        let e = evaluate_batch(model, &b, &sym, device).map_err(|source| TrainError::Batch {
-            instances: g.iter().map(|&i| items[i].label.clone()).collect(),
-            source,
-        })?;
-        errors.extend(e);
+        let dia: Vec<f64> = g.iter().map(|&i| items[i].diameter).collect();
+        let labels = g.iter().map(|&i| items[i].label.clone()).collect();
+        batches.push((b, sym, dia, labels));
     }
-    // Skipped validation instances count as failures, as in the evaluation scripts.
-    let fail = InstanceErrors {
-        add: f64::INFINITY,
-        adds: f64::INFINITY,
-        add_s: f64::INFINITY,
-    };
-    errors.extend(std::iter::repeat_n(fail, skipped));
-    Ok(ValMetrics::from_errors(
-        epoch,
-        &errors,
-        skipped,
-        t0.elapsed().as_secs_f64(),
-    ))
+    Ok(ValSet { batches, skipped })
 }
 
-fn best_of(rows: &[ValMetrics]) -> Option<ValMetrics> {
-    rows.iter().copied().fold(None, |best, v| match best {
-        Some(b) if !v.better_than(&b) => Some(b),
-        _ => Some(v),
-    })
+/// Validates `model` (inference device) on the validation set.
+fn validate(
+    model: &BicoNet,
+    val: &ValSet,
+    epoch: usize,
+    full: bool,
+    seed: u64,
+    device: &Device,
+) -> Result<ValMetrics, TrainError> {
+    let t0 = Instant::now();
+    let mut errors: Vec<InstanceErrors> = Vec::new();
+    let mut full_errors: Vec<InstanceErrors> = Vec::new();
+    let opts = InferOptions {
+        seed: mix(seed, 0x7A1_F011, 0),
+        device: device.clone(),
+        ..InferOptions::default()
+    };
+    for (b, sym, dia, labels) in &val.batches {
+        let (e, f) = evaluate_batch(model, b, sym, dia, full.then_some(&opts), device).map_err(
+            |source| TrainError::Batch {
+                instances: labels.clone(),
+                source,
+            },
+        )?;
+        errors.extend(e);
+        full_errors.extend(f);
+    }
+    // Skipped validation instances count as failures, as in the evaluation scripts (of
+    // unknown symmetry: they count in the pooled figures only).
+    let fail = InstanceErrors::failed(false, f64::NAN);
+    errors.extend(std::iter::repeat_n(fail, val.skipped));
+    let mut v = ValMetrics::from_errors(epoch, &errors, val.skipped, 0.0);
+    if full {
+        full_errors.extend(std::iter::repeat_n(fail, val.skipped));
+        v.full = Some(Accuracy::from_errors(&full_errors));
+    }
+    v.seconds = t0.elapsed().as_secs_f64();
+    Ok(v)
+}
+
+/// The best epoch-end validation (mid-epoch points have no checkpoint, so they never count).
+fn best_of(rows: &[ValMetrics], steps_per_epoch: usize) -> Option<ValMetrics> {
+    let end = |v: &ValMetrics| v.step == (v.epoch + 1) * steps_per_epoch;
+    rows.iter()
+        .copied()
+        .filter(end)
+        .fold(None, |best, v| match best {
+            Some(b) if !v.better_than(&b) => Some(b),
+            _ => Some(v),
+        })
 }
 
 fn ckpt_err(path: &Path) -> impl Fn(burn::store::RecordError) -> TrainError + '_ {
@@ -249,7 +297,16 @@ pub fn fit(
 
     let per_step = cfg.batch * cfg.accum;
     let steps = data.train_len().div_ceil(per_step);
+    let schedule = LrSchedule {
+        base: cfg.base_lr,
+        warmup_steps: cfg.warmup_steps,
+        kind: cfg.schedule,
+        steps_per_epoch: steps,
+        epochs: cfg.epochs,
+    };
+    schedule.validate().map_err(TrainError::Config)?;
     let val_idx = val_indices(data.val_len(), cfg.max_val);
+    let val_set = load_val(data, &val_idx, cfg.batch)?;
     progress(TrainEvent::Start {
         start_epoch: start,
         epochs: cfg.epochs,
@@ -263,84 +320,136 @@ pub fn fit(
         epochs: cfg.epochs,
         ..TrainSummary::default()
     };
-    let mut best = best_of(&val_rows);
+    let mut best = best_of(&val_rows, steps);
     let mut best_epoch = best.map(|b| b.epoch);
     let mut step_seconds = 0.0;
 
+    let run_validation = |model: &BicoNet, epoch: usize, global: usize| {
+        let eval = model.valid().to_device(&cpu);
+        let r = validate(&eval, &val_set, epoch, cfg.val_full, cfg.seed, &cpu);
+        r.map(|mut v| {
+            v.step = global;
+            (v, eval)
+        })
+    };
     for epoch in start..cfg.epochs {
-        let lr = learning_rate(cfg.base_lr, epoch, cfg.epochs);
         let order = epoch_order(data.train_len(), cfg.seed, epoch);
         let mut skipped = 0usize;
         let mut trained = 0usize;
-        for (step, chunk) in order.chunks(per_step).enumerate() {
-            let (items, sk) = load_all(chunk, |i| {
+        // The next step's instances load on another thread while this step trains (loading
+        // is a function of the seed alone, so the overlap never changes a result).
+        let chunks: Vec<&[usize]> = order.chunks(per_step).collect();
+        let load = |c: &[usize]| {
+            load_all(c, |i| {
                 data.train_item(i, mix(cfg.seed, epoch as u64 + 1, i as u64))
-            })?;
-            skipped += sk;
-            if items.is_empty() {
-                continue;
+            })
+        };
+        let load = &load;
+        // The model moves through each step; it lives in this slot while the scope runs.
+        let mut slot = Some(model);
+        let epoch_result: Result<(), TrainError> = std::thread::scope(|sc| {
+            let mut pending = chunks.first().map(|&c| sc.spawn(move || load(c)));
+            for step in 0..chunks.len() {
+                let global = epoch * steps + step;
+                let lr = schedule.rate(global);
+                let loaded = match pending.take() {
+                    Some(h) => h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
+                    None => load(chunks[step]),
+                };
+                pending = chunks.get(step + 1).map(|&c| sc.spawn(move || load(c)));
+                let (items, sk) = loaded?;
+                skipped += sk;
+                if items.is_empty() {
+                    continue;
+                }
+                let groups = group_by_size(&items, cfg.batch);
+                let micro = micro_batches(&items, &groups, epoch, cfg.sym_rule);
+                ad.seed(mix(cfg.seed, epoch as u64 + 1, 0xD0_0000 + step as u64));
+                let t0 = Instant::now();
+                let Some(current) = slot.take() else {
+                    return Err(TrainError::Config(
+                        "internal: the model left its slot".into(),
+                    ));
+                };
+                let (m, r) =
+                    train_step_accumulated(current, &mut optim, &micro, lr, cfg.sym_rule, &ad);
+                slot = Some(m);
+                let labels = |g: usize| -> Vec<String> {
+                    groups
+                        .get(g)
+                        .map(|g| g.iter().map(|&i| items[i].label.clone()).collect())
+                        .unwrap_or_default()
+                };
+                let terms = match r {
+                    Ok(t) => t,
+                    Err(StepError::NonFinite { index, terms }) => {
+                        logs::write(&log_path, &logs::log_csv(&log_rows))?;
+                        return Err(TrainError::NonFinite {
+                            epoch,
+                            step,
+                            instances: labels(index),
+                            terms,
+                        });
+                    }
+                    Err(StepError::Batch(source)) => {
+                        return Err(TrainError::Batch {
+                            instances: items.iter().map(|i| i.label.clone()).collect(),
+                            source,
+                        })
+                    }
+                    Err(StepError::Empty) => continue,
+                };
+                let dt = t0.elapsed().as_secs_f64();
+                step_seconds += dt;
+                let weights: Vec<usize> = micro.iter().map(|b| b.batch).collect();
+                let row = StepRow {
+                    epoch,
+                    batch: step,
+                    step: global,
+                    terms: weighted_mean(&terms, &weights),
+                    lr,
+                    seconds: dt,
+                    instances: items.len(),
+                };
+                log_rows.push(row);
+                trained += items.len();
+                progress(TrainEvent::Step {
+                    epoch,
+                    step,
+                    steps,
+                    instances: items.len(),
+                    terms: row.terms,
+                    lr,
+                });
+                // A mid-epoch validation point (the epoch's end has its own).
+                let done = global + 1;
+                if cfg.val_every > 0
+                    && !val_set.batches.is_empty()
+                    && done.is_multiple_of(cfg.val_every)
+                    && step + 1 < steps
+                {
+                    if let Some(m) = slot.as_ref() {
+                        let (v, _) = run_validation(m, epoch, done)?;
+                        val_rows.push(v);
+                        progress(TrainEvent::Validation { val: v });
+                    }
+                }
             }
-            let groups = group_by_size(&items, cfg.batch);
-            let micro = micro_batches(&items, &groups, epoch);
-            ad.seed(mix(cfg.seed, epoch as u64 + 1, 0xD0_0000 + step as u64));
-            let t0 = Instant::now();
-            let (m, r) = train_step_accumulated(model, &mut optim, &micro, lr, &ad);
-            model = m;
-            let labels = |g: usize| -> Vec<String> {
-                groups
-                    .get(g)
-                    .map(|g| g.iter().map(|&i| items[i].label.clone()).collect())
-                    .unwrap_or_default()
-            };
-            let terms = match r {
-                Ok(t) => t,
-                Err(StepError::NonFinite { index, terms }) => {
-                    logs::write(&log_path, &logs::log_csv(&log_rows))?;
-                    return Err(TrainError::NonFinite {
-                        epoch,
-                        step,
-                        instances: labels(index),
-                        terms,
-                    });
-                }
-                Err(StepError::Batch(source)) => {
-                    return Err(TrainError::Batch {
-                        instances: items.iter().map(|i| i.label.clone()).collect(),
-                        source,
-                    })
-                }
-                Err(StepError::Empty) => continue,
-            };
-            let dt = t0.elapsed().as_secs_f64();
-            step_seconds += dt;
-            let weights: Vec<usize> = micro.iter().map(|b| b.batch).collect();
-            let row = StepRow {
-                epoch,
-                batch: step,
-                terms: weighted_mean(&terms, &weights),
-                lr,
-                seconds: dt,
-            };
-            log_rows.push(row);
-            trained += items.len();
-            progress(TrainEvent::Step {
-                epoch,
-                step,
-                steps,
-                instances: items.len(),
-                terms: row.terms,
-                lr,
-            });
-        }
+            Ok(())
+        });
+        epoch_result?;
+        model = slot
+            .take()
+            .ok_or_else(|| TrainError::Config("internal: the model left its slot".into()))?;
         summary.instances += trained;
         summary.skipped += skipped;
         summary.last_terms = log_rows.last().map(|r| r.terms);
 
-        let eval = model.valid().to_device(&cpu);
-        let val = if val_idx.is_empty() {
-            None
+        let (val, eval) = if val_set.batches.is_empty() && val_set.skipped == 0 {
+            (None, model.valid().to_device(&cpu))
         } else {
-            Some(validate(&eval, data, &val_idx, cfg.batch, epoch, &cpu)?)
+            let (v, eval) = run_validation(&model, epoch, (epoch + 1) * steps)?;
+            (Some(v), eval)
         };
         let is_best = match (val, best) {
             (None, _) => true,

@@ -20,6 +20,11 @@ fn config(out: &Path, epochs: usize, seed: u64) -> FitConfig {
         accum: 2,
         seed,
         base_lr: 1e-3,
+        warmup_steps: 0,
+        schedule: ScheduleKind::Short,
+        sym_rule: SymRule::Nearest,
+        val_every: 0,
+        val_full: false,
         max_val: 0,
         out: out.to_path_buf(),
         start_epoch: 0,
@@ -36,10 +41,20 @@ fn run(cfg: &FitConfig, d: &SyntheticData) -> Result<TrainSummary, TrainError> {
 
 /// log.csv without the timing column.
 fn losses(dir: &Path) -> Vec<String> {
-    std::fs::read_to_string(dir.join(LOG_CSV))
-        .unwrap()
-        .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+    let text = std::fs::read_to_string(dir.join(LOG_CSV)).unwrap();
+    let col = logs::LOG_HEADER
+        .split(',')
+        .position(|c| c == "seconds")
+        .unwrap();
+    text.lines()
+        .map(|l| {
+            l.split(',')
+                .enumerate()
+                .filter(|(i, _)| *i != col)
+                .map(|(_, f)| f)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
         .collect()
 }
 
@@ -199,11 +214,10 @@ fn bad_options_are_refused() {
     ));
 }
 
-#[test]
-fn overfits_a_few_synthetic_instances() {
-    // Four ellipsoid instances, marked symmetric (ADD-S loss and mean-predicted-pose targets
-    // from epoch 1 on) and validated on themselves: the PoseReg ADD-S must fall well below the
-    // untrained network's, and best.ckpt must be the best validated epoch.
+/// Four ellipsoid instances, marked symmetric, validated on themselves under `rule`: the
+/// PoseReg ADD-S must fall well below the untrained network's, and best.ckpt must be the best
+/// validated epoch.
+fn overfits_symmetric_instances(rule: SymRule) {
     const EPOCHS: usize = 60;
     let dir = tempfile::tempdir().unwrap();
     let mut d = data(4, 4);
@@ -213,22 +227,74 @@ fn overfits_a_few_synthetic_instances() {
     cfg.batch = 4;
     cfg.accum = 1;
     cfg.base_lr = 3e-3;
+    cfg.sym_rule = rule;
+    cfg.val_full = true;
+    cfg.val_every = 7;
     let s = run(&cfg, &d).unwrap();
     let rows = logs::read_val(&dir.path().join(VAL_CSV), usize::MAX).unwrap();
+    // One step an epoch: every epoch's end, plus nothing mid-epoch (a step is an epoch).
     assert_eq!(rows.len(), EPOCHS);
+    assert!(rows.iter().all(|r| r.full.is_some()));
+    assert!(rows.windows(2).all(|w| w[0].step < w[1].step));
     let first = rows[0].adds_mean;
     let best = s.best.unwrap();
     assert!(
         best.adds_mean < 0.3 * first && best.adds_mean < 0.02,
-        "ADD-S {first} -> {}",
+        "{rule:?}: ADD-S {first} -> {}",
         best.adds_mean
     );
     assert_eq!(Some(best.epoch), s.best_epoch);
     assert!(rows.iter().all(|r| !r.better_than(&best)));
-    // For symmetric objects ADD(-S) is ADD-S.
+    // For symmetric objects ADD(-S) is ADD-S, and the rotation error is symmetry-aware.
     assert_eq!(best.add_s_mean, best.adds_mean);
+    assert_eq!(best.symmetric, 4);
+    assert!(best.pose_reg.nonsym_add_lt_01d.is_nan());
+    assert!(best.pose_reg.sym_rot_med_deg < rows[0].pose_reg.sym_rot_med_deg);
     let ck = load_checkpoint(&dir.path().join(BEST_CKPT), Some(&tiny()), &Device::flex()).unwrap();
     assert!(ck.optimizer.is_none());
+}
+
+#[test]
+fn overfits_a_few_symmetric_instances_with_the_nearest_rule() {
+    overfits_symmetric_instances(SymRule::Nearest);
+}
+
+#[test]
+fn overfits_a_few_symmetric_instances_with_the_paper_rule() {
+    overfits_symmetric_instances(SymRule::Mean);
+}
+
+#[test]
+fn validation_points_every_few_steps_and_at_epoch_ends() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path(), 2, 4);
+    cfg.batch = 1;
+    cfg.accum = 1;
+    cfg.val_every = 2;
+    let d = data(5, 2); // 5 steps an epoch: mid-epoch points after steps 2, 4 (and 6, 8)
+    let s = run(&cfg, &d).unwrap();
+    let rows = logs::read_val(&dir.path().join(VAL_CSV), usize::MAX).unwrap();
+    let steps: Vec<(usize, usize)> = rows.iter().map(|r| (r.epoch, r.step)).collect();
+    assert_eq!(steps, vec![(0, 2), (0, 4), (0, 5), (1, 6), (1, 8), (1, 10)]);
+    // The best epoch is chosen among epoch ends only.
+    assert!([5, 10].contains(&s.best.unwrap().step));
+    let log = logs::read_log(&dir.path().join(LOG_CSV), usize::MAX).unwrap();
+    assert_eq!(log.len(), 10);
+    assert!(log
+        .iter()
+        .enumerate()
+        .all(|(i, r)| r.step == i && r.instances == 1));
+    // The learning rate of each step is the schedule's.
+    let sched = LrSchedule {
+        base: cfg.base_lr,
+        warmup_steps: 0,
+        kind: ScheduleKind::Short,
+        steps_per_epoch: 5,
+        epochs: 2,
+    };
+    for r in &log {
+        assert!((r.lr - sched.rate(r.step)).abs() < 1e-12 * r.lr.max(1e-30));
+    }
 }
 
 /// Throughput of the `small` network's Adam steps (batch 8, N = M = 500) at 64 and 96 px, and
