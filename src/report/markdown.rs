@@ -537,19 +537,15 @@ fn per_object_section(s: &mut String, r: &StudyResults) {
 fn training_section(s: &mut String, t: &TrainingLog) {
     let _ = writeln!(
         s,
-        "## Training
-
-{} optimiser steps at {:.1} instances/s of optimiser steps (data loading          and validation excluded). Validation: held-out frames of the training split, never the          test sweeps; percentages of those instances, rotation errors in degrees (medians over the          non-symmetric objects).
-",
+        "## Training\n\n{} optimiser steps at {:.1} instances/s of optimiser steps (data loading \
+         and validation excluded). Validation: held-out frames of the training split, never the \
+         test sweeps; percentages of those instances, rotation errors in degrees (medians over \
+         the non-symmetric objects).\n",
         t.steps.len(),
         t.step_instances_per_s
     );
     for stem in TRAINING_PLOTS {
-        let _ = writeln!(
-            s,
-            "![{stem}]({stem}.png) ([SVG]({stem}.svg))
-"
-        );
+        let _ = writeln!(s, "![{stem}]({stem}.png) ([SVG]({stem}.svg))\n");
     }
     let pct = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{:.1}", 100.0 * x));
     let deg = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{x:.1}"));
