@@ -244,19 +244,6 @@ pub struct Summary {
     pub median_te_m: f64,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// Summarises instances; `diameter` gives each instance's object diameter in metres.
 pub fn summarize(rows: &[&InstanceErrors], diameter: impl Fn(u32) -> f64) -> Summary {
     let col = |f: fn(&InstanceErrors) -> f64| rows.iter().map(|r| f(r)).collect::<Vec<f64>>();
@@ -281,8 +268,10 @@ pub fn summarize(rows: &[&InstanceErrors], diameter: impl Fn(u32) -> f64) -> Sum
         } else {
             pct(ad_ok as f64 / n as f64)
         },
-        median_re_deg: median(matched.iter().map(|r| r.re_deg).collect()),
-        median_te_m: median(matched.iter().map(|r| r.te_m).collect()),
+        median_re_deg: crate::metrics::median(
+            &matched.iter().map(|r| r.re_deg).collect::<Vec<_>>(),
+        ),
+        median_te_m: crate::metrics::median(&matched.iter().map(|r| r.te_m).collect::<Vec<_>>()),
     }
 }
 

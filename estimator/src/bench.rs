@@ -13,6 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use std::fmt;
 use std::time::Instant;
 
+use crate::dataset::metrics::median;
 use crate::dataset::pose::{geodesic_angle, project_to_so3};
 use crate::dataset::{Pose, Pose32};
 use crate::geometry::{estimate_normals, farthest_point_sampling, FpsStart, NormalParams};
@@ -377,15 +378,6 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
-}
-
 /// The result of [`bench_infer`]: medians per instance, ms, and the peak memory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InferBenchReport {
@@ -485,9 +477,9 @@ pub fn bench_infer(
         sizes: (config.n_points, config.m_points, config.crop),
         reps,
         threads: rayon::current_num_threads(),
-        forward_ms: median(fwd),
-        solver_ms: median(sol),
-        end_to_end_ms: median(e2e),
+        forward_ms: median(&fwd),
+        solver_ms: median(&sol),
+        end_to_end_ms: median(&e2e),
         peak_rss_mib: peak_rss_mib(),
     }
 }
@@ -580,7 +572,7 @@ pub fn bench_train(
         batch: batch.max(1),
         steps,
         threads: rayon::current_num_threads(),
-        step_ms: median(times),
+        step_ms: median(&times),
         peak_rss_mib: peak_rss_mib(),
     })
 }

@@ -515,14 +515,8 @@ fn per_object_section(s: &mut String, r: &StudyResults) {
                 if sym {
                     format!("{pct:.0}")
                 } else {
-                    let mut re: Vec<f64> = rows.iter().map(|i| i.re_deg.unwrap_or(180.0)).collect();
-                    re.sort_by(f64::total_cmp);
-                    let k = re.len();
-                    let med = if k % 2 == 1 {
-                        re[k / 2]
-                    } else {
-                        0.5 * (re[k / 2 - 1] + re[k / 2])
-                    };
+                    let re: Vec<f64> = rows.iter().map(|i| i.re_deg.unwrap_or(180.0)).collect();
+                    let med = bico_dataset::metrics::median(&re);
                     format!("{pct:.0}, {med:.0}°")
                 }
             });

@@ -5,7 +5,7 @@
 //! `bico_dataset::metrics::bootstrap`). Never reads or writes files.
 
 use bico_dataset::metrics::{
-    auc_ycb, bootstrap_ci, fraction_below, paired_bootstrap_diff, ADDS_2CM_THRESHOLD_M,
+    auc_ycb, bootstrap_ci, fraction_below, median, paired_bootstrap_diff, ADDS_2CM_THRESHOLD_M,
     YCB_AUC_MAX_M,
 };
 
@@ -106,21 +106,6 @@ impl Metric {
     }
 }
 
-/// The median of `v` (NaN for an empty slice).
-fn median(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let k = s.len();
-    if k % 2 == 1 {
-        s[k / 2]
-    } else {
-        0.5 * (s[k / 2 - 1] + s[k / 2])
-    }
-}
-
 fn interval(metric: Metric, rows: &[InstanceResult], resamples: usize, seed: u64) -> Interval {
     let values = metric.values(rows);
     if values.is_empty() {
@@ -145,18 +130,8 @@ fn interval(metric: Metric, rows: &[InstanceResult], resamples: usize, seed: u64
 
 /// The summary of `rows` (one variant on one bin) with `resamples` bootstrap resamples.
 pub fn cell_metrics(rows: &[InstanceResult], resamples: usize, seed: u64) -> CellMetrics {
-    let mut matched: Vec<f64> = rows.iter().filter_map(|r| r.adds_m).collect();
-    matched.sort_by(f64::total_cmp);
-    let median_adds_m = if matched.is_empty() {
-        None
-    } else {
-        let k = matched.len();
-        Some(if k % 2 == 1 {
-            matched[k / 2]
-        } else {
-            0.5 * (matched[k / 2 - 1] + matched[k / 2])
-        })
-    };
+    let matched: Vec<f64> = rows.iter().filter_map(|r| r.adds_m).collect();
+    let median_adds_m = (!matched.is_empty()).then(|| median(&matched));
     CellMetrics {
         n: rows.len(),
         n_failed: rows.iter().filter(|r| r.adds_m.is_none()).count(),

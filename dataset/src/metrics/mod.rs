@@ -37,6 +37,29 @@ pub use symmetric::{
 };
 pub use xyz::{read_xyz, MM_TO_M};
 
+/// The median of `values` (the mean of the two middle ones for an even count); NaN for none.
+/// NaNs sort last (`f64::total_cmp`).
+///
+/// ```
+/// use bico_dataset::metrics::median;
+/// assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+/// assert_eq!(median(&[4.0, 1.0]), 2.5);
+/// assert!(median(&[]).is_nan());
+/// ```
+pub fn median(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
 use std::path::PathBuf;
 
 /// Errors of the metrics module.

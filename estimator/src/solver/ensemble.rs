@@ -135,31 +135,21 @@ pub fn average_poses(poses: &[Pose32], mode: AveragingMode) -> Result<Pose, Solv
     Pose::try_new(pose.r, pose.t).map_err(SolverError::from)
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
-}
-
 /// The spread of `poses` around `centre` (whose rotation is projected to SO(3) first).
 pub fn spread(poses: &[Pose32], centre: &Pose) -> Result<Spread, SolverError> {
     check(poses)?;
     let rc = project_to_so3(&centre.r)?;
-    let rot = poses
+    let rot: Vec<f64> = poses
         .iter()
         .map(|p| geodesic_angle(&rc, &p.r.as_dmat3()).to_degrees())
         .collect();
-    let tr = poses
+    let tr: Vec<f64> = poses
         .iter()
         .map(|p| p.t.as_dvec3().distance(centre.t))
         .collect();
     Ok(Spread {
-        rotation_deg: median(rot),
-        translation_m: median(tr),
+        rotation_deg: bico_dataset::metrics::median(&rot),
+        translation_m: bico_dataset::metrics::median(&tr),
         count: poses.len(),
     })
 }

@@ -11,7 +11,9 @@
 //! Errors are measured on the instance's K loss points in the centred camera frame (equivalent
 //! to the camera frame). This module must never change the network or write files.
 
-use bico_dataset::metrics::{adds_below_2cm, auc_ycb, AddsDirection, AddsIndex, YCB_AUC_MAX_M};
+use bico_dataset::metrics::{
+    adds_below_2cm, auc_ycb, median, AddsDirection, AddsIndex, YCB_AUC_MAX_M,
+};
 use bico_dataset::pose::{mat3_from_row_major, project_to_so3, rotation_error_bop, Pose};
 use burn::tensor::Device;
 use glam::{DMat3, DVec3, Vec3};
@@ -72,19 +74,6 @@ pub struct Accuracy {
     pub sym_rot_med_deg: f64,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 fn fraction(v: impl Iterator<Item = bool>) -> f64 {
     let (mut hit, mut n) = (0usize, 0usize);
     for b in v {
@@ -107,13 +96,13 @@ impl Accuracy {
             adds_auc: auc_ycb(&adds, YCB_AUC_MAX_M),
             add_s_lt_01d: fraction(errors.iter().map(|e| e.add_s < 0.1 * e.diameter)),
             nonsym_add_lt_01d: fraction(nonsym().map(|e| e.add < 0.1 * e.diameter)),
-            nonsym_rot_med_deg: median(nonsym().map(|e| e.rot_deg).collect()),
+            nonsym_rot_med_deg: median(&nonsym().map(|e| e.rot_deg).collect::<Vec<_>>()),
             sym_rot_med_deg: median(
-                errors
+                &errors
                     .iter()
                     .filter(|e| e.symmetric)
                     .map(|e| e.rot_deg)
-                    .collect(),
+                    .collect::<Vec<_>>(),
             ),
         }
     }
