@@ -53,15 +53,30 @@ fn stride(len: usize) -> usize {
     len.div_ceil(SELECT_POINTS).max(1)
 }
 
-fn argmin(set_len: usize, cost: impl Fn(usize) -> f64) -> usize {
+/// The index of the `S` in `set` with the smallest Σ ‖S a − b‖ over `pairs` (a, b) (0 for a set
+/// of one or none). Every choice below is this minimisation on its own pairs.
+fn nearest_in_set(set: &[Pose], pairs: &[(DVec3, DVec3)]) -> usize {
     let mut best = (0, f64::INFINITY);
-    for i in 0..set_len {
-        let c = cost(i);
+    for (i, s) in set.iter().enumerate() {
+        let c: f64 = pairs.iter().map(|(a, b)| (s.apply(*a) - *b).length()).sum();
         if c < best.1 {
             best = (i, c);
         }
     }
     best.0
+}
+
+/// Up to [`SELECT_POINTS`] evenly strided pairs of `(a, b)` from two parallel point lists.
+fn strided_pairs(
+    a: &[Vec3],
+    b: &[Vec3],
+    f: impl Fn(DVec3, DVec3) -> (DVec3, DVec3),
+) -> Vec<(DVec3, DVec3)> {
+    a.iter()
+        .zip(b)
+        .step_by(stride(a.len()))
+        .map(|(x, y)| f(x.as_dvec3(), y.as_dvec3()))
+        .collect()
 }
 
 /// The index into `set` of the equivalent `gt ∘ S` nearest `est`: the smallest mean distance
@@ -70,23 +85,10 @@ pub fn nearest_to_pose(gt: &Pose, set: &[Pose], est: &Pose, points: &[Vec3]) -> 
     if set.len() <= 1 {
         return 0;
     }
-    // In the model frame: ‖A x + b − S x‖ with A = Rᵀ R̂, b = Rᵀ (t̂ − t).
+    // In the model frame: ‖S x − (A x + b)‖ with A = Rᵀ R̂, b = Rᵀ (t̂ − t).
     let a = gt.r.transpose() * est.r;
     let b = gt.r.transpose() * (est.t - gt.t);
-    let st = stride(points.len());
-    let xs: Vec<(DVec3, DVec3)> = points
-        .iter()
-        .step_by(st)
-        .map(|p| {
-            let x = p.as_dvec3();
-            (x, a * x + b)
-        })
-        .collect();
-    argmin(set.len(), |i| {
-        xs.iter()
-            .map(|(x, y)| (set[i].apply(*x) - *y).length())
-            .sum()
-    })
+    nearest_in_set(set, &strided_pairs(points, points, |x, _| (x, a * x + b)))
 }
 
 /// The index into `set` whose BCM-S targets `S⁻¹ (gt⁻¹ p_i)` are nearest the predicted model
@@ -97,20 +99,8 @@ pub fn nearest_for_model_coords(gt: &Pose, set: &[Pose], scene: &[Vec3], pred: &
         return 0;
     }
     let inv = gt.inverse();
-    let st = stride(scene.len());
-    let pairs: Vec<(DVec3, DVec3)> = scene
-        .iter()
-        .zip(pred)
-        .step_by(st)
-        .map(|(p, m)| (inv.apply(p.as_dvec3()), m.as_dvec3()))
-        .collect();
-    // ‖S⁻¹ y − m‖ = ‖y − S m‖ for a rigid S.
-    argmin(set.len(), |i| {
-        pairs
-            .iter()
-            .map(|(y, m)| (set[i].apply(*m) - *y).length())
-            .sum()
-    })
+    // ‖S⁻¹ y − m‖ = ‖S m − y‖ for a rigid S, with y = gt⁻¹ p.
+    nearest_in_set(set, &strided_pairs(scene, pred, |p, m| (m, inv.apply(p))))
 }
 
 /// The index into `set` whose BCM-M targets `(gt ∘ S) c_j` are nearest the predicted camera
@@ -120,20 +110,8 @@ pub fn nearest_for_scene_coords(gt: &Pose, set: &[Pose], model: &[Vec3], pred: &
         return 0;
     }
     let inv = gt.inverse();
-    let st = stride(model.len());
-    let pairs: Vec<(DVec3, DVec3)> = model
-        .iter()
-        .zip(pred)
-        .step_by(st)
-        .map(|(c, s)| (c.as_dvec3(), inv.apply(s.as_dvec3())))
-        .collect();
     // ‖gt (S c) − s‖ = ‖S c − gt⁻¹ s‖.
-    argmin(set.len(), |i| {
-        pairs
-            .iter()
-            .map(|(c, s)| (set[i].apply(*c) - *s).length())
-            .sum()
-    })
+    nearest_in_set(set, &strided_pairs(model, pred, |c, s| (c, inv.apply(s))))
 }
 
 /// The smallest rotation error (degrees) of `est` against any equivalent `gt ∘ S` of `set`
