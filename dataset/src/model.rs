@@ -37,19 +37,30 @@ impl Symmetries {
         self.discrete.is_empty() && self.continuous.is_empty()
     }
 
-    /// The symmetry set 𝒮 exactly as the BOP toolkit builds it: the identity and the discrete
-    /// symmetries, each composed with the continuous symmetries discretised into
-    /// `n = ⌈π / max_sym_disc_step⌉` steps of `2π / n`, **for steps 1 … n − 1** (the toolkit's
-    /// `range(1, n)`: with a continuous symmetry the exact identity is not in the set). With
-    /// the default step 0.01 that is 314 rotations per continuous symmetry, about 1.143° apart.
+    /// The symmetry set 𝒮 exactly as the BOP toolkit builds it (`misc.get_symmetry_transformations`):
+    /// the identity and the discrete symmetries, each composed with the continuous symmetries
+    /// discretised into `n = ⌈π / max_sym_disc_step⌉` rotations by `i · 2π / n` for
+    /// **i = 0 … n − 1** (the toolkit's `range(0, n)`, so the set contains the identity). With
+    /// the default step 0.01 that is 315 rotations per continuous symmetry, about 1.143° apart.
+    ///
+    /// The toolkit's first public version used `range(1, n)` (no identity); its commit
+    /// 36e9ba1 "Fix missing identity in get_symmetry_transformations" (March 2022) made it
+    /// `range(0, n)`, which every BOP evaluation since uses and which this follows.
     ///
     /// Several continuous symmetries are concatenated as in the toolkit (not composed).
     pub fn transformations_bop(&self, max_sym_disc_step: f64) -> Vec<Pose> {
+        self.build(max_sym_disc_step, 0)
+    }
+
+    /// The pre-2022 toolkit set: like [`Symmetries::transformations_bop`] but with steps
+    /// 1 … n − 1 only, so with a continuous symmetry the exact identity is missing. Kept to
+    /// reproduce errors files written by toolkit versions before commit 36e9ba1.
+    pub fn transformations_bop_pre2022(&self, max_sym_disc_step: f64) -> Vec<Pose> {
         self.build(max_sym_disc_step, 1)
     }
 
-    /// Like [`Symmetries::transformations_bop`] but with step 0 included, so the set always
-    /// contains the identity: symmetric errors are then exactly 0 at the ground truth.
+    /// The same set as [`Symmetries::transformations_bop`] (which contains the identity since
+    /// the toolkit's 2022 fix); kept as the name callers used for "the set with the identity".
     pub fn transformations(&self, max_sym_disc_step: f64) -> Vec<Pose> {
         self.build(max_sym_disc_step, 0)
     }
@@ -128,12 +139,15 @@ mod tests {
             }],
         };
         let bop = s.transformations_bop(BOP_MAX_SYM_DISC_STEP);
-        assert_eq!(bop.len(), 314);
+        // ⌈π / 0.01⌉ = 315 steps of 2π / 315, the first one the identity (toolkit since 2022).
+        assert_eq!(bop.len(), 315);
+        assert_eq!(bop[0], Pose::IDENTITY);
         let step = 2.0 * std::f64::consts::PI / 315.0;
-        assert!((crate::pose::geodesic_angle(&DMat3::IDENTITY, &bop[0].r) - step).abs() < 1e-12);
-        let all = s.transformations(BOP_MAX_SYM_DISC_STEP);
-        assert_eq!(all.len(), 315);
-        assert_eq!(all[0], Pose::IDENTITY);
+        assert!((crate::pose::geodesic_angle(&DMat3::IDENTITY, &bop[1].r) - step).abs() < 1e-12);
+        let old = s.transformations_bop_pre2022(BOP_MAX_SYM_DISC_STEP);
+        assert_eq!(old.len(), 314);
+        assert!((crate::pose::geodesic_angle(&DMat3::IDENTITY, &old[0].r) - step).abs() < 1e-12);
+        assert_eq!(s.transformations(BOP_MAX_SYM_DISC_STEP), bop);
 
         let mut flip = Pose::from_axis_angle(DVec3::X, std::f64::consts::PI);
         flip.t = DVec3::new(0.0, 0.0, 0.01);
@@ -141,7 +155,7 @@ mod tests {
             discrete: vec![flip],
             continuous: s.continuous.clone(),
         };
-        assert_eq!(s2.transformations_bop(0.01).len(), 2 * 314);
+        assert_eq!(s2.transformations_bop(0.01).len(), 2 * 315);
         let only_disc = Symmetries {
             discrete: vec![flip],
             continuous: vec![],

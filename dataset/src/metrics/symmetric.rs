@@ -12,13 +12,15 @@ use crate::pose::{rotation_error_bop, Pose};
 /// Which discretised symmetry set 𝒮 the symmetric errors minimise over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum SymmetrySet {
-    /// [`crate::Symmetries::transformations_bop`]: exactly the BOP toolkit's set. With a
-    /// continuous symmetry it lacks the exact identity (steps 1 … n − 1), so MSSD at the GT is
-    /// small but not 0. Default.
+    /// [`crate::Symmetries::transformations_bop`]: exactly the BOP toolkit's set (since its 2022
+    /// fix it contains the identity, so MSSD at the GT is 0). Default.
     #[default]
     Bop,
-    /// [`crate::Symmetries::transformations`]: the same plus step 0, so always with the identity.
+    /// [`crate::Symmetries::transformations`]: the same set (the name predates the toolkit fix).
     WithIdentity,
+    /// [`crate::Symmetries::transformations_bop_pre2022`]: the toolkit's set before 2022, without
+    /// the identity step of a continuous symmetry.
+    BopPre2022,
 }
 
 /// Options of [`mssd`] and [`mspd`].
@@ -49,6 +51,9 @@ pub fn symmetry_set(model: &ObjectModel, opts: &SymmetricErrorOptions) -> Vec<Po
     match opts.set {
         SymmetrySet::Bop => model.symmetries.transformations_bop(opts.max_sym_disc_step),
         SymmetrySet::WithIdentity => model.symmetries.transformations(opts.max_sym_disc_step),
+        SymmetrySet::BopPre2022 => model
+            .symmetries
+            .transformations_bop_pre2022(opts.max_sym_disc_step),
     }
 }
 
@@ -69,10 +74,16 @@ pub fn mssd(model: &ObjectModel, est: &Pose, gt: &Pose, opts: &SymmetricErrorOpt
 /// so far: the result is exactly the minimum of the full maxima. `+∞` for an empty set, NaN
 /// for an empty point set or a non-finite pose.
 pub fn mssd_with_symmetries(points: &[Vec3], symmetries: &[Pose], est: &Pose, gt: &Pose) -> f64 {
-    if points.is_empty() || !est.is_finite() || !gt.is_finite() {
+    let model: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
+    mssd_f64(&model, symmetries, est, gt)
+}
+
+/// [`mssd_with_symmetries`] on f64 points, in whatever unit the points and translations share
+/// (the BOP19 scorer passes millimetres, as the toolkit computes).
+pub fn mssd_f64(model: &[DVec3], symmetries: &[Pose], est: &Pose, gt: &Pose) -> f64 {
+    if model.is_empty() || !est.is_finite() || !gt.is_finite() {
         return f64::NAN;
     }
-    let model: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
     let posed: Vec<DVec3> = model.iter().map(|x| est.apply(*x)).collect();
     let mut best_sq = f64::INFINITY;
     for s in symmetries {
@@ -126,10 +137,21 @@ pub fn mspd_with_symmetries(
     est: &Pose,
     gt: &Pose,
 ) -> f64 {
-    if points.is_empty() || !est.is_finite() || !gt.is_finite() {
+    let model: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
+    mspd_f64(&model, symmetries, k, est, gt)
+}
+
+/// [`mspd_with_symmetries`] on f64 points (pixels; points and translations in one unit).
+pub fn mspd_f64(
+    model: &[DVec3],
+    symmetries: &[Pose],
+    k: &Intrinsics,
+    est: &Pose,
+    gt: &Pose,
+) -> f64 {
+    if model.is_empty() || !est.is_finite() || !gt.is_finite() {
         return f64::NAN;
     }
-    let model: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
     let proj: Vec<DVec2> = model
         .iter()
         .map(|x| project_bop(k, est.apply(*x)))
@@ -297,8 +319,9 @@ mod tests {
 
     #[test]
     fn continuous_symmetry_bop_set_and_shortcut() {
-        // A ring about z: any rotation about z is a symmetry of the infinite set; with the BOP
-        // set (no identity) the GT itself scores at most one step's chord.
+        // A ring about z: any rotation about z is a symmetry of the infinite set; with the
+        // pre-2022 BOP set (no identity) the GT itself scores one step's chord, with the
+        // current set 0, and a rotation about the axis by a multiple of the step also 0.
         let pts: Vec<Vec3> = (0..64)
             .map(|i| {
                 let a = i as f64 * std::f64::consts::TAU / 64.0;
@@ -317,8 +340,16 @@ mod tests {
         let bop = SymmetricErrorOptions::default();
         let step = std::f64::consts::TAU / 315.0;
         let chord = 2.0 * 0.05 * (step / 2.0).sin();
-        let e = mssd(&m, &gt, &gt, &bop);
+        let pre = SymmetricErrorOptions {
+            set: SymmetrySet::BopPre2022,
+            ..bop
+        };
+        let e = mssd(&m, &gt, &gt, &pre);
         assert!(e > 0.0 && (e - chord).abs() < 1e-7, "{e} vs {chord}");
+        assert_eq!(mssd(&m, &gt, &gt, &bop), 0.0);
+        let spun = gt.compose(&Pose::from_axis_angle(DVec3::Z, 7.0 * step));
+        assert!(mssd(&m, &spun, &gt, &bop) < 1e-9);
+        assert!(mspd(&m, &test_camera(), &spun, &gt, &bop) < 1e-6);
         let with_id = SymmetricErrorOptions {
             set: SymmetrySet::WithIdentity,
             ..bop
