@@ -335,13 +335,15 @@ pub struct TrainArgs {
     /// Root folder of the BOP dataset.
     #[arg(long)]
     pub data: PathBuf,
-    /// Network size: small (CPU-sized widths) or paper (the reference layer sizes).
-    #[arg(long, default_value = "small", value_parser = ["small", "paper"])]
+    /// Network size: small (CPU-sized widths), paper (the reference layer sizes), or the path
+    /// of a JSON file with every field of a network configuration (as in a run's `run.json`
+    /// `net`; its `n_classes` is replaced by the run's object count).
+    #[arg(long, default_value = "small")]
     pub config: String,
     /// Run folder (created; an existing run is resumed from last.ckpt).
     #[arg(long)]
     pub out: PathBuf,
-    /// Total epochs (the learning-rate steps sit at 1/5, 2/5, 3/5, 4/5 of them).
+    /// Total epochs (the schedule's warm-up, plateau and decay are laid over all of them).
     #[arg(long, default_value_t = 50)]
     pub epochs: usize,
     /// Instances per micro-batch.

@@ -5,7 +5,9 @@
 //! `cargo run --release -p bico-estimator --example check_targets -- DATASET [SPLIT] [COUNT]`
 
 use bico_dataset::bop::Dataset;
-use bico_estimator::sample::{list_instances, sample_instance, CropMode, ModelCache, SampleConfig};
+use bico_estimator::sample::{
+    list_instances, sample_instance, CropMode, ModelCache, SampleConfig, SceneNormals,
+};
 use glam::DVec3;
 
 fn main() {
@@ -27,6 +29,7 @@ fn main() {
         crop: CropMode::Fixed(64),
         augment: None,
         min_valid_points: 50,
+        normals: SceneNormals::TowardsCamera,
     };
     // Constant-predictor baseline: per object, the chordal mean of the GT rotations of every
     // instance and the median angle of the instances to it.

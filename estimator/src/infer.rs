@@ -71,6 +71,7 @@ impl Default for InferOptions {
                 crop: crate::sample::CropMode::Paper,
                 augment: None,
                 min_valid_points: 50,
+                normals: crate::sample::SceneNormals::TowardsCamera,
             },
             score_inlier_m: 0.02,
         }

@@ -161,6 +161,7 @@ mod tests {
                 crop: CropMode::Fixed(80),
                 augment: Some(Augment::default()),
                 min_valid_points: 50,
+                normals: crate::sample::SceneNormals::TowardsCamera,
             },
             objects: vec![5, 9],
             dataset: PathBuf::from("data/x"),

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::dataset::bop::{BopError, Dataset};
 use crate::dataset::mesh::MeshError;
 use crate::dataset::Pose;
-use crate::geometry::{estimate_normals, NormalParams};
+use crate::geometry::{estimate_normals, NormalOrientation, NormalParams};
 use crate::train_step::Batch;
 use crate::SolverError;
 
@@ -60,6 +60,50 @@ pub struct SampleConfig {
     /// Fewer valid pixels (mask ∧ depth > 0) than this is [`SampleError::NoValidDepth`]
     /// (at least 1 is always required).
     pub min_valid_points: usize,
+    /// Sign convention of the scene normals; a network must be run with the convention it
+    /// was trained with (runs written before this setting read as
+    /// [`SceneNormals::AsComputed`]).
+    #[serde(default)]
+    pub normals: SceneNormals,
+}
+
+/// How the sign of each estimated scene normal is chosen (estimator-spec §2.5 and
+/// `docs/training.md`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneNormals {
+    /// The reference's: no orientation step, the sign falls out of the eigenvector
+    /// construction, so it flips with the surface's direction in the camera frame and the
+    /// BCM-S normal target `R*ᵀ n` carries the same arbitrary sign.
+    #[default]
+    AsComputed,
+    /// Every normal faces the camera (`n · (camera − p) ≥ 0`), as a visible surface's outward
+    /// normal does: the input is a continuous function of the surface and the BCM-S normal
+    /// target is the model's outward normal.
+    TowardsCamera,
+}
+
+impl SceneNormals {
+    /// The PCA normal orientation for points centred on `centroid` (camera-frame metres).
+    pub fn orientation(self, centroid: DVec3) -> NormalOrientation {
+        match self {
+            SceneNormals::AsComputed => NormalOrientation::AsComputed,
+            SceneNormals::TowardsCamera => NormalOrientation::TowardsViewpoint(-centroid.as_vec3()),
+        }
+    }
+}
+
+impl std::str::FromStr for SceneNormals {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "as_computed" | "as-computed" => Ok(SceneNormals::AsComputed),
+            "towards_camera" | "towards-camera" => Ok(SceneNormals::TowardsCamera),
+            _ => Err(format!(
+                "scene normals `{s}`: expected towards_camera or as_computed"
+            )),
+        }
+    }
 }
 
 impl SampleConfig {
@@ -72,6 +116,7 @@ impl SampleConfig {
             crop: CropMode::Fixed(net.crop as u32),
             augment: None,
             min_valid_points: 50,
+            normals: SceneNormals::TowardsCamera,
         }
     }
 }
@@ -649,11 +694,13 @@ pub fn sample_instance(
     }
     let centroid = pts.iter().copied().sum::<DVec3>() / pts.len() as f64;
     let centred: Vec<Vec3> = pts.iter().map(|p| (*p - centroid).as_vec3()).collect();
-    let normals = estimate_normals(&centred, &NormalParams::default()).map_err(|source| {
-        SampleError::Geometry {
-            inst: inst.to_string(),
-            source,
-        }
+    let params = NormalParams {
+        orientation: cfg.normals.orientation(centroid),
+        ..NormalParams::default()
+    };
+    let normals = estimate_normals(&centred, &params).map_err(|source| SampleError::Geometry {
+        inst: inst.to_string(),
+        source,
     })?;
     let mut scene_geo = Vec::with_capacity(centred.len() * 6);
     for (p, n) in centred.iter().zip(&normals.normals) {

@@ -11,11 +11,7 @@ use crate::cli::TrainArgs;
 /// Builds the library configuration from the flags.
 pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
     let mut c = TrainConfig::new(&a.data, &a.out);
-    c.net = match a.config.as_str() {
-        "small" => NetSize::Small,
-        "paper" => NetSize::Paper,
-        other => bail!("--config {other}: expected small or paper"),
-    };
+    c.net = net_size(&a.config)?;
     c.epochs = a.epochs;
     c.batch = a.batch;
     c.accum = a.accum;
@@ -51,6 +47,29 @@ pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
         bail!("--lr {}: must be in (0, 1]", c.base_lr);
     }
     Ok(c)
+}
+
+/// `small`, `paper`, or a JSON network configuration file.
+pub fn net_size(spec: &str) -> anyhow::Result<NetSize> {
+    match spec {
+        "small" => Ok(NetSize::Small),
+        "paper" => Ok(NetSize::Paper),
+        path => {
+            let p = std::path::Path::new(path);
+            if !p.is_file() {
+                bail!(
+                    "--config {path}: expected small, paper or a network configuration JSON file"
+                );
+            }
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading network configuration {}", p.display()))?;
+            let net: bico_estimator::net::BicoNetConfig = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a network configuration", p.display()))?;
+            net.validate()
+                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            Ok(NetSize::Custom(Box::new(net)))
+        }
+    }
 }
 
 /// `bico train ...`.
@@ -213,5 +232,36 @@ mod tests {
         assert!(args(&["--crop", "big"]).is_err());
         assert!(args(&["--config", "huge"]).is_err());
         assert!(args(&["--val-split", "val", "--val-fraction", "0.2"]).is_err());
+    }
+
+    #[test]
+    fn a_network_configuration_file_is_a_custom_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut net = bico_estimator::net::BicoNetConfig::small(3);
+        net.n_points = 128;
+        net.class_agnostic = true;
+        let good = dir.path().join("net.json");
+        std::fs::write(&good, serde_json::to_string(&net).unwrap()).unwrap();
+        let c = args(&["--config", good.to_str().unwrap()]).unwrap();
+        assert_eq!(c.net, NetSize::Custom(Box::new(net.clone())));
+        // n_classes comes from the run's objects, the crop from --crop.
+        let built = c.net_config(5);
+        assert_eq!((built.n_classes, built.n_points, built.crop), (5, 128, 96));
+
+        let broken = dir.path().join("broken.json");
+        std::fs::write(&broken, "{\"n_points\": 12").unwrap();
+        let e = format!(
+            "{:#}",
+            args(&["--config", broken.to_str().unwrap()]).unwrap_err()
+        );
+        assert!(e.contains("broken.json"), "{e}");
+        net.crop = 30;
+        let bad = dir.path().join("bad.json");
+        std::fs::write(&bad, serde_json::to_string(&net).unwrap()).unwrap();
+        let e = format!(
+            "{:#}",
+            args(&["--config", bad.to_str().unwrap()]).unwrap_err()
+        );
+        assert!(e.contains("bad.json") && e.contains("multiple of 8"), "{e}");
     }
 }

@@ -51,6 +51,13 @@ pub struct ImageConfig {
     /// [`InputScale::Unit`].
     #[serde(default = "InputScale::legacy")]
     pub input_scale: InputScale,
+    /// Standardise each embedding channel over the crop's pixels (zero mean, unit variance
+    /// per instance) after the final 1×1 conv. Without batch norm and on unit-range inputs the
+    /// raw embedding barely varies across pixels at initialisation (a spread about 1/300 of
+    /// the geometry's), so the colour path starts nearly silent; the reference instead feeds
+    /// 0–255 inputs. False in `paper` and in checkpoints written before this setting.
+    #[serde(default)]
+    pub emb_norm: bool,
 }
 
 /// Widths of a DenseFusion-style per-point encoder (`PoseNetFeat` / `ModelFeat`).
@@ -111,6 +118,11 @@ pub struct BicoNetConfig {
     /// checkpoints written before this setting existed.
     #[serde(default = "unit_geo_scale")]
     pub geo_scale: f32,
+    /// One set of output rows shared by every class instead of `n_classes` sets (the heads
+    /// then learn from the whole batch, and the object enters through the model encoder's
+    /// features alone). False for `paper` and for checkpoints written before this setting.
+    #[serde(default)]
+    pub class_agnostic: bool,
 }
 
 fn unit_geo_scale() -> f32 {
@@ -141,6 +153,7 @@ impl BicoNetConfig {
                 emb_dim: 32,
                 dropout: true,
                 input_scale: InputScale::Reference,
+                emb_norm: false,
             },
             scene: EncoderConfig {
                 c1: 64,
@@ -161,6 +174,7 @@ impl BicoNetConfig {
             global_m: [512, 512],
             head: [1024, 512, 128],
             geo_scale: 1.0,
+            class_agnostic: false,
         }
     }
 
@@ -216,6 +230,7 @@ impl BicoNetConfig {
                 // A deliberate deviation from the reference (see InputScale): the CPU-sized
                 // network trains on unit-range inputs; `paper` keeps the reference scale.
                 input_scale: InputScale::Unit,
+                emb_norm: false,
             },
             scene: EncoderConfig {
                 c1: 32,
@@ -236,6 +251,7 @@ impl BicoNetConfig {
             global_m: [128, 128],
             head: [256, 128, 64],
             geo_scale: SMALL_GEO_SCALE,
+            class_agnostic: false,
         }
     }
 

@@ -330,6 +330,8 @@ pub struct ImageBranch {
     drop_2: Dropout2d,
     #[module(skip)]
     input_scale: InputScale,
+    #[module(skip)]
+    emb_norm: bool,
 }
 
 impl ImageBranch {
@@ -346,6 +348,7 @@ impl ImageBranch {
             drop_1: Dropout2d { prob: p1 },
             drop_2: Dropout2d { prob: p2 },
             input_scale: cfg.input_scale,
+            emb_norm: cfg.emb_norm,
         }
     }
 
@@ -389,8 +392,25 @@ impl ImageBranch {
         let p = self.up_2.forward(p);
         let p = self.drop_2.forward(p);
         let p = self.up_3.forward(p);
-        self.final_conv.forward(p)
+        let e = self.final_conv.forward(p);
+        if self.emb_norm {
+            standardise_channels(e)
+        } else {
+            e
+        }
     }
+}
+
+/// Each channel of [B, C, H, W] minus its mean over the H·W pixels, divided by its standard
+/// deviation there (ε = 1e-5 under the square root): instance normalisation without affine
+/// parameters.
+pub fn standardise_channels(x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    let flat = x.reshape([b, c, h * w]);
+    let mean = flat.clone().mean_dim(2);
+    let centred = flat - mean;
+    let var = centred.clone().square().mean_dim(2);
+    (centred / var.add_scalar(1e-5).sqrt()).reshape([b, c, h, w])
 }
 
 #[cfg(test)]

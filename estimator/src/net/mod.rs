@@ -74,7 +74,7 @@ impl BicoNet {
         let bcm_s_in = fs + c.global_s[1];
         let pose_in = fs + c.global_m[1] + c.pose_s[1];
         let bcm_m_in = fm + c.pose_s[1];
-        let k = c.n_classes;
+        let k = if c.class_agnostic { 1 } else { c.n_classes };
         Self {
             cnn: ImageBranch::new(&c.image, device),
             feat: PointEncoder::new(&c.scene, 6, c.image.emb_dim, device),

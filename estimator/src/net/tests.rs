@@ -696,3 +696,51 @@ fn configs_without_input_scale_read_as_unit_and_paper_uses_the_reference() {
     let s = serde_json::to_string(&BicoNetConfig::paper(1)).unwrap();
     assert!(s.contains("\"input_scale\":\"reference\""), "{s}");
 }
+
+#[test]
+fn class_agnostic_heads_share_one_set_of_rows_for_every_class() {
+    let device = Device::flex();
+    let mut c = tiny();
+    c.n_classes = 4;
+    let specific = BicoNet::new(&c, &device).head_params();
+    c.class_agnostic = true;
+    device.seed(5);
+    let model = BicoNet::new(&c, &device);
+    let mut c1 = c.clone();
+    c1.n_classes = 1;
+    c1.class_agnostic = false;
+    assert_eq!(
+        model.head_params(),
+        BicoNet::new(&c1, &device).head_params()
+    );
+    assert!(model.head_params() < specific);
+    // Every class index reads the same rows: the output does not depend on it.
+    let mut batch = tiny_batch(&c, 2, 3);
+    batch.classes = vec![3, 1];
+    let a = run(&model, &batch, &device);
+    batch.classes = vec![0, 2];
+    let b = run(&model, &batch, &device);
+    assert_eq!(host(a.pose_trans), host(b.pose_trans));
+    assert_eq!(host(a.bcm_s_coords), host(b.bcm_s_coords));
+}
+
+#[test]
+fn standardised_embedding_has_zero_mean_and_unit_spread_per_channel() {
+    let device = Device::flex();
+    device.seed(9);
+    let x = Tensor::<4>::random(
+        [2, 3, 4, 5],
+        burn::tensor::Distribution::Uniform(-3.0, 7.0),
+        &device,
+    )
+    .mul_scalar(0.01);
+    let y = crate::net::image::standardise_channels(x);
+    let v: Vec<f32> = y.into_data().try_into_vec().unwrap();
+    for ch in v.chunks(20) {
+        let m = ch.iter().sum::<f32>() / 20.0;
+        let var = ch.iter().map(|a| (a - m).powi(2)).sum::<f32>() / 20.0;
+        assert!(m.abs() < 1e-4, "mean {m}");
+        // ε = 1e-5 against a variance of about 1e-3 here.
+        assert!((var - 1.0).abs() < 0.02, "variance {var}");
+    }
+}

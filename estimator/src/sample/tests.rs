@@ -99,6 +99,7 @@ fn cfg(crop: CropMode, augment: Option<Augment>) -> SampleConfig {
         crop,
         augment,
         min_valid_points: 10,
+        normals: crate::sample::SceneNormals::TowardsCamera,
     }
 }
 
@@ -268,6 +269,7 @@ fn real_lm_cat_frame() {
         crop: CropMode::Paper,
         augment: None,
         min_valid_points: 50,
+        normals: crate::sample::SceneNormals::TowardsCamera,
     };
     let s = sample_instance(&ds, &insts[0], 0, &models, &c, 0).unwrap();
     // bbox 64×62 px → an 80×80 native crop.
@@ -303,4 +305,48 @@ fn real_lm_cat_frame() {
     };
     let s2 = sample_instance(&ds, &insts[0], 0, &models, &f, 0).unwrap();
     assert_eq!((s2.height, s2.width), (96, 96));
+}
+
+#[test]
+fn towards_camera_normals_face_the_camera_and_as_computed_keeps_the_raw_sign() {
+    // The tiny scene's front face is a plane facing the camera: its outward normal is −z.
+    let (_d, ds, models, inst) = open_tiny(true);
+    let mut c = cfg(CropMode::Fixed(32), None);
+    let s = sample_instance(&ds, &inst, 0, &models, &c, 1).unwrap();
+    let to_camera = |g: &[f32]| {
+        let p = Vec3::new(g[0], g[1], g[2]) + s.centroid.as_vec3();
+        Vec3::new(g[3], g[4], g[5]).dot(-p)
+    };
+    assert!(s.scene_geo.chunks_exact(6).all(|g| to_camera(g) >= 0.0));
+    let facing = s.scene_geo.chunks_exact(6).filter(|g| g[5] < -0.99).count();
+    assert!(
+        facing * 10 >= 9 * s.n_points(),
+        "{facing} of {}",
+        s.n_points()
+    );
+
+    // The reference convention differs from the oriented one only by per-point signs.
+    c.normals = crate::sample::SceneNormals::AsComputed;
+    let raw = sample_instance(&ds, &inst, 0, &models, &c, 1).unwrap();
+    for (a, b) in s
+        .scene_geo
+        .chunks_exact(6)
+        .zip(raw.scene_geo.chunks_exact(6))
+    {
+        assert_eq!(&a[..3], &b[..3]);
+        let (na, nb) = (Vec3::new(a[3], a[4], a[5]), Vec3::new(b[3], b[4], b[5]));
+        assert!((na - nb).length() < 1e-6 || (na + nb).length() < 1e-6);
+    }
+}
+
+#[test]
+fn scene_normals_parse_and_old_configs_read_as_the_reference_convention() {
+    use crate::sample::SceneNormals;
+    assert_eq!("towards_camera".parse(), Ok(SceneNormals::TowardsCamera));
+    assert_eq!("as-computed".parse(), Ok(SceneNormals::AsComputed));
+    assert!("outward".parse::<SceneNormals>().is_err());
+    let old =
+        r#"{"n_points":10,"m_points":10,"crop":{"Fixed":32},"augment":null,"min_valid_points":5}"#;
+    let c: SampleConfig = serde_json::from_str(old).unwrap();
+    assert_eq!(c.normals, SceneNormals::AsComputed);
 }

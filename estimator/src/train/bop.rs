@@ -17,7 +17,7 @@ use crate::net::BicoNetConfig;
 use crate::run::{read_manifest, save_manifest, RunManifest, MANIFEST_FILE};
 use crate::sample::{
     collate, list_instances, sample_instance, Augment, CropMode, InstanceRef, ModelCache,
-    SampleConfig, SampleError,
+    SampleConfig, SampleError, SceneNormals,
 };
 use crate::train_step::SymRule;
 
@@ -102,6 +102,9 @@ pub struct TrainConfig {
     pub val_full: bool,
     /// Fewer valid depth pixels than this and an instance is skipped (default 50).
     pub min_valid_points: usize,
+    /// Scene-normal sign convention (default [`SceneNormals::TowardsCamera`]; the reference's
+    /// is [`SceneNormals::AsComputed`], see `docs/training.md`).
+    pub scene_normals: SceneNormals,
 }
 
 impl TrainConfig {
@@ -128,6 +131,7 @@ impl TrainConfig {
             val_every: 0,
             val_full: true,
             min_valid_points: 50,
+            scene_normals: SceneNormals::TowardsCamera,
         }
     }
 
@@ -310,6 +314,7 @@ pub fn train(cfg: &TrainConfig, progress: &dyn Fn(TrainEvent)) -> Result<TrainSu
         crop,
         augment: cfg.augment.then(Augment::default),
         min_valid_points: cfg.min_valid_points,
+        normals: cfg.scene_normals,
     };
     let val_cfg = SampleConfig {
         augment: None,
