@@ -42,9 +42,17 @@ pub enum Command {
     },
     /// Score a BOP19 results CSV against the ground truth.
     ///
-    /// Per object and overall: ADD, ADD-S and ADD(-S) AUC (YCB-Video toolbox integration to 0.1 m),
-    /// ADD-S < 2 cm, ADD(-S) < 0.1 d, mean rotation and translation errors, with instance counts.
-    /// A ground-truth instance with no estimate counts as a failure.
+    /// --protocol ycbv (default): the YCB-Video toolbox convention (PoseCNN, RSS 2018). Per
+    /// object and pooled over instances: ADD, ADD-S and ADD(-S) AUC (integrated to 0.1 m),
+    /// ADD-S < 2 cm, ADD(-S) < 0.1 d, median rotation and translation errors of the matched
+    /// estimates, with instance counts. Every GT instance is scored (no visibility filter); per
+    /// image and object the estimates in decreasing score each take the unmatched GT with the
+    /// lowest ADD(-S); a GT instance with no estimate counts as a failure.
+    ///
+    /// --protocol bop19: the BOP Challenge 2019 evaluation (the toolkit's eval_bop19_pose.py):
+    /// targets with visib_fract >= --visib-gt-min, at most inst_count estimates per target,
+    /// matching per error threshold, recall per threshold, and AR_VSD (bico's rasterizer
+    /// renders the depth), AR_MSSD, AR_MSPD and AR, per object and overall. See docs/scoring.md.
     ///
     /// Example: bico score --dataset ../shared/data/ycbv --results est_ycbv-test.csv --json scores.json
     Score {
@@ -57,13 +65,23 @@ pub enum Command {
         /// Split to score against.
         #[arg(long, default_value = "test")]
         split: String,
-        /// Object ids scored with ADD-S inside ADD(-S). Default: from dataset_info.json where present
-        /// (PoseCNN list for YCB-V), otherwise the objects with symmetries in models_info.json.
+        /// ycbv (YCB-Video toolbox ADD(-S) figures) or bop19 (BOP Challenge average recalls).
+        #[arg(long, default_value = "ycbv", value_parser = ["ycbv", "bop19"])]
+        protocol: String,
+        /// bop19 only: minimum visib_fract of a GT instance to be a target.
+        #[arg(long, default_value_t = 0.1)]
+        visib_gt_min: f64,
+        /// ycbv only: object ids scored with ADD-S inside ADD(-S). Default: from
+        /// dataset_info.json where present (PoseCNN list for YCB-V), otherwise the objects with
+        /// symmetries in models_info.json.
         #[arg(long, value_delimiter = ',')]
         symmetric: Option<Vec<u32>>,
         /// Also write every number as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// bop19 only, for the toolkit comparison script: write every VSD depth render here.
+        #[arg(long, hide = true)]
+        dump_renders: Option<PathBuf>,
     },
     /// The robustness study: generate, train, evaluate every variant on the occlusion and noise
     /// sweeps, then write DIR/results.json and the report DIR/report/ (tables with bootstrap

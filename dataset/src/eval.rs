@@ -10,6 +10,8 @@
 //! Everything here is in metres and degrees only where a name says so. This module never reads
 //! files: callers hand it records ([`crate::bop`] converts files to records).
 
+pub mod bop19;
+
 use std::collections::BTreeMap;
 
 use rayon::prelude::*;

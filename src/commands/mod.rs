@@ -6,6 +6,7 @@ mod dataset;
 mod estimate;
 mod generate;
 mod overfit;
+mod score_bop19;
 mod study;
 pub(crate) mod train;
 
@@ -22,15 +23,30 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             dataset,
             results,
             split,
+            protocol,
+            visib_gt_min,
             symmetric,
             json,
-        } => dataset::score(
-            &dataset,
-            &results,
-            &split,
-            symmetric.as_deref(),
-            json.as_deref(),
-        ),
+            dump_renders,
+        } => match protocol.as_str() {
+            "bop19" => score_bop19::score(
+                &dataset,
+                &results,
+                &split,
+                &score_bop19::Bop19Options {
+                    visib_gt_min,
+                    dump_renders: dump_renders.as_deref(),
+                },
+                json.as_deref(),
+            ),
+            _ => dataset::score(
+                &dataset,
+                &results,
+                &split,
+                symmetric.as_deref(),
+                json.as_deref(),
+            ),
+        },
         Command::Study {
             recipe,
             out,

@@ -32,8 +32,9 @@ pub use distance::{
     YCBV_BOP_SYMMETRIC_OBJ_IDS, YCBV_POSECNN_SYMMETRIC_OBJ_IDS,
 };
 pub use symmetric::{
-    bop_mspd_scale, mspd, mspd_scored, mspd_with_symmetries, mssd, mssd_with_symmetries, re_te,
-    rotation_error_deg, symmetry_set, translation_error, SymmetricErrorOptions, SymmetrySet,
+    bop_mspd_scale, mspd, mspd_f64, mspd_scored, mspd_with_symmetries, mssd, mssd_f64,
+    mssd_with_symmetries, re_te, rotation_error_deg, symmetry_set, translation_error,
+    SymmetricErrorOptions, SymmetrySet,
 };
 pub use xyz::{read_xyz, MM_TO_M};
 
