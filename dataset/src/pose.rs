@@ -148,9 +148,12 @@ impl Pose {
 
     /// A pose from the BOP file convention: `r_row_major` is `cam_R_m2c` (9 numbers, row-major),
     /// `t_mm` is `cam_t_m2c` in millimetres. The rotation is kept verbatim (not projected).
+    /// The millimetres are divided by 1000 (correctly rounded, unlike a product with the inexact
+    /// `1e-3`), so that [`Pose::to_bop`] gives back the very numbers [`Pose::to_bop`] wrote: a
+    /// writer that reads a scene's JSON and rewrites it (a resumed generation run) keeps its bytes.
     pub fn from_bop(r_row_major: &[f64; 9], t_mm: &[f64; 3]) -> Result<Pose, PoseError> {
         let r = mat3_from_row_major(r_row_major);
-        let t = DVec3::from_array(*t_mm) * 1e-3;
+        let t = DVec3::from_array(*t_mm) / 1e3;
         Pose::try_new(r, t)
     }
 
@@ -422,6 +425,16 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn bop_millimetres_written_read_and_rewritten_are_the_same_numbers(
+            p in pose_strategy(), e in -6i32..2
+        ) {
+            let p = Pose::new(p.r, p.t * 10f64.powi(e));
+            let (r, t) = p.to_bop();
+            let back = Pose::from_bop(&r, &t).unwrap();
+            prop_assert_eq!(back.to_bop(), (r, t));
+        }
+
         #[test]
         fn inverse_composes_to_identity(p in pose_strategy()) {
             let i = p.compose(&p.inverse());
