@@ -471,13 +471,27 @@ fn bench_one(
     let mut w = DatasetWriter::create(dir, "train_pbr")?;
     w.set_flush_every(usize::MAX);
     let writers = vec![Mutex::new(w)];
+    // A constant stand-in identity: the bench folder is scratch space (its frames are always
+    // rewritten), so a later bench into the same folder must not be refused.
+    let identity = super::identity::Identity {
+        format: super::identity::FORMAT,
+        shard: "0/1".into(),
+        seed: 0,
+        frames: 0,
+        backend: "bench".into(),
+        objects: Vec::new(),
+        primitives_sha256: String::new(),
+        recipe: serde_json::Value::Null,
+    };
     let book = Mutex::new(Book {
-        manifest: Manifest::open(dir, "bench", "bench")?,
+        manifest: Manifest::open(dir, "bench", &identity)?,
         pending: Vec::new(),
         remaining: [(0u32, frames as u32)].into_iter().collect(),
         written: 0,
         clamped: 0,
         total: frames as u64,
+        fps: frames as u64,
+        last_commit: Instant::now(),
     });
     let mut render_one = |k: u64| render_frame(r, meshes, camera, k);
     let process = |item: Rendered| -> Result<(), JobError> {

@@ -12,7 +12,14 @@
 //!   merging shards is copying their folders into one.
 //! - **Resumable**: a manifest ([`manifest`]) lists the frames whose images and scene JSONs are
 //!   on disk; a rerun into the same folder renders only the others (rewriting any half-written
-//!   frame whole). A rerun with another recipe or shard is refused.
+//!   frame whole, and removing the `.bico-tmp-*` temporaries a kill left). Finished frames are
+//!   committed (scene JSONs flushed, then the manifest appended) at a scene's end, at most
+//!   [`COMMIT_INTERVAL`] after the previous commit, and once [`COMMIT_FRAMES`] frames are
+//!   pending (more in long scenes), so a run killed every few seconds still makes progress.
+//! - **Refusal touches nothing**: the folder's resume identity ([`identity`]: recipe, seed,
+//!   frame count, shard, backend, mesh and texture hashes) is checked before anything is
+//!   written; a rerun that differs is refused with what differs, and leaves every file as it
+//!   was. So is a folder holding dataset files without a resume header.
 //! - **Occlusion targets**: frame `k` of a recipe with `compose.occlusion` aims at bin
 //!   `k mod n`; a composition that misses the bin is retried with a derived seed (at most
 //!   [`MAX_COMPOSE_ATTEMPTS`] times, counted in [`JobSummary`]); a frame outside its bin is never
@@ -23,6 +30,7 @@
 
 pub mod bench;
 mod frame;
+pub mod identity;
 pub mod manifest;
 pub mod preview;
 
@@ -37,6 +45,7 @@ use bico_dataset::{Mesh, Symmetries};
 
 pub use frame::{frame_seed, mix_seed, write_exr};
 use frame::{FrameCtx, Rendered};
+use identity::Identity;
 use manifest::Manifest;
 
 use crate::compose::{ComposeError, ComposeObject, Composer};
@@ -47,8 +56,23 @@ use crate::render::{self, Backend, RenderError, Renderer};
 /// Compositions tried per occlusion-targeted frame before the run stops with an error.
 pub const MAX_COMPOSE_ATTEMPTS: u32 = 12;
 
-/// Frames between flushes of the scene JSONs (and manifest appends).
-const FLUSH_EVERY: usize = 50;
+/// Pending finished frames that trigger a commit (scene JSONs flushed, then the manifest
+/// appended). In a long scene the bound grows to an eighth of the frames the scene has so far,
+/// so that rewriting its JSONs stays a small fraction of the data written.
+pub const COMMIT_FRAMES: usize = 8;
+
+/// Longest wall time between commits while frames keep finishing.
+pub const COMMIT_INTERVAL: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// With other shards writing into the same folder, temporaries in the shared folders (root,
+/// `models/`, `.bico_job/`) are removed only when at least this old: a younger one may be
+/// another shard's write in flight.
+const SHARED_TMP_MIN_AGE: std::time::Duration = std::time::Duration::from_secs(600);
+
+/// The frames pending that trigger a commit after frame `im_id` of a scene.
+fn commit_frames(im_id: u64) -> usize {
+    COMMIT_FRAMES.max((im_id / 8) as usize)
+}
 
 /// Errors of a run. File errors name the path.
 #[derive(Debug, thiserror::Error)]
@@ -77,10 +101,10 @@ pub enum JobError {
         #[source]
         source: std::io::Error,
     },
-    /// The output folder belongs to another run.
+    /// The output folder belongs to another run (nothing was written).
     #[error("{}: {problem}", path.display())]
     Mismatch {
-        /// The manifest file.
+        /// The manifest header, or the folder.
         path: PathBuf,
         /// What differs.
         problem: String,
@@ -322,7 +346,79 @@ fn write_dataset_files(
     Ok(())
 }
 
-/// Bookkeeping shared by the workers: manifest, flush batching, per-scene completion.
+/// Refuses an output folder before anything is written into it: when another shard's header
+/// there differs from `identity` (beyond the shard), or when, with no header at all, the folder
+/// holds dataset files (another dataset, which `write_dataset_files` would overwrite). Returns
+/// whether other shards share the folder.
+fn check_folder(
+    out: &Path,
+    shard_name: &str,
+    identity: &Identity,
+    splits: &[SplitLevel],
+) -> Result<bool, JobError> {
+    let others = manifest::other_headers(out, shard_name)?;
+    for h in &others {
+        manifest::check_header(h, identity, false)?;
+    }
+    if others.is_empty() && !manifest::header_path(out, shard_name).is_file() {
+        let names = ["camera.json", "dataset_info.json", "sweep.json", "models"]
+            .into_iter()
+            .chain(splits.iter().map(|s| s.split.as_str()));
+        let found: Vec<String> = names
+            .filter(|n| out.join(n).exists())
+            .map(|n| format!("`{n}`"))
+            .collect();
+        if !found.is_empty() {
+            return Err(JobError::Mismatch {
+                path: out.to_path_buf(),
+                problem: format!(
+                    "holds {} but no resume header of `bico generate` (.bico_job/{shard_name}.json): it is another dataset, which this run would overwrite; use a new --out, or delete the folder to start over",
+                    found.join(", ")
+                ),
+            });
+        }
+    }
+    Ok(!others.is_empty())
+}
+
+/// Removes the `.bico-tmp-*` files an interrupted run of this job left (a kill during an atomic
+/// write): every one in this shard's scene folders (no other shard writes there), and in the
+/// shared folders (root, `models/`, `.bico_job/`) every one, or with other shards in the folder
+/// only those older than [`SHARED_TMP_MIN_AGE`]. Nothing else is touched. Returns the count.
+fn remove_stale_temporaries(
+    out: &Path,
+    splits: &[SplitLevel],
+    scenes: Range<u32>,
+    shared: bool,
+) -> Result<usize, JobError> {
+    let rm = |dir: &Path, recursive: bool, age: std::time::Duration| {
+        bico_dataset::io::remove_temporaries(dir, recursive, age)
+            .map(|v| v.len())
+            .map_err(io_err(dir))
+    };
+    let mut n = 0;
+    for s in splits {
+        for id in scenes.clone() {
+            let dir = out.join(&s.split).join(format!("{id:06}"));
+            n += rm(&dir, true, std::time::Duration::ZERO)?;
+        }
+    }
+    let age = if shared {
+        SHARED_TMP_MIN_AGE
+    } else {
+        std::time::Duration::ZERO
+    };
+    for dir in [
+        out.to_path_buf(),
+        out.join("models"),
+        manifest::job_dir(out),
+    ] {
+        n += rm(&dir, false, age)?;
+    }
+    Ok(n)
+}
+
+/// Bookkeeping shared by the workers: manifest, commit batching, per-scene completion.
 struct Book {
     manifest: Manifest,
     pending: Vec<u64>,
@@ -330,11 +426,15 @@ struct Book {
     written: u64,
     clamped: u64,
     total: u64,
+    /// Frames per scene.
+    fps: u64,
+    last_commit: std::time::Instant,
 }
 
 impl Book {
-    /// Records finished frame `k` of `scene`; flushes the writers (and then the manifest) every
-    /// [`FLUSH_EVERY`] frames and when a scene is complete.
+    /// Records finished frame `k` of `scene`; commits (flushes the writers, then appends the
+    /// pending frames to the manifest) when the scene is complete, when [`commit_frames`]
+    /// frames are pending, or when the last commit is [`COMMIT_INTERVAL`] old.
     fn finished(
         &mut self,
         k: u64,
@@ -348,7 +448,10 @@ impl Book {
         let left = self.remaining.entry(scene).or_insert(1);
         *left = left.saturating_sub(1);
         let scene_done = *left == 0;
-        if scene_done || self.pending.len() >= FLUSH_EVERY {
+        let due = scene_done
+            || self.pending.len() >= commit_frames(k % self.fps.max(1))
+            || self.last_commit.elapsed() >= COMMIT_INTERVAL;
+        if due {
             for w in writers {
                 let mut w = w.lock().map_err(|_| JobError::Poisoned)?;
                 if scene_done {
@@ -358,6 +461,7 @@ impl Book {
             }
             let p = std::mem::take(&mut self.pending);
             self.manifest.append(&p)?;
+            self.last_commit = std::time::Instant::now();
         }
         Ok(Progress {
             done: self.manifest.len() as u64 + self.pending.len() as u64,
@@ -395,23 +499,39 @@ pub fn run(
     let mut renderer = render::create_renderer(opts.backend)?;
     renderer.set_meshes(&all_meshes)?;
     let backend = renderer.backend_name();
+    let object_meshes: Vec<(u32, &Mesh)> = objects.iter().map(|(id, m, _)| (*id, m)).collect();
+    let identity = Identity::new(
+        recipe,
+        opts.shard,
+        &backend,
+        &object_meshes,
+        &all_meshes[objects.len()..],
+    )?;
 
+    // The folder is checked before anything is written into it: a refused run changes nothing.
+    let splits = recipe.splits();
+    let scenes = opts.shard.scenes(recipe.scene_count());
+    let shard_name = format!("shard-{}-of-{}", opts.shard.index, opts.shard.count);
     std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
+    let shared = check_folder(&opts.out, &shard_name, &identity, &splits)?;
+    let manifest = Manifest::open(&opts.out, &shard_name, &identity)?;
+    if manifest.predates_identity() {
+        tracing::warn!(
+            "{}: this folder predates the resume identity check: only its recipe and shard were compared; \
+             its backend and mesh contents were not recorded, so resume it only with the same ones",
+            manifest::header_path(&opts.out, &shard_name).display()
+        );
+    }
+    let removed = remove_stale_temporaries(&opts.out, &splits, scenes.clone(), shared)?;
+    if removed > 0 {
+        tracing::info!("removed {removed} temporary files of an interrupted run");
+    }
     write_dataset_files(recipe, &opts.out, &objects)?;
 
     // Frames of this shard, minus those finished earlier.
-    let scenes = opts.shard.scenes(recipe.scene_count());
     let fps = recipe.frames_per_scene as u64;
     let frames: Vec<u64> =
         (scenes.start as u64 * fps..(scenes.end as u64 * fps).min(recipe.frames as u64)).collect();
-    let header = serde_json::to_string_pretty(&serde_json::json!({
-        "format": 1,
-        "shard": opts.shard.to_string(),
-        "recipe": recipe,
-    }))
-    .unwrap_or_default();
-    let shard_name = format!("shard-{}-of-{}", opts.shard.index, opts.shard.count);
-    let manifest = Manifest::open(&opts.out, &shard_name, &header)?;
     let todo: Vec<u64> = frames
         .iter()
         .copied()
@@ -423,7 +543,6 @@ pub fn run(
         *remaining.entry((k / fps) as u32).or_insert(0u32) += 1;
     }
 
-    let splits = recipe.splits();
     let writers: Vec<Mutex<DatasetWriter>> = splits
         .iter()
         .map(|s| {
@@ -448,6 +567,8 @@ pub fn run(
         written: 0,
         clamped: 0,
         total: frames.len() as u64,
+        fps,
+        last_commit: std::time::Instant::now(),
     });
     let needs_normals = !recipe.sensor.depth.is_empty();
     let mut stats = RenderStats::default();

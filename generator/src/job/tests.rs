@@ -294,7 +294,7 @@ fn a_folder_of_another_recipe_is_refused_and_io_errors_name_the_path() {
     let e = run(&r2, Path::new("t"), &opts(d.path(), 1), &quiet)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("another recipe"), "{e}");
+    assert!(e.contains("another run") && e.contains("seed 12"), "{e}");
     // The output "folder" is a file.
     let f = d.path().join("file");
     std::fs::write(&f, b"x").unwrap();
@@ -357,4 +357,314 @@ fn occlusion_targets_land_in_their_bins_with_equal_counts() {
     assert_eq!(per_bin, [2, 2]);
     let problems = bop::validate(d.path());
     assert!(!bop::validate::has_errors(&problems), "{problems:#?}");
+}
+
+/// Every stored `.bico-tmp-*` file under `root`.
+fn temporaries(root: &Path) -> Vec<PathBuf> {
+    files(root)
+        .into_keys()
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with(".bico-tmp-"))
+        })
+        .collect()
+}
+
+fn refusal(r: &Recipe, o: &JobOptions) -> String {
+    match run(r, Path::new("t"), o, &quiet) {
+        Err(e @ JobError::Mismatch { .. }) => e.to_string(),
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+}
+
+/// A rerun with another seed, frame count or recipe into a finished or an interrupted dataset
+/// is refused, names what differs, and leaves every file byte for byte as it was.
+#[test]
+fn a_refused_rerun_leaves_every_file_unchanged() {
+    let r = recipe(TINY);
+    let full = tempfile::tempdir().unwrap();
+    run(&r, Path::new("t"), &opts(full.path(), 1), &quiet).unwrap();
+    let part = tempfile::tempdir().unwrap();
+    let mut o = opts(part.path(), 1);
+    o.stop_after = Some(3);
+    run(&r, Path::new("t"), &o, &quiet).unwrap();
+    for dir in [full.path(), part.path()] {
+        let before = files(dir);
+        let mut seed = r.clone();
+        seed.seed = 12;
+        let e = refusal(&seed, &opts(dir, 1));
+        assert!(
+            e.contains("shard-0-of-1.json")
+                && e.contains("seed 11")
+                && e.contains("seed 12")
+                && !e.contains("recipe:"),
+            "{e}"
+        );
+        let mut frames = r.clone();
+        frames.frames = 6;
+        let e = refusal(&frames, &opts(dir, 2));
+        assert!(
+            e.contains("frames: this folder was generated with 5 frames"),
+            "{e}"
+        );
+        let mut other = r.clone();
+        other.compose.instances = [1, 3];
+        other.name = "other".into();
+        let e = refusal(&other, &opts(dir, 1));
+        assert!(
+            e.contains("`compose.instances[0]` was 2") && e.contains("`name`"),
+            "{e}"
+        );
+        let after = files(dir);
+        assert_eq!(
+            before.keys().collect::<Vec<_>>(),
+            after.keys().collect::<Vec<_>>()
+        );
+        for (k, v) in &before {
+            assert!(
+                v == &after[k],
+                "{} was changed by a refused run",
+                k.display()
+            );
+        }
+    }
+    // A folder holding a dataset that no `bico generate` header accounts for is not written
+    // over either.
+    let foreign = tempfile::tempdir().unwrap();
+    for (p, bytes) in files(full.path()) {
+        if !p.starts_with(".bico_job") {
+            let dst = foreign.path().join(&p);
+            std::fs::create_dir_all(dst.parent().unwrap()).unwrap();
+            std::fs::write(dst, bytes).unwrap();
+        }
+    }
+    let before = files(foreign.path());
+    let e = refusal(&r, &opts(foreign.path(), 1));
+    assert!(
+        e.contains("`camera.json`") && e.contains("no resume header"),
+        "{e}"
+    );
+    assert!(
+        files(foreign.path()) == before,
+        "the foreign dataset changed"
+    );
+}
+
+/// Resuming with another backend, or after an object's mesh file or texture changed on disk,
+/// is refused with what differs; with the files restored the resume is accepted and the result
+/// is byte-identical to an uninterrupted run.
+#[test]
+fn a_resume_with_another_backend_or_a_changed_mesh_is_refused() {
+    let models = tempfile::tempdir().unwrap();
+    let ply = models.path().join("can.ply");
+    let can = crate::library::builtin("soup_can").unwrap().mesh;
+    can.write_ply(&ply, 1e-3).unwrap();
+    let png = ply.with_extension("png");
+    assert!(
+        png.is_file(),
+        "the PLY writer puts the texture beside the mesh"
+    );
+    let (ply_bytes, png_bytes) = (std::fs::read(&ply).unwrap(), std::fs::read(&png).unwrap());
+    let text = TINY.replace(
+        "object = \"soup_can\"",
+        &format!("object = {:?}\nscale = 0.001", ply.to_str().unwrap()),
+    );
+    let mut r = recipe(&text);
+    r.frames = 3;
+    let whole = tempfile::tempdir().unwrap();
+    run(&r, Path::new("t"), &opts(whole.path(), 1), &quiet).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let mut o = opts(d.path(), 1);
+    o.stop_after = Some(1);
+    assert!(run(&r, Path::new("t"), &o, &quiet).unwrap().interrupted);
+    let before = files(d.path());
+
+    // Another backend.
+    let raster = JobOptions {
+        backend: Backend::Raster,
+        ..opts(d.path(), 1)
+    };
+    let e = refusal(&r, &raster);
+    assert!(
+        e.contains("backend: this folder was rendered with `cpu")
+            && e.contains("this run uses `raster"),
+        "{e}"
+    );
+    // The mesh file changed (the same mesh, a little larger).
+    let mut bigger = can.clone();
+    for p in &mut bigger.positions {
+        *p *= 1.01;
+    }
+    bigger.write_ply(&ply, 1e-3).unwrap();
+    std::fs::write(&png, &png_bytes).unwrap();
+    let e = refusal(&r, &opts(d.path(), 1));
+    assert!(
+        e.contains(&format!("mesh file `{}`", ply.display()))
+            && e.contains("the file changed since the folder was generated"),
+        "{e}"
+    );
+    // Only its texture changed.
+    std::fs::write(&ply, &ply_bytes).unwrap();
+    let mut tex = can.texture.clone().unwrap();
+    tex.get_pixel_mut(0, 0).0[0] ^= 0xff;
+    tex.save(&png).unwrap();
+    let e = refusal(&r, &opts(d.path(), 1));
+    assert!(
+        e.contains("its texture changed") && !e.contains("the file changed"),
+        "{e}"
+    );
+    assert!(
+        files(d.path()) == before,
+        "a refused resume changed the folder"
+    );
+    // Restored: the resume goes on and matches the uninterrupted run.
+    std::fs::write(&png, &png_bytes).unwrap();
+    let s = run(&r, Path::new("t"), &opts(d.path(), 1), &quiet).unwrap();
+    assert_eq!(s.frames_written + s.frames_skipped, 3, "{s:?}");
+    assert_same(whole.path(), d.path());
+}
+
+/// Killed (simulated) many times, each run commits what it finished, the temporaries a kill
+/// left mid-write are removed, and the finished folder is byte-identical to one uninterrupted
+/// run.
+#[test]
+fn repeated_interruptions_make_progress_and_leave_no_debris() {
+    let mut r = recipe(TINY);
+    r.frames = 20;
+    r.frames_per_scene = 10;
+    let whole = tempfile::tempdir().unwrap();
+    run(&r, Path::new("t"), &opts(whole.path(), 1), &quiet).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let mut skipped = Vec::new();
+    for attempt in 0..10 {
+        let mut o = opts(d.path(), 1 + attempt % 2);
+        o.stop_after = Some(COMMIT_FRAMES + 1);
+        let s = run(&r, Path::new("t"), &o, &quiet).unwrap();
+        skipped.push(s.frames_skipped);
+        // What a kill in the middle of atomic writes leaves behind.
+        for (i, sub) in [
+            "train_pbr/000000/mask",
+            "train_pbr/000001/rgb",
+            "train_pbr/000001",
+            "models",
+            ".bico_job",
+            "",
+        ]
+        .iter()
+        .enumerate()
+        {
+            let dir = d.path().join(sub);
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join(format!(".bico-tmp-{attempt}x{i}")), b"half").unwrap();
+        }
+        if !s.interrupted {
+            break;
+        }
+    }
+    assert!(skipped.len() >= 3, "{skipped:?}");
+    assert!(
+        skipped.windows(2).all(|w| w[1] > w[0]),
+        "an interrupted run committed nothing: frames already done per run {skipped:?}"
+    );
+    // The last run found everything done and had planted its own debris after: one more run
+    // cleans up and writes nothing.
+    let s = run(&r, Path::new("t"), &opts(d.path(), 1), &quiet).unwrap();
+    assert_eq!((s.frames_written, s.frames_skipped), (0, 20));
+    assert_eq!(temporaries(d.path()), Vec::<PathBuf>::new());
+    assert_same(whole.path(), d.path());
+}
+
+/// A frame finishing two seconds or more after the last commit is committed at once, even
+/// with fewer than [`COMMIT_FRAMES`] pending.
+#[test]
+fn a_commit_is_at_most_two_seconds_late() {
+    let d = tempfile::tempdir().unwrap();
+    let ident = identity::Identity {
+        format: identity::FORMAT,
+        shard: "0/1".into(),
+        seed: 0,
+        frames: 100,
+        backend: "cpu".into(),
+        objects: Vec::new(),
+        primitives_sha256: String::new(),
+        recipe: serde_json::Value::Null,
+    };
+    let writers = vec![Mutex::new(
+        DatasetWriter::create(d.path(), "train_pbr").unwrap(),
+    )];
+    let mut book = Book {
+        manifest: Manifest::open(d.path(), "t", &ident).unwrap(),
+        pending: Vec::new(),
+        remaining: [(0u32, 100u32)].into_iter().collect(),
+        written: 0,
+        clamped: 0,
+        total: 100,
+        fps: 100,
+        last_commit: std::time::Instant::now(),
+    };
+    book.finished(0, 0, 0, &writers).unwrap();
+    assert_eq!((book.manifest.len(), book.pending.len()), (0, 1));
+    book.last_commit = std::time::Instant::now() - COMMIT_INTERVAL;
+    let p = book.finished(1, 0, 0, &writers).unwrap();
+    assert_eq!((book.manifest.len(), book.pending.len()), (2, 0));
+    assert_eq!(
+        p,
+        Progress {
+            done: 2,
+            total: 100
+        }
+    );
+    // The count bound: COMMIT_FRAMES early in a scene, an eighth of the scene later.
+    assert_eq!(commit_frames(0), COMMIT_FRAMES);
+    assert_eq!(commit_frames(800), 100);
+}
+
+/// Shards run into one folder: a shard of another seed is refused (naming the other shard's
+/// header) without writing; a shard's own scene folders lose every stale temporary, while in
+/// the shared folders only old ones go (a young one may be the other shard's write in flight).
+#[test]
+fn shards_sharing_a_folder_are_checked_against_each_other() {
+    let r = recipe(TINY);
+    let one = tempfile::tempdir().unwrap();
+    run(&r, Path::new("t"), &opts(one.path(), 1), &quiet).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let shard = |i| JobOptions {
+        shard: Shard { index: i, count: 2 },
+        ..opts(d.path(), 1)
+    };
+    run(&r, Path::new("t"), &shard(0), &quiet).unwrap();
+    let before = files(d.path());
+    let mut r2 = r.clone();
+    r2.seed = 99;
+    let e = refusal(&r2, &shard(1));
+    assert!(
+        e.contains("shard-0-of-2.json") && e.contains("another shard") && e.contains("seed 99"),
+        "{e}"
+    );
+    assert!(
+        files(d.path()) == before,
+        "a refused shard changed the folder"
+    );
+    let plant = |sub: &str, name: &str, age_s: u64| {
+        let p = d.path().join(sub).join(name);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        let f = std::fs::File::create(&p).unwrap();
+        f.set_modified(std::time::SystemTime::now() - std::time::Duration::from_secs(age_s))
+            .unwrap();
+        p
+    };
+    let young = plant("", ".bico-tmp-young", 0);
+    let old = plant("models", ".bico-tmp-old", 3600);
+    let own = plant("train_pbr/000002/mask", ".bico-tmp-own", 0);
+    run(&r, Path::new("t"), &shard(1), &quiet).unwrap();
+    assert!(young.is_file() && !old.exists() && !own.exists());
+    std::fs::remove_file(&young).unwrap();
+    let mut want = files(one.path());
+    want.retain(|p, _| !p.starts_with(".bico_job"));
+    let mut got = files(d.path());
+    got.retain(|p, _| !p.starts_with(".bico_job"));
+    assert!(
+        want == got,
+        "two shards in one folder differ from the one-shot run"
+    );
 }
