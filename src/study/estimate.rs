@@ -34,6 +34,13 @@ pub fn train_with(
         "paper" => NetSize::Paper,
         _ => NetSize::Small,
     };
+    if let Some(p) = s.train.points {
+        let mut net = cfg.net_config(1);
+        net.n_points = p;
+        net.m_points = p;
+        net.k_points = (p / 2).max(1);
+        cfg.net = NetSize::Custom(Box::new(net));
+    }
     cfg.epochs = epochs;
     cfg.batch = s.train.batch;
     cfg.seed = seed;

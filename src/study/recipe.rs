@@ -204,6 +204,10 @@ pub struct TrainSettings {
     /// Validation instances per validation point (evenly spread; 0 = all).
     #[serde(default = "default_max_val")]
     pub max_val: usize,
+    /// Scene and model points per instance, N = M (and K = N/2 loss points); default: the
+    /// network configuration's (500 for `small`, 1000 for `paper`).
+    #[serde(default)]
+    pub points: Option<usize>,
 }
 
 fn default_lr() -> f64 {
@@ -472,6 +476,11 @@ impl StudyRecipe {
         if self.train.epochs == 0 {
             return bad("train.epochs", "must be at least 1".into());
         }
+        if let Some(p) = self.train.points {
+            if !(16..=4096).contains(&p) {
+                return bad("train.points", format!("{p} is outside 16..4096"));
+            }
+        }
         if !(16..=512).contains(&self.train.crop) {
             return bad(
                 "train.crop",
@@ -594,6 +603,7 @@ variants = ["pose-reg", "full", "icp"]
             ("[0.5, 0.6]", "[0.6, 0.5]", "occlusion.bins[1]"),
             ("epochs = 1", "epochs = 1\ncrop = 4", "train.crop"),
             ("epochs = 1", "epochs = 1\nlr = -0.1", "train.lr"),
+            ("epochs = 1", "epochs = 1\npoints = 8", "train.points"),
             ("epochs = 1", "epochs = 1\nlr = nan", "train.lr"),
             ("\"icp\"]", "\"icp\", \"magic\"]", "evaluate.variants[3]"),
             (

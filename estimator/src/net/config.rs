@@ -123,6 +123,11 @@ pub struct BicoNetConfig {
     /// features alone). False for `paper` and for checkpoints written before this setting.
     #[serde(default)]
     pub class_agnostic: bool,
+    /// Layer-normalise every hidden per-point layer of the encoders, the pooled branches and
+    /// the heads (before each ReLU). The reference has no normalisation; false for `paper`
+    /// and for checkpoints written before this setting.
+    #[serde(default)]
+    pub norm: bool,
 }
 
 fn unit_geo_scale() -> f32 {
@@ -175,6 +180,7 @@ impl BicoNetConfig {
             head: [1024, 512, 128],
             geo_scale: 1.0,
             class_agnostic: false,
+            norm: false,
         }
     }
 
@@ -252,6 +258,7 @@ impl BicoNetConfig {
             head: [256, 128, 64],
             geo_scale: SMALL_GEO_SCALE,
             class_agnostic: false,
+            norm: false,
         }
     }
 

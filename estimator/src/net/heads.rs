@@ -5,10 +5,10 @@
 //! the caller. This module must never read targets or compute losses.
 
 use burn::module::Module;
-use burn::nn::Linear;
-use burn::tensor::{activation::relu, Device, Int, Tensor};
+use burn::nn::{LayerNorm, Linear};
+use burn::tensor::{Device, Int, Tensor};
 
-use super::points::{linear_local_global, pp};
+use super::points::{act, linear_local_global, norms, pp};
 
 /// in → h0 (ReLU) → h1 (ReLU) → h2 (ReLU) → C·n_classes (linear), per point.
 #[derive(Module, Debug)]
@@ -17,6 +17,7 @@ pub struct Head {
     l2: Linear,
     l3: Linear,
     l4: Linear,
+    norm: Option<Vec<LayerNorm>>,
     #[module(skip)]
     c: usize,
     #[module(skip)]
@@ -24,15 +25,18 @@ pub struct Head {
 }
 
 impl Head {
-    /// A head reading `c_in` channels and predicting `c` values per point and class.
+    /// A head reading `c_in` channels and predicting `c` values per point and class;
+    /// `norm`: layer-normalise the three hidden layers.
     pub fn new(
         c_in: usize,
         hidden: [usize; 3],
         c: usize,
         n_classes: usize,
+        norm: bool,
         device: &Device,
     ) -> Self {
         Self {
+            norm: norms(&hidden, norm, device),
             l1: pp(c_in, hidden[0], device),
             l2: pp(hidden[0], hidden[1], device),
             l3: pp(hidden[1], hidden[2], device),
@@ -44,7 +48,7 @@ impl Head {
 
     /// `x` [B, P, c_in], `classes` [B] (0-based class index per instance) → [B, P, C].
     pub fn forward(&self, x: Tensor<3>, classes: &Tensor<1, Int>) -> Tensor<3> {
-        self.rest(relu(self.l1.forward(x)), classes)
+        self.rest(act(&self.norm, 0, self.l1.forward(x)), classes)
     }
 
     /// The same head on the input `[local, spread(global, P)]` without building it: `local`
@@ -56,13 +60,14 @@ impl Head {
         global: Tensor<3>,
         classes: &Tensor<1, Int>,
     ) -> Tensor<3> {
-        self.rest(relu(linear_local_global(&self.l1, local, global)), classes)
+        let y = linear_local_global(&self.l1, local, global);
+        self.rest(act(&self.norm, 0, y), classes)
     }
 
     /// Layers 2..4 and the class selection, from the first layer's activation.
     fn rest(&self, y: Tensor<3>, classes: &Tensor<1, Int>) -> Tensor<3> {
-        let y = relu(self.l2.forward(y));
-        let y = relu(self.l3.forward(y));
+        let y = act(&self.norm, 1, self.l2.forward(y));
+        let y = act(&self.norm, 2, self.l3.forward(y));
         let y = self.l4.forward(y);
         if self.n_classes == 1 {
             return y;

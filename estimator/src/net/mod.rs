@@ -77,17 +77,17 @@ impl BicoNet {
         let k = if c.class_agnostic { 1 } else { c.n_classes };
         Self {
             cnn: ImageBranch::new(&c.image, device),
-            feat: PointEncoder::new(&c.scene, 6, c.image.emb_dim, device),
-            modelfeat: PointEncoder::new(&c.model, 6, 3, device),
-            global_s: GlobalFeat::new(fs, c.global_s, device),
-            pose_s: GlobalFeat::new(fs, c.pose_s, device),
-            global_m: GlobalFeat::new(fm, c.global_m, device),
-            head_m: Head::new(bcm_s_in, c.head, 3, k, device),
-            head_n: Head::new(bcm_s_in, c.head, 3, k, device),
-            head_r: Head::new(pose_in, c.head, 4, k, device),
-            head_t: Head::new(pose_in, c.head, 3, k, device),
-            head_a: Head::new(bcm_m_in, c.head, 3, k, device),
-            head_b: Head::new(bcm_m_in, c.head, 3, k, device),
+            feat: PointEncoder::new(&c.scene, 6, c.image.emb_dim, c.norm, device),
+            modelfeat: PointEncoder::new(&c.model, 6, 3, c.norm, device),
+            global_s: GlobalFeat::new(fs, c.global_s, c.norm, device),
+            pose_s: GlobalFeat::new(fs, c.pose_s, c.norm, device),
+            global_m: GlobalFeat::new(fm, c.global_m, c.norm, device),
+            head_m: Head::new(bcm_s_in, c.head, 3, k, c.norm, device),
+            head_n: Head::new(bcm_s_in, c.head, 3, k, c.norm, device),
+            head_r: Head::new(pose_in, c.head, 4, k, c.norm, device),
+            head_t: Head::new(pose_in, c.head, 3, k, c.norm, device),
+            head_a: Head::new(bcm_m_in, c.head, 3, k, c.norm, device),
+            head_b: Head::new(bcm_m_in, c.head, 3, k, c.norm, device),
             config: config.clone(),
         }
     }

@@ -6,7 +6,7 @@
 //! caller. This module must never depend on the image or on point counts fixed at build time.
 
 use burn::module::Module;
-use burn::nn::{Linear, LinearConfig};
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::module::linear;
 use burn::tensor::{activation::relu, Device, Tensor};
 
@@ -15,6 +15,25 @@ use super::config::EncoderConfig;
 /// A per-point linear layer (kernel-1 convolution with bias).
 pub(crate) fn pp(c_in: usize, c_out: usize, device: &Device) -> Linear {
     LinearConfig::new(c_in, c_out).init(device)
+}
+
+/// Per-point layer normalisation of each hidden layer (`BicoNetConfig::norm`): one
+/// [`LayerNorm`] per listed width, or none.
+pub(crate) fn norms(widths: &[usize], on: bool, device: &Device) -> Option<Vec<LayerNorm>> {
+    on.then(|| {
+        widths
+            .iter()
+            .map(|&w| LayerNormConfig::new(w).init(device))
+            .collect()
+    })
+}
+
+/// ReLU of `x`, layer-normalised first when `norms` holds layer `i`'s normalisation.
+pub(crate) fn act(norms: &Option<Vec<LayerNorm>>, i: usize, x: Tensor<3>) -> Tensor<3> {
+    match norms {
+        Some(n) => relu(n[i].forward(x)),
+        None => relu(x),
+    }
 }
 
 /// Broadcasts a pooled [B, 1, C] feature to [B, P, C] (the reference's `repeat`).
@@ -53,13 +72,23 @@ pub struct PointEncoder {
     conv3: Linear,
     conv4: Linear,
     conv5: Linear,
+    norm: Option<Vec<LayerNorm>>,
 }
 
 impl PointEncoder {
     /// `geo_in` geometry channels (6: xyz + normal), `col_in` colour channels (the 32-d image
-    /// embedding for the scene, 3 raw RGB channels for the model).
-    pub fn new(cfg: &EncoderConfig, geo_in: usize, col_in: usize, device: &Device) -> Self {
+    /// embedding for the scene, 3 raw RGB channels for the model); `norm`: layer-normalise
+    /// every hidden layer.
+    pub fn new(
+        cfg: &EncoderConfig,
+        geo_in: usize,
+        col_in: usize,
+        norm: bool,
+        device: &Device,
+    ) -> Self {
+        let widths = [cfg.c1, cfg.c2, cfg.c1, cfg.c2, cfg.g1, cfg.g2, cfg.out];
         Self {
+            norm: norms(&widths, norm, device),
             conv1: pp(geo_in, cfg.c1, device),
             conv2: pp(cfg.c1, cfg.c2, device),
             e_conv1: pp(col_in, cfg.c1, device),
@@ -72,17 +101,18 @@ impl PointEncoder {
 
     /// `geo` [B, P, geo_in], `col` [B, P, col_in] → per-point feature [B, P, out].
     pub fn forward(&self, geo: Tensor<3>, col: Tensor<3>) -> Tensor<3> {
-        let x = relu(self.conv1.forward(geo));
-        let e = relu(self.e_conv1.forward(col));
+        let n = &self.norm;
+        let x = act(n, 0, self.conv1.forward(geo));
+        let e = act(n, 2, self.e_conv1.forward(col));
         let pf1 = Tensor::cat(vec![x.clone(), e.clone()], 2);
-        let x = relu(self.conv2.forward(x));
-        let e = relu(self.e_conv2.forward(e));
+        let x = act(n, 1, self.conv2.forward(x));
+        let e = act(n, 3, self.e_conv2.forward(e));
         let pf2 = Tensor::cat(vec![x, e], 2);
-        let g = relu(self.conv3.forward(pf2.clone()));
-        let g = relu(self.conv4.forward(g)).mean_dim(1);
+        let g = act(n, 4, self.conv3.forward(pf2.clone()));
+        let g = act(n, 5, self.conv4.forward(g)).mean_dim(1);
         // conv5 on [pf1, pf2, spread(g)] with the pooled part applied once.
         let local = Tensor::cat(vec![pf1, pf2], 2);
-        relu(linear_local_global(&self.conv5, local, g))
+        act(n, 6, linear_local_global(&self.conv5, local, g))
     }
 
     /// The literal reference formulation of [`PointEncoder::forward`] (conv5 on the explicit
@@ -90,16 +120,17 @@ impl PointEncoder {
     #[cfg(test)]
     pub(crate) fn forward_concat(&self, geo: Tensor<3>, col: Tensor<3>) -> Tensor<3> {
         let p = geo.dims()[1];
-        let x = relu(self.conv1.forward(geo));
-        let e = relu(self.e_conv1.forward(col));
+        let n = &self.norm;
+        let x = act(n, 0, self.conv1.forward(geo));
+        let e = act(n, 2, self.e_conv1.forward(col));
         let pf1 = Tensor::cat(vec![x.clone(), e.clone()], 2);
-        let x = relu(self.conv2.forward(x));
-        let e = relu(self.e_conv2.forward(e));
+        let x = act(n, 1, self.conv2.forward(x));
+        let e = act(n, 3, self.e_conv2.forward(e));
         let pf2 = Tensor::cat(vec![x, e], 2);
-        let g = relu(self.conv3.forward(pf2.clone()));
-        let g = relu(self.conv4.forward(g)).mean_dim(1);
+        let g = act(n, 4, self.conv3.forward(pf2.clone()));
+        let g = act(n, 5, self.conv4.forward(g)).mean_dim(1);
         let fused = Tensor::cat(vec![pf1, pf2, spread(g, p)], 2);
-        relu(self.conv5.forward(fused))
+        act(n, 6, self.conv5.forward(fused))
     }
 }
 
@@ -108,19 +139,22 @@ impl PointEncoder {
 pub struct GlobalFeat {
     l1: Linear,
     l2: Linear,
+    norm: Option<Vec<LayerNorm>>,
 }
 
 impl GlobalFeat {
-    /// `c_in` → widths[0] → widths[1].
-    pub fn new(c_in: usize, widths: [usize; 2], device: &Device) -> Self {
+    /// `c_in` → widths[0] → widths[1]; `norm`: layer-normalise both layers (before pooling).
+    pub fn new(c_in: usize, widths: [usize; 2], norm: bool, device: &Device) -> Self {
         Self {
             l1: pp(c_in, widths[0], device),
             l2: pp(widths[0], widths[1], device),
+            norm: norms(&widths, norm, device),
         }
     }
 
     /// Pooled global feature [B, 1, widths[1]].
     pub fn forward(&self, f: Tensor<3>) -> Tensor<3> {
-        relu(self.l2.forward(relu(self.l1.forward(f)))).mean_dim(1)
+        let n = &self.norm;
+        act(n, 1, self.l2.forward(act(n, 0, self.l1.forward(f)))).mean_dim(1)
     }
 }

@@ -619,6 +619,8 @@ fn factored_global_layers_equal_the_concatenation() {
         let mut c = tiny();
         c.n_classes = classes;
         c.image.input_scale = scale;
+        // The layer-normalised variant takes the same factored path.
+        c.norm = classes == 3;
         let model = BicoNet::new(&c, &device);
         let mut batch = tiny_batch(&c, 2, 5);
         batch.classes = vec![classes as i64 - 1, 0];

@@ -228,13 +228,19 @@ fn hold_out(
     let mut scenes: Vec<u32> = insts.iter().map(|i| i.scene).collect();
     scenes.sort_unstable();
     scenes.dedup();
-    let key: Box<dyn Fn(&InstanceRef) -> u32> = if scenes.len() >= 2 {
-        Box::new(|i: &InstanceRef| i.scene)
-    } else {
-        tracing::warn!("one scene in the training split: holding out a fraction of its images");
-        Box::new(|i: &InstanceRef| i.im)
-    };
-    let mut keys: Vec<u32> = insts.iter().map(&key).collect();
+    // Whole scenes when there are enough of them for the fraction (at 0.1, ten scenes: with
+    // two, one held-out scene would be half the data); images otherwise.
+    let by_scene = scenes.len() >= 2 && scenes.len() as f64 * fraction >= 1.0;
+    if !by_scene {
+        tracing::warn!(
+            "{} scene(s) in the training split, too few to hold out {:.0} % of them whole: \
+             holding out that fraction of the images",
+            scenes.len(),
+            fraction * 100.0
+        );
+    }
+    let key = |i: &InstanceRef| (i.scene, if by_scene { 0 } else { i.im });
+    let mut keys: Vec<(u32, u32)> = insts.iter().map(&key).collect();
     keys.sort_unstable();
     keys.dedup();
     if keys.len() < 2 {
@@ -248,7 +254,7 @@ fn hold_out(
         let j = rng.random_range(0..=i);
         keys.swap(i, j);
     }
-    let held: Vec<u32> = keys[..take].to_vec();
+    let held: Vec<(u32, u32)> = keys[..take].to_vec();
     let (val, train): (Vec<_>, Vec<_>) = insts.into_iter().partition(|i| held.contains(&key(i)));
     Ok((train, val))
 }
@@ -442,6 +448,12 @@ mod tests {
         let one: Vec<InstanceRef> = (0..10).map(|i| inst(3, i)).collect();
         let (t, v) = hold_out(one, 0.2, 1).unwrap();
         assert_eq!((t.len(), v.len()), (8, 2));
+        // Two scenes at 10 %: images of both, not one whole scene (half the data).
+        let two: Vec<InstanceRef> = (0..2)
+            .flat_map(|s| (0..10).map(move |i| inst(s, i)))
+            .collect();
+        let (t, v) = hold_out(two, 0.1, 3).unwrap();
+        assert_eq!((t.len(), v.len()), (18, 2));
         assert!(matches!(hold_out(all, 1.0, 1), Err(TrainError::Config(_))));
         assert!(matches!(
             hold_out(vec![inst(0, 0)], 0.5, 1),
