@@ -47,7 +47,13 @@ pub enum Command {
     /// ADD-S < 2 cm, ADD(-S) < 0.1 d, median rotation and translation errors of the matched
     /// estimates, with instance counts. Every GT instance is scored (no visibility filter); per
     /// image and object the estimates in decreasing score each take the unmatched GT with the
-    /// lowest ADD(-S); a GT instance with no estimate counts as a failure.
+    /// lowest ADD(-S); a GT instance with no estimate counts as a failure. Estimates of equal
+    /// score are ordered by their pose, the lexicographically smallest BOP row (R row-major,
+    /// then t) first, so the result never depends on the order of the rows. An estimate with no
+    /// ground truth (its image is not in the split, or its object not in the image) is an error
+    /// naming its line, unless --ignore-unscorable. Estimates beyond the number of GT instances
+    /// are not used and are counted. An empty file, or one with only the header, is refused;
+    /// `time` must be >= 0 or -1 (unknown).
     ///
     /// --protocol bop19: the BOP Challenge 2019 evaluation (the toolkit's eval_bop19_pose.py):
     /// targets with visib_fract >= --visib-gt-min, at most inst_count estimates per target,
@@ -79,6 +85,10 @@ pub enum Command {
         /// Also write every number as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// ycbv only: score the other estimates when some have no ground truth (they are still
+        /// named on stderr and listed under `unscored` in --json) instead of refusing the file.
+        #[arg(long)]
+        ignore_unscorable: bool,
         /// bop19 only, for the toolkit comparison script: write every VSD depth render here.
         #[arg(long, hide = true)]
         dump_renders: Option<PathBuf>,

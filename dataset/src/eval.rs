@@ -111,17 +111,127 @@ pub enum EvalError {
     },
 }
 
+/// Why an estimate was not used by [`score`].
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Eq, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum UnscoredReason {
+    /// Its (scene, image) has no ground truth in the split.
+    NoGtImage,
+    /// Its image has ground truth, but no instance of its object.
+    NoGtObject,
+    /// Its pose is not finite.
+    NonFinitePose,
+    /// Its (scene, image, object) has more estimates than GT instances and it came after the
+    /// first `n_gt` in the [`estimate_order`]: ignored by the protocol.
+    BeyondGtCount,
+}
+
+impl UnscoredReason {
+    /// True when the estimate cannot be scored at all (as opposed to ignored by the protocol).
+    pub fn is_unscorable(self) -> bool {
+        !matches!(self, UnscoredReason::BeyondGtCount)
+    }
+
+    /// A short human description.
+    pub fn describe(self) -> &'static str {
+        match self {
+            UnscoredReason::NoGtImage => "no ground truth for this scene_id and im_id",
+            UnscoredReason::NoGtObject => "no GT instance of this obj_id in the image",
+            UnscoredReason::NonFinitePose => "non-finite pose",
+            UnscoredReason::BeyondGtCount => {
+                "more estimates than GT instances for this image and object; lower in the order"
+            }
+        }
+    }
+}
+
+/// An estimate that [`score`] did not use, with its position in the caller's slice.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Unscored {
+    /// Index into the estimates given to [`score`] (file order for `bico score`).
+    pub index: usize,
+    /// The line of the results file, where the caller knows it ([`score`] leaves it `None`).
+    pub line: Option<u64>,
+    /// Scene id.
+    pub scene_id: u32,
+    /// Image id.
+    pub im_id: u32,
+    /// Object id.
+    pub obj_id: u32,
+    /// Why.
+    pub reason: UnscoredReason,
+}
+
+/// The order in which the estimates of one (scene, image, object) take GT instances: decreasing
+/// score, and among equal scores the lexicographically smallest pose first, comparing the BOP
+/// row (the 9 numbers of R row-major, then the 3 of t) number by number. The result depends on
+/// the estimates only, never on their order in the file.
+pub fn estimate_order(a: &EstRecord, b: &EstRecord) -> std::cmp::Ordering {
+    b.score.total_cmp(&a.score).then_with(|| {
+        let key = |e: &EstRecord| {
+            let mut k = [0.0; 12];
+            k[..9].copy_from_slice(&crate::pose::mat3_to_row_major(&e.pose.r));
+            k[9..].copy_from_slice(&e.pose.t.to_array());
+            k
+        };
+        let (ka, kb) = (key(a), key(b));
+        ka.iter()
+            .zip(&kb)
+            .map(|(x, y)| x.total_cmp(y))
+            .find(|o| o.is_ne())
+            .unwrap_or(std::cmp::Ordering::Equal)
+    })
+}
+
+/// What matching needs of one object: its diameter, whether it is symmetric, and its point
+/// index (absent for an object none of whose GT instances has an estimate: its instances are
+/// all failures without any distance computed).
+struct ObjRef<'a> {
+    diameter: f64,
+    symmetric: bool,
+    index: Option<&'a AddsIndex>,
+}
+
+type ObjRefs<'a> = BTreeMap<u32, ObjRef<'a>>;
+
+fn obj_refs(models: &BTreeMap<u32, EvalModel>) -> ObjRefs<'_> {
+    models
+        .iter()
+        .map(|(id, m)| {
+            (
+                *id,
+                ObjRef {
+                    diameter: m.diameter,
+                    symmetric: m.symmetric,
+                    index: Some(&m.index),
+                },
+            )
+        })
+        .collect()
+}
+
 /// Matches estimates to GT and computes every instance's errors.
 ///
 /// Estimates with a non-finite pose, or for an object with no model, never match (their GT
-/// counts as a failure). The output is sorted by (scene, image, gt_id).
+/// counts as a failure). The output is sorted by (scene, image, gt_id). [`score`] also lists
+/// the estimates that were not used.
 pub fn instance_errors(
     gts: &[GtRecord],
     ests: &[EstRecord],
     models: &BTreeMap<u32, EvalModel>,
 ) -> Result<Vec<InstanceErrors>, EvalError> {
+    Ok(instance_errors_impl(gts, ests, &obj_refs(models))?.0)
+}
+
+fn instance_errors_impl(
+    gts: &[GtRecord],
+    ests: &[EstRecord],
+    models: &ObjRefs<'_>,
+) -> Result<(Vec<InstanceErrors>, Vec<Unscored>), EvalError> {
     type Key = (u32, u32, u32);
-    let mut groups: BTreeMap<Key, (Vec<&GtRecord>, Vec<&EstRecord>)> = BTreeMap::new();
+    type Group<'a> = (Vec<&'a GtRecord>, Vec<(usize, &'a EstRecord)>);
+    let mut groups: BTreeMap<Key, Group<'_>> = BTreeMap::new();
+    let mut images = std::collections::BTreeSet::new();
     for g in gts {
         if !models.contains_key(&g.obj_id) {
             return Err(EvalError::UnknownObject(g.obj_id));
@@ -133,76 +243,115 @@ pub fn instance_errors(
                 gt_id: g.gt_id,
             });
         }
+        images.insert((g.scene_id, g.im_id));
         groups
             .entry((g.scene_id, g.im_id, g.obj_id))
             .or_default()
             .0
             .push(g);
     }
-    for e in ests {
-        if let Some(group) = groups.get_mut(&(e.scene_id, e.im_id, e.obj_id)) {
-            if e.pose.is_finite() {
-                group.1.push(e);
+    let mut unscored = Vec::new();
+    for (index, e) in ests.iter().enumerate() {
+        let reason = match groups.get_mut(&(e.scene_id, e.im_id, e.obj_id)) {
+            Some(group) if e.pose.is_finite() => {
+                group.1.push((index, e));
+                continue;
             }
-        }
+            Some(_) => UnscoredReason::NonFinitePose,
+            None if images.contains(&(e.scene_id, e.im_id)) => UnscoredReason::NoGtObject,
+            None => UnscoredReason::NoGtImage,
+        };
+        unscored.push(Unscored {
+            index,
+            line: None,
+            scene_id: e.scene_id,
+            im_id: e.im_id,
+            obj_id: e.obj_id,
+            reason,
+        });
     }
     // Work through the groups object by object: each model's index (a few megabytes) then
     // stays in cache while its estimates are scored, instead of every consecutive group pulling
     // another model's index from memory. The output is sorted below, so the order is unchanged.
     let mut groups: Vec<_> = groups.into_iter().collect();
     groups.sort_by_key(|((scene, im, obj), _)| (*obj, *scene, *im));
-    let mut out: Vec<InstanceErrors> = groups
+    let matched: Vec<(Vec<InstanceErrors>, Vec<Unscored>)> = groups
         .par_iter()
-        .flat_map_iter(|(_, (g, e))| match_group(g, e, models))
+        .map(|(_, (g, e))| match_group(g, e, models))
         .collect();
+    let mut out = Vec::with_capacity(gts.len());
+    for (rows, dropped) in matched {
+        out.extend(rows);
+        unscored.extend(dropped);
+    }
     out.sort_by_key(|r| (r.scene_id, r.im_id, r.gt_id));
-    Ok(out)
+    unscored.sort_by_key(|u| u.index);
+    Ok((out, unscored))
 }
 
 fn match_group(
     gts: &[&GtRecord],
-    ests: &[&EstRecord],
-    models: &BTreeMap<u32, EvalModel>,
-) -> Vec<InstanceErrors> {
+    ests: &[(usize, &EstRecord)],
+    models: &ObjRefs<'_>,
+) -> (Vec<InstanceErrors>, Vec<Unscored>) {
     let model = &models[&gts[0].obj_id];
-    let mut ests: Vec<&EstRecord> = ests.to_vec();
-    // Decreasing score; ties keep file order (stable sort).
-    ests.sort_by(|a, b| b.score.total_cmp(&a.score));
-    ests.truncate(gts.len());
+    let mut ests: Vec<(usize, &EstRecord)> = ests.to_vec();
+    // Decreasing score, ties by the pose: independent of the file order.
+    ests.sort_by(|a, b| estimate_order(a.1, b.1).then(a.0.cmp(&b.0)));
+    let unused = |(index, e): (usize, &EstRecord), reason| Unscored {
+        index,
+        line: None,
+        scene_id: e.scene_id,
+        im_id: e.im_id,
+        obj_id: e.obj_id,
+        reason,
+    };
+    let mut dropped: Vec<Unscored> = ests
+        .split_off(ests.len().min(gts.len()))
+        .into_iter()
+        .map(|e| unused(e, UnscoredReason::BeyondGtCount))
+        .collect();
     let mut result: Vec<Option<InstanceErrors>> = vec![None; gts.len()];
-    for e in ests {
-        let mut best: Option<(usize, f64, f64, f64)> = None;
-        for (i, g) in gts.iter().enumerate() {
-            if result[i].is_some() {
-                continue;
+    match model.index {
+        // Only objects without any estimate lack an index; keep the estimates accounted for.
+        None => dropped.extend(
+            ests.drain(..)
+                .map(|e| unused(e, UnscoredReason::NoGtObject)),
+        ),
+        Some(index) => {
+            for (_, e) in ests {
+                let mut best: Option<(usize, f64, f64, f64)> = None;
+                for (i, g) in gts.iter().enumerate() {
+                    if result[i].is_some() {
+                        continue;
+                    }
+                    let (add, adds) = index.add_and_adds(&e.pose, &g.pose, AddsDirection::GtToEst);
+                    let ad = if model.symmetric { adds } else { add };
+                    if best.is_none_or(|b| ad < b.3) {
+                        best = Some((i, add, adds, ad));
+                    }
+                }
+                if let Some((i, add, adds, ad)) = best {
+                    let g = gts[i];
+                    let (re, te) = re_te(&e.pose, &g.pose);
+                    result[i] = Some(InstanceErrors {
+                        scene_id: g.scene_id,
+                        im_id: g.im_id,
+                        gt_id: g.gt_id,
+                        obj_id: g.obj_id,
+                        visib_fract: g.visib_fract,
+                        matched: true,
+                        add,
+                        adds,
+                        ad,
+                        re_deg: re,
+                        te_m: te,
+                    });
+                }
             }
-            let (add, adds) = model
-                .index
-                .add_and_adds(&e.pose, &g.pose, AddsDirection::GtToEst);
-            let ad = if model.symmetric { adds } else { add };
-            if best.is_none_or(|b| ad < b.3) {
-                best = Some((i, add, adds, ad));
-            }
-        }
-        if let Some((i, add, adds, ad)) = best {
-            let g = gts[i];
-            let (re, te) = re_te(&e.pose, &g.pose);
-            result[i] = Some(InstanceErrors {
-                scene_id: g.scene_id,
-                im_id: g.im_id,
-                gt_id: g.gt_id,
-                obj_id: g.obj_id,
-                visib_fract: g.visib_fract,
-                matched: true,
-                add,
-                adds,
-                ad,
-                re_deg: re,
-                te_m: te,
-            });
         }
     }
-    result
+    let rows = result
         .into_iter()
         .zip(gts)
         .map(|(r, g)| {
@@ -220,7 +369,8 @@ fn match_group(
                 te_m: f64::INFINITY,
             })
         })
-        .collect()
+        .collect();
+    (rows, dropped)
 }
 
 /// Accuracy summary of a set of instances.
@@ -291,6 +441,10 @@ pub struct ScoreReport {
     pub symmetric_obj_ids: Vec<u32>,
     /// Every instance's errors.
     pub instances: Vec<InstanceErrors>,
+    /// Every estimate that was not used, in input order: those that cannot be scored (no GT,
+    /// non-finite pose; see [`UnscoredReason::is_unscorable`]) and those the protocol ignores
+    /// (more estimates than GT instances).
+    pub unscored: Vec<Unscored>,
 }
 
 /// Matches, computes errors and summarises.
@@ -299,7 +453,15 @@ pub fn score(
     ests: &[EstRecord],
     models: &BTreeMap<u32, EvalModel>,
 ) -> Result<ScoreReport, EvalError> {
-    let instances = instance_errors(gts, ests, models)?;
+    score_impl(gts, ests, &obj_refs(models))
+}
+
+fn score_impl(
+    gts: &[GtRecord],
+    ests: &[EstRecord],
+    models: &ObjRefs<'_>,
+) -> Result<ScoreReport, EvalError> {
+    let (instances, unscored) = instance_errors_impl(gts, ests, models)?;
     let diam = |id: u32| models.get(&id).map_or(f64::NAN, |m| m.diameter);
     let mut by_obj: BTreeMap<u32, Vec<&InstanceErrors>> = BTreeMap::new();
     for r in &instances {
@@ -336,6 +498,7 @@ pub fn score(
             .map(|(id, _)| *id)
             .collect(),
         instances,
+        unscored,
     })
 }
 
@@ -532,26 +695,6 @@ pub fn score_bop(
         Some(s) => s.to_vec(),
         None => default_symmetric_ids(ds),
     };
-    let obj_ids: std::collections::BTreeSet<u32> = gts.iter().map(|g| g.obj_id).collect();
-    let mut models = BTreeMap::new();
-    for id in obj_ids {
-        let diameter_mm = ds
-            .models_info()
-            .and_then(|mi| mi.get(&id))
-            .map(|m| m.diameter)
-            .ok_or_else(|| ScoreError::UnknownObject {
-                file: ds.models_info_path().display().to_string(),
-                obj_id: id,
-            })?;
-        let pts = metric_points(ds, id)?;
-        let m = eval_model(&pts, diameter_mm * 1e-3, sym.contains(&id)).map_err(|e| {
-            ScoreError::Metrics {
-                file: ds.model_path(id).display().to_string(),
-                source: e,
-            }
-        })?;
-        models.insert(id, m);
-    }
     let ests: Vec<EstRecord> = estimates
         .iter()
         .map(|e| EstRecord {
@@ -562,7 +705,59 @@ pub fn score_bop(
             pose: e.pose,
         })
         .collect();
-    Ok(score(&gts, &ests, &models)?)
+    // Only objects with an estimate that can meet one of their GT instances need the metric
+    // points and their index (about half a CPU-second per model to build); the instances of
+    // the other objects are failures whatever the points are.
+    let gt_keys: std::collections::BTreeSet<(u32, u32, u32)> = gts
+        .iter()
+        .map(|g| (g.scene_id, g.im_id, g.obj_id))
+        .collect();
+    let needed: std::collections::BTreeSet<u32> = ests
+        .iter()
+        .filter(|e| e.pose.is_finite() && gt_keys.contains(&(e.scene_id, e.im_id, e.obj_id)))
+        .map(|e| e.obj_id)
+        .collect();
+    let obj_ids: std::collections::BTreeSet<u32> = gts.iter().map(|g| g.obj_id).collect();
+    let mut diameters = BTreeMap::new();
+    for &id in &obj_ids {
+        let diameter_mm = ds
+            .models_info()
+            .and_then(|mi| mi.get(&id))
+            .map(|m| m.diameter)
+            .ok_or_else(|| ScoreError::UnknownObject {
+                file: ds.models_info_path().display().to_string(),
+                obj_id: id,
+            })?;
+        diameters.insert(id, diameter_mm * 1e-3);
+    }
+    let loaded: Vec<(u32, EvalModel)> = needed
+        .par_iter()
+        .map(|&id| -> Result<(u32, EvalModel), ScoreError> {
+            let pts = metric_points(ds, id)?;
+            let m = eval_model(&pts, diameters[&id], sym.contains(&id)).map_err(|e| {
+                ScoreError::Metrics {
+                    file: ds.model_path(id).display().to_string(),
+                    source: e,
+                }
+            })?;
+            Ok((id, m))
+        })
+        .collect::<Result<_, _>>()?;
+    let loaded: BTreeMap<u32, EvalModel> = loaded.into_iter().collect();
+    let refs: ObjRefs<'_> = obj_ids
+        .iter()
+        .map(|&id| {
+            (
+                id,
+                ObjRef {
+                    diameter: diameters[&id],
+                    symmetric: sym.contains(&id),
+                    index: loaded.get(&id).map(|m| &m.index),
+                },
+            )
+        })
+        .collect();
+    Ok(score_impl(&gts, &ests, &refs)?)
 }
 
 /// Models, ground truth and estimates of a synthetic scoring workload.
@@ -732,6 +927,52 @@ mod tests {
         assert!((r.overall.adds_auc - 100.0).abs() < 1e-9);
         assert!((r.overall.ad_lt_01d - 100.0).abs() < 1e-9);
         assert_eq!(r.per_visib_bin.len(), 1);
+    }
+
+    #[test]
+    fn equal_scores_are_ordered_by_pose_not_by_row() {
+        // One GT, two estimates of equal score: one exact, one 5 cm off. Whatever the row
+        // order, the same one (the smaller pose row: x = 0.0 < 0.05) takes the GT.
+        let gts = vec![gt(0, 0, 1, 0.0)];
+        let a = est(0, 1, 0.0, 0.7);
+        let b = est(0, 1, 0.05, 0.7);
+        let r1 = score(&gts, &[a.clone(), b.clone()], &models()).unwrap();
+        let r2 = score(&gts, &[b.clone(), a.clone()], &models()).unwrap();
+        assert_eq!(r1.instances, r2.instances);
+        assert!(r1.instances[0].add < 1e-12, "{:?}", r1.instances[0]);
+        assert_eq!(estimate_order(&a, &b), std::cmp::Ordering::Less);
+        // The unused one is listed, by its own position.
+        assert_eq!(r1.unscored.len(), 1);
+        assert_eq!(
+            (r1.unscored[0].index, r1.unscored[0].reason),
+            (1, UnscoredReason::BeyondGtCount)
+        );
+        assert_eq!(r2.unscored[0].index, 0);
+    }
+
+    #[test]
+    fn estimates_without_ground_truth_are_listed() {
+        let gts = vec![gt(0, 0, 1, 0.0)];
+        let mut nan = est(0, 1, 0.0, 0.1);
+        nan.pose.t.x = f64::NAN;
+        let ests = vec![
+            est(0, 1, 0.0, 1.0),
+            est(0, 2, 0.0, 1.0), // object 2 is not in image 0
+            est(5, 1, 0.0, 1.0), // no image 5
+            nan,
+        ];
+        let r = score(&gts, &ests, &models()).unwrap();
+        let got: Vec<(usize, UnscoredReason)> =
+            r.unscored.iter().map(|u| (u.index, u.reason)).collect();
+        assert_eq!(
+            got,
+            vec![
+                (1, UnscoredReason::NoGtObject),
+                (2, UnscoredReason::NoGtImage),
+                (3, UnscoredReason::NonFinitePose)
+            ]
+        );
+        assert!(r.unscored.iter().all(|u| u.reason.is_unscorable()));
     }
 
     #[test]

@@ -28,6 +28,7 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             symmetric,
             json,
             dump_renders,
+            ignore_unscorable,
         } => match protocol.as_str() {
             "bop19" => score_bop19::score(
                 &dataset,
@@ -45,6 +46,7 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
                 &split,
                 symmetric.as_deref(),
                 json.as_deref(),
+                ignore_unscorable,
             ),
         },
         Command::Study {

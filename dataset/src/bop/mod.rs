@@ -19,7 +19,7 @@ pub mod writer;
 pub use images::{DepthWriteStats, RgbFormat};
 pub use inspect::{summarize, Summary};
 pub use reader::{Dataset, DatasetInfo, Scene, Split};
-pub use results::{read_results, write_results, Estimate};
+pub use results::{read_results, read_results_lines, write_results, Estimate};
 pub use scene::{
     BicoTarget, CameraJson, GtInfo, GtInstance, GtStats, SceneBico, SceneCamera, SceneCameras,
     SceneGt, SceneGtInfo,

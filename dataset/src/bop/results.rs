@@ -3,7 +3,9 @@
 //! `R` is 9 space-separated numbers (row-major), `t` 3 numbers in **mm**, `time` seconds per image
 //! (−1 = unknown). In memory an [`Estimate`] holds a [`Pose`] in metres. Header handling: the
 //! header line is expected, but as in the toolkit's `load_bop_results` a file whose first line is
-//! a data row is accepted too; any other first line is an error. Numbers are written with Rust's
+//! a data row is accepted too; any other first line is an error, and so is a file with no line at
+//! all (not even the header). `time` must be >= 0 or exactly −1 (unknown); other negative times
+//! are an error. Numbers are written with Rust's
 //! shortest round-trip formatting, so a written file reads back to the same mm values. Errors
 //! name the file, the line and the column; this module never panics on file content.
 
@@ -69,6 +71,22 @@ fn parse_floats<const N: usize>(s: &str) -> Option<[f64; N]> {
 
 /// Parses results CSV bytes (`file` only names the file in errors).
 pub fn parse_results(file: &Path, bytes: &[u8]) -> Result<Vec<Estimate>, BopError> {
+    Ok(parse_results_lines(file, bytes)?
+        .into_iter()
+        .map(|(_, e)| e)
+        .collect())
+}
+
+/// Like [`parse_results`], with each estimate's 1-based line number in the file (for messages
+/// that name the row).
+pub fn parse_results_lines(file: &Path, bytes: &[u8]) -> Result<Vec<(u64, Estimate)>, BopError> {
+    if bytes.iter().all(|b| b.is_ascii_whitespace()) {
+        return Err(csv_err(
+            file,
+            1,
+            format!("empty file: expected the header `{RESULTS_HEADER}` and one row per estimate"),
+        ));
+    }
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
@@ -126,6 +144,12 @@ pub fn parse_results(file: &Path, bytes: &[u8]) -> Result<Vec<Estimate>, BopErro
         };
         let score = num(3)?;
         let time = num(6)?;
+        if time < 0.0 && time != -1.0 {
+            return Err(col(
+                6,
+                "negative time (seconds per image; only -1, meaning unknown, may be negative)",
+            ));
+        }
         let r: [f64; 9] = parse_floats(&rec[4]).ok_or_else(|| col(4, "expected 9 numbers"))?;
         let t: [f64; 3] = parse_floats(&rec[5]).ok_or_else(|| col(5, "expected 3 numbers"))?;
         if !r.iter().all(|x| x.is_finite()) {
@@ -135,14 +159,17 @@ pub fn parse_results(file: &Path, bytes: &[u8]) -> Result<Vec<Estimate>, BopErro
             return Err(col(5, "non-finite translation (NaN pose)"));
         }
         let pose = Pose::from_bop(&r, &t).map_err(|e| col(4, &e.to_string()))?;
-        out.push(Estimate {
-            scene_id,
-            im_id,
-            obj_id,
-            score,
-            pose,
-            time,
-        });
+        out.push((
+            line,
+            Estimate {
+                scene_id,
+                im_id,
+                obj_id,
+                score,
+                pose,
+                time,
+            },
+        ));
     }
     Ok(out)
 }
@@ -151,6 +178,12 @@ pub fn parse_results(file: &Path, bytes: &[u8]) -> Result<Vec<Estimate>, BopErro
 pub fn read_results(path: &Path) -> Result<Vec<Estimate>, BopError> {
     let bytes = std::fs::read(path).map_err(|e| BopError::io(path, e))?;
     parse_results(path, &bytes)
+}
+
+/// Reads a BOP19 results CSV with each estimate's line number (see [`parse_results_lines`]).
+pub fn read_results_lines(path: &Path) -> Result<Vec<(u64, Estimate)>, BopError> {
+    let bytes = std::fs::read(path).map_err(|e| BopError::io(path, e))?;
+    parse_results_lines(path, &bytes)
 }
 
 /// The CSV text of `estimates`, header included.
@@ -290,6 +323,14 @@ mod tests {
             ("2,3,1,0.5,1 0 0 0 1 0 0 0 1,10 nan 1000,0.25", "NaN pose"),
             ("2,3,1,0.5,1 0 0 0 1 0 0 0 1,10 20 1000", "7 columns"),
             ("2,3,1,inf,1 0 0 0 1 0 0 0 1,10 20 1000,0.25", "`score`"),
+            (
+                "2,3,1,0.5,1 0 0 0 1 0 0 0 1,10 20 1000,-0.25",
+                "`time`: negative",
+            ),
+            (
+                "2,3,1,0.5,1 0 0 0 1 0 0 0 1,10 20 1000,-2",
+                "`time`: negative",
+            ),
         ];
         for (row, want) in cases {
             let text = format!("{RESULTS_HEADER}\n{good}\n{row}\n");
@@ -299,6 +340,25 @@ mod tests {
                 "{row}: {e}"
             );
         }
+    }
+
+    #[test]
+    fn empty_files_are_refused_unknown_time_is_not() {
+        let p = Path::new("empty.csv");
+        for text in ["", "\n", "  \n\n"] {
+            let e = parse_results(p, text.as_bytes()).unwrap_err().to_string();
+            assert!(
+                e.contains("empty.csv") && e.contains("line 1") && e.contains("empty file"),
+                "{text:?}: {e}"
+            );
+        }
+        // A header alone is a valid file with no estimates; -1 is the "unknown" time.
+        assert!(parse_results(p, RESULTS_HEADER.as_bytes())
+            .unwrap()
+            .is_empty());
+        let ok = format!("{RESULTS_HEADER}\n2,3,1,0.5,1 0 0 0 1 0 0 0 1,10 20 1000,-1\n");
+        let rows = parse_results_lines(p, ok.as_bytes()).unwrap();
+        assert_eq!((rows[0].0, rows[0].1.time), (2, -1.0));
     }
 
     #[test]
