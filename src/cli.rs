@@ -35,10 +35,18 @@ pub enum Command {
     ///
     /// Exit status 0 when there is no error (warnings allowed), 1 when there is any.
     ///
+    /// Every RGB, depth and mask image is decoded and every model loaded, so a truncated file
+    /// is caught here and not in a later evaluate or score; intrinsics (camera.json and every
+    /// cam_K) must be finite, with positive focal lengths and the principal point inside the
+    /// image.
+    ///
     /// Example: bico validate ../shared/data/lmo
     Validate {
         /// Root folder of the dataset.
         dir: PathBuf,
+        /// Read image headers only and do not load the models (faster; misses truncated files).
+        #[arg(long)]
+        quick: bool,
     },
     /// Score a BOP19 results CSV against the ground truth.
     ///
@@ -307,6 +315,21 @@ pub enum BenchWhat {
         /// Seed of the synthetic workload.
         #[arg(long, default_value_t = 7)]
         seed: u64,
+    },
+    /// The study's score stage on a finished study folder: scoring every variant on every bin,
+    /// the bootstrap intervals, the pooled cells, the paired tests, the breakdown points and
+    /// the overlays (drawn into a temporary folder), as `bico study` runs it; prints the
+    /// seconds. The folder is only read.
+    ///
+    /// Example: bico bench study-score --study study-quick-out
+    StudyScore {
+        /// A study output folder (`bico study --out`) whose evaluate stages are complete.
+        #[arg(long)]
+        study: PathBuf,
+        /// Folder of the real BOP datasets for the `[real]` section (default: $BICO_REAL_DATA;
+        /// without either that section is left out).
+        #[arg(long)]
+        real_data: Option<PathBuf>,
     },
     /// The study's own training loop (instance sampling from disk, symmetric objects, the
     /// validation points, checkpoints) on a freshly generated training set of a study recipe:

@@ -297,3 +297,73 @@ fn score_refuses_empty_files() {
     let r = f.results("r_header.csv", &format!("{RESULTS_HEADER}\n"));
     f.refused(&r, &["r_header.csv", "no estimates"]);
 }
+
+/// Runs `bico validate` expecting errors, each naming its file (and field), and no file changed.
+fn validate_refuses(root: &Path, data: &Path, want: &[&[&str]]) {
+    let before = snapshot(root);
+    let o = bico(&["validate", data.to_str().unwrap()]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    for w in want {
+        assert!(
+            t.lines()
+                .any(|l| l.starts_with("error") && w.iter().all(|x| l.contains(x))),
+            "no error line with {w:?} in: {t}"
+        );
+    }
+    assert!(snapshot(root) == before, "a file changed: {t}");
+}
+
+fn truncate(p: &Path) {
+    let b = std::fs::read(p).unwrap();
+    std::fs::write(p, &b[..b.len() / 2]).unwrap();
+}
+
+#[test]
+fn validate_decodes_depth_images() {
+    let f = fixture();
+    let o = bico(&["validate", f.data.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    truncate(&f.data.join("test/000001/depth/000001.png"));
+    validate_refuses(
+        &f.root,
+        &f.data,
+        &[&["test/000001/depth/000001.png", "cannot decode"]],
+    );
+    // --quick reads the header only.
+    let o = bico(&["validate", "--quick", f.data.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+}
+
+#[test]
+fn validate_loads_models() {
+    let f = fixture();
+    truncate(&f.data.join("models/obj_000001.ply"));
+    validate_refuses(&f.root, &f.data, &[&["models/obj_000001.ply"]]);
+}
+
+#[test]
+fn validate_checks_intrinsics() {
+    let f = fixture();
+    let p = f.data.join("test/000001/scene_camera.json");
+    let mut cam: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    cam["1"]["cam_K"] = serde_json::json!([0, 0, 0, 0, 0, 0, 0, 0, 0]);
+    std::fs::write(&p, serde_json::to_string(&cam).unwrap()).unwrap();
+    let c = f.data.join("camera.json");
+    let mut cj: serde_json::Value = serde_json::from_slice(&std::fs::read(&c).unwrap()).unwrap();
+    cj["cx"] = serde_json::json!(-40.0);
+    std::fs::write(&c, serde_json::to_string(&cj).unwrap()).unwrap();
+    validate_refuses(
+        &f.root,
+        &f.data,
+        &[
+            &[
+                "scene_camera.json",
+                "`1.cam_K`",
+                "focal lengths must be positive",
+            ],
+            &["scene_camera.json", "`1.cam_K`", "cam_K[8] must be 1"],
+            &["camera.json", "`cam_K`", "principal point (-40, 5.5)"],
+        ],
+    );
+}

@@ -19,9 +19,15 @@ pub fn inspect(dir: &Path, json: bool) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `bico validate DIR`: exit 1 when any problem is an error.
-pub fn validate(dir: &Path) -> anyhow::Result<ExitCode> {
-    let problems = bop::validate::validate(dir);
+/// `bico validate DIR [--quick]`: exit 1 when any problem is an error. `quick` reads image
+/// headers only and does not load the models.
+pub fn validate(dir: &Path, quick: bool) -> anyhow::Result<ExitCode> {
+    let opts = bop::validate::ValidateOptions {
+        decode_masks: !quick,
+        decode_all: !quick,
+        results_csv: None,
+    };
+    let problems = bop::validate::validate_with(dir, &opts);
     let mut errors = 0usize;
     let mut warnings = 0usize;
     for p in &problems {

@@ -18,7 +18,7 @@ use crate::cli::{BenchWhat, Command};
 pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
     match cmd {
         Command::Inspect { dir, json } => dataset::inspect(&dir, json),
-        Command::Validate { dir } => dataset::validate(&dir),
+        Command::Validate { dir, quick } => dataset::validate(&dir, quick),
         Command::Score {
             dataset,
             results,
@@ -129,6 +129,9 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             } => bench::render(models.as_deref(), frames, jobs, &backends),
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
             BenchWhat::Score { estimates, seed } => bench::score(estimates, seed),
+            BenchWhat::StudyScore { study, real_data } => {
+                bench::study_score(&study, real_data.as_deref())
+            }
             BenchWhat::Overfit {
                 object,
                 frames,

@@ -58,9 +58,13 @@ impl fmt::Display for Problem {
 /// What [`validate_with`] checks.
 #[derive(Debug, Clone)]
 pub struct ValidateOptions {
-    /// Decode every mask to check its size and values (headers of RGB and depth are always
-    /// read). Slower on big datasets.
+    /// Decode every mask to check its size and values. Slower on big datasets.
     pub decode_masks: bool,
+    /// Decode every RGB and depth image and load every model (`models/obj_*.ply` and
+    /// `obj_*_points.xyz`), so a truncated or corrupt file is an error here rather than in a
+    /// later `evaluate` or `score`. Off (`bico validate --quick`), images are checked from their
+    /// headers and models only for existence.
+    pub decode_all: bool,
     /// A results CSV to check as well.
     pub results_csv: Option<PathBuf>,
 }
@@ -69,6 +73,7 @@ impl Default for ValidateOptions {
     fn default() -> Self {
         Self {
             decode_masks: true,
+            decode_all: true,
             results_csv: None,
         }
     }
@@ -176,6 +181,14 @@ pub fn validate_with(root: &Path, opts: &ValidateOptions) -> Vec<Problem> {
                     let ply = root.join(format!("models/obj_{id:06}.ply"));
                     if !ply.is_file() {
                         cx.err(&ply, None, format!("model of obj_id {id} is missing"));
+                    } else if opts.decode_all {
+                        check_model(&mut cx, &ply);
+                    }
+                    let xyz = root.join(format!("models/obj_{id:06}_points.xyz"));
+                    if opts.decode_all && xyz.is_file() {
+                        if let Err(e) = crate::metrics::read_xyz(&xyz, crate::metrics::MM_TO_M) {
+                            cx.err(&xyz, None, strip_path(&xyz, &e.to_string()));
+                        }
                     }
                 }
                 Some(mi)
@@ -201,6 +214,20 @@ pub fn validate_with(root: &Path, opts: &ValidateOptions) -> Vec<Problem> {
     } else {
         None
     };
+    if let Some(c) = &camera {
+        let size = (c.width > 0 && c.height > 0).then_some((c.width, c.height));
+        if size.is_none() {
+            cx.err(
+                &cam_path,
+                Some("width".into()),
+                format!("image size {}x{} is not positive", c.width, c.height),
+            );
+        }
+        let k = [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0];
+        for (field, problem) in intrinsics_problems(&k, c.depth_scale, size) {
+            cx.err(&cam_path, Some(field.to_string()), problem);
+        }
+    }
     let di_path = root.join("dataset_info.json");
     let info: DatasetInfo = if di_path.is_file() {
         super::json::read_json(&di_path)
@@ -223,14 +250,7 @@ pub fn validate_with(root: &Path, opts: &ValidateOptions) -> Vec<Problem> {
             };
             n_scenes += 1;
             let rgb_only = info.is_rgb_only(&split, scene_id);
-            let frames = validate_scene(
-                &mut cx,
-                &dir,
-                size,
-                models_info.as_ref(),
-                rgb_only,
-                opts.decode_masks,
-            );
+            let frames = validate_scene(&mut cx, &dir, size, models_info.as_ref(), rgb_only, opts);
             known_frames.extend(frames.into_iter().map(|im| (scene_id, im)));
         }
     }
@@ -371,6 +391,66 @@ fn check_gt_info(cx: &mut Ctx, file: &Path, im: u32, g: usize, i: &GtInfo) {
     }
 }
 
+/// `message` without a leading `path: ` (mesh and metric errors name their file themselves).
+fn strip_path(path: &Path, message: &str) -> String {
+    let prefix = format!("{}: ", path.display());
+    message.strip_prefix(&prefix).unwrap_or(message).to_string()
+}
+
+/// Loads a model as scoring and training do; a parse error, a truncated file or an empty mesh is
+/// an error.
+fn check_model(cx: &mut Ctx, ply: &Path) {
+    if let Err(e) = crate::mesh::Mesh::load(ply, 1e-3) {
+        cx.err(ply, None, strip_path(ply, &e.to_string()));
+    }
+}
+
+/// The problems of a BOP `cam_K` (row-major) and `depth_scale`, as (field, message): finite
+/// values, positive focal lengths, no skew, `cam_K[8] = 1`, the principal point inside the image
+/// of size `size` (when known), and a positive finite `depth_scale`.
+fn intrinsics_problems(
+    k: &[f64; 9],
+    depth_scale: f64,
+    size: Option<(u32, u32)>,
+) -> Vec<(&'static str, String)> {
+    let mut out = Vec::new();
+    if let Some(i) = k.iter().position(|v| !v.is_finite()) {
+        out.push(("cam_K", format!("cam_K[{i}] is not finite: {k:?}")));
+        return out;
+    }
+    let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
+    if fx <= 0.0 || fy <= 0.0 {
+        out.push((
+            "cam_K",
+            format!("focal lengths must be positive: fx {fx}, fy {fy} (cam_K[0], cam_K[4])"),
+        ));
+    }
+    if k[1] != 0.0 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 {
+        out.push((
+            "cam_K",
+            format!("expected [fx, 0, cx, 0, fy, cy, 0, 0, 1] (no skew), got {k:?}"),
+        ));
+    }
+    if (k[8] - 1.0).abs() > 1e-9 {
+        out.push(("cam_K", format!("cam_K[8] must be 1, got {}", k[8])));
+    }
+    if let Some((w, h)) = size {
+        if !(0.0..=w as f64).contains(&cx) || !(0.0..=h as f64).contains(&cy) {
+            out.push((
+                "cam_K",
+                format!("principal point ({cx}, {cy}) is outside the {w}x{h} image"),
+            ));
+        }
+    }
+    if !(depth_scale.is_finite() && depth_scale > 0.0) {
+        out.push((
+            "depth_scale",
+            format!("{depth_scale} is not a positive number"),
+        ));
+    }
+    out
+}
+
 fn eight_bit_rgb(c: image::ColorType) -> bool {
     use image::ColorType::*;
     matches!(c, Rgb8 | Rgba8 | L8 | La8)
@@ -383,8 +463,9 @@ fn validate_scene(
     size: Option<(u32, u32)>,
     models_info: Option<&ModelsInfo>,
     rgb_only: bool,
-    decode_masks: bool,
+    opts: &ValidateOptions,
 ) -> Vec<u32> {
+    let decode_masks = opts.decode_masks;
     let cam_p = dir.join("scene_camera.json");
     let gt_p = dir.join("scene_gt.json");
     let info_p = dir.join("scene_gt_info.json");
@@ -547,6 +628,10 @@ fn validate_scene(
                             None,
                             format!("RGB must be 8 bits per channel, is {c:?}"),
                         );
+                    } else if opts.decode_all {
+                        if let Err(e) = images::read_rgb(&p, None) {
+                            cx.bop(&e);
+                        }
                     }
                 }
             },
@@ -579,8 +664,19 @@ fn validate_scene(
                                 ),
                             );
                         }
+                        if c == image::ColorType::L16 && opts.decode_all {
+                            // The scale is checked with the intrinsics; decode with 1 here.
+                            if let Err(e) = images::read_depth(&p, 1.0, None) {
+                                cx.bop(&e);
+                            }
+                        }
                     }
                 },
+            }
+        }
+        if let Some(c) = cams.get(&im) {
+            for (field, problem) in intrinsics_problems(&c.cam_k, c.depth_scale, frame_size) {
+                cx.err(&cam_p, Some(format!("{im}.{field}")), problem);
             }
         }
         let Some(insts) = gt.get(&im) else { continue };
@@ -746,7 +842,19 @@ mod tests {
                 },
             );
             std::fs::create_dir_all(root.join("models")).unwrap();
-            std::fs::write(root.join(format!("models/obj_{id:06}.ply")), "ply\n").unwrap();
+            let tetra = crate::mesh::Mesh {
+                positions: vec![
+                    glam::Vec3::ZERO,
+                    glam::Vec3::X * 50.0,
+                    glam::Vec3::Y * 50.0,
+                    glam::Vec3::Z * 50.0,
+                ],
+                indices: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+                ..Default::default()
+            };
+            tetra
+                .write_ply(&root.join(format!("models/obj_{id:06}.ply")), 1.0)
+                .unwrap();
         }
         w.write_models_info(&mi).unwrap();
         let rgb = RgbImage::new(16, 12);
@@ -841,6 +949,7 @@ mod tests {
             d.path(),
             &ValidateOptions {
                 decode_masks: true,
+                decode_all: true,
                 results_csv: Some(csv),
             },
         );
@@ -908,6 +1017,50 @@ mod tests {
         let e = validate(&d.path().join("nothing"));
         assert_eq!(e.len(), 1);
         assert!(e[0].file.ends_with("nothing"));
+    }
+
+    #[test]
+    fn truncated_files_and_impossible_intrinsics_are_errors() {
+        let d = tempfile::tempdir().unwrap();
+        make(d.path());
+        let sc = d.path().join("test/000000");
+        let truncate = |p: &Path| {
+            let b = std::fs::read(p).unwrap();
+            std::fs::write(p, &b[..b.len() * 2 / 3]).unwrap();
+        };
+        truncate(&sc.join("depth/000001.png"));
+        truncate(&sc.join("rgb/000000.png"));
+        truncate(&d.path().join("models/obj_000002.ply"));
+        let cam = std::fs::read_to_string(sc.join("scene_camera.json")).unwrap();
+        let cam = rreplace(&cam, "40.0", "0.0");
+        let cam = cam.replacen("7.5", "700.5", 1);
+        std::fs::write(sc.join("scene_camera.json"), cam).unwrap();
+        let p = validate(d.path());
+        let text: Vec<String> = p.iter().map(|p| p.to_string()).collect();
+        let has = |s: &[&str]| text.iter().any(|t| s.iter().all(|x| t.contains(x)));
+        assert!(has(&["error", "depth/000001.png", "decode"]), "{text:#?}");
+        assert!(has(&["error", "rgb/000000.png", "decode"]), "{text:#?}");
+        assert!(has(&["error", "models/obj_000002.ply"]), "{text:#?}");
+        assert!(
+            has(&["error", "scene_camera.json", "`1.cam_K`", "focal lengths"]),
+            "{text:#?}"
+        );
+        assert!(
+            has(&["error", "scene_camera.json", "`0.cam_K`", "principal point"]),
+            "{text:#?}"
+        );
+        // --quick reads headers only: the truncated files pass, the intrinsics still do not.
+        let q = validate_with(
+            d.path(),
+            &ValidateOptions {
+                decode_masks: false,
+                decode_all: false,
+                results_csv: None,
+            },
+        );
+        let qt: Vec<String> = q.iter().map(|p| p.to_string()).collect();
+        assert!(!qt.iter().any(|t| t.contains("decode")), "{qt:#?}");
+        assert!(qt.iter().any(|t| t.contains("focal lengths")), "{qt:#?}");
     }
 
     #[test]
