@@ -367,3 +367,48 @@ fn validate_checks_intrinsics() {
         ],
     );
 }
+
+#[test]
+fn generate_refuses_impossible_sensor_values_and_touches_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("keep.txt"), "earlier\n").unwrap();
+    let before = snapshot(dir.path());
+    for (name, body, key) in [
+        (
+            "nan.toml",
+            "frames = 1\n[[objects]]\nobject = \"can\"\n[[sensor.depth]]\nmodel = \"gaussian\"\nsigma_m = nan\n",
+            "sensor.depth[0].sigma_m",
+        ),
+        (
+            "typo.toml",
+            "frames = 1\n[[objects]]\nobject = \"can\"\n[[sensor.depth]]\nmodel = \"kinect_v1\"\ntypo_field = 1\n",
+            "sensor.depth[0].typo_field",
+        ),
+    ] {
+        let recipe = dir.path().join(name);
+        std::fs::write(&recipe, body).unwrap();
+        let before = snapshot(dir.path());
+        let o = bico(&[
+            "generate",
+            "--recipe",
+            recipe.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            "raster",
+        ]);
+        let t = text(&o);
+        assert_ne!(o.status.code(), Some(0), "{t}");
+        assert!(t.contains(name) && t.contains(key), "{t}");
+        assert!(snapshot(dir.path()) == before, "a file changed: {t}");
+    }
+    assert_eq!(
+        snapshot(&out),
+        before
+            .into_iter()
+            .filter(|(p, _)| p.starts_with(&out))
+            .collect()
+    );
+}

@@ -302,8 +302,9 @@ impl Recipe {
             message: e.to_string(),
         };
         let raw: toml::Table = toml::from_str(text).map_err(toml_err)?;
-        let r: Recipe = toml::from_str(text).map_err(toml_err)?;
+        // Before the typed parse, so an unknown model key is named with its table's path.
         check_sensor_keys(&raw, file)?;
+        let r: Recipe = toml::from_str(text).map_err(toml_err)?;
         r.validate(file)?;
         Ok(r)
     }
@@ -411,6 +412,14 @@ impl Recipe {
                 "images.depth_scale",
                 format!("must be finite and > 0, got {}", im.depth_scale),
             ));
+        }
+        for (k, m) in self.sensor.depth.iter().enumerate() {
+            m.validate()
+                .map_err(|e| f(&format!("sensor.depth[{k}].{}", e.field), e.problem))?;
+        }
+        for (k, m) in self.sensor.rgb.iter().enumerate() {
+            m.validate()
+                .map_err(|e| f(&format!("sensor.rgb[{k}].{}", e.field), e.problem))?;
         }
         for (k, l) in self.sensor.noise_levels.iter().enumerate() {
             if !(l.is_finite() && *l >= 0.0) {
@@ -547,38 +556,61 @@ impl Recipe {
     }
 }
 
-/// The sensor model structs accept unknown keys; this finds them by comparing each table with
+/// The sensor model structs deny unknown keys too, but serde's message lacks the table's path;
+/// this finds them first by comparing each table with
 /// the model serialised back.
 fn check_sensor_keys(raw: &toml::Table, file: &Path) -> Result<(), RecipeError> {
     let Some(sensor) = raw.get("sensor").and_then(|v| v.as_table()) else {
         return Ok(());
     };
+    // Whether `key` alone (beside `model`) is refused as an unknown field.
+    fn unknown(chain: &str, t: &toml::Table, key: &str) -> bool {
+        let mut one = toml::Table::new();
+        for k in ["model", key] {
+            if let Some(v) = t.get(k) {
+                one.insert(k.into(), v.clone());
+            }
+        }
+        let e = if chain == "depth" {
+            one.try_into::<DepthNoiseModel>().err()
+        } else {
+            one.try_into::<RgbNoiseModel>().err()
+        };
+        e.is_some_and(|e| e.to_string().contains("unknown field"))
+    }
     for chain in ["depth", "rgb"] {
         let Some(list) = sensor.get(chain).and_then(|v| v.as_array()) else {
             continue;
         };
         for (i, item) in list.iter().enumerate() {
             let Some(t) = item.as_table() else { continue };
-            let back: Option<toml::Table> = if chain == "depth" {
-                t.clone()
-                    .try_into::<DepthNoiseModel>()
-                    .ok()
-                    .and_then(|m| toml::Table::try_from(m).ok())
-            } else {
-                t.clone()
-                    .try_into::<RgbNoiseModel>()
-                    .ok()
-                    .and_then(|m| toml::Table::try_from(m).ok())
-            };
-            let Some(back) = back else { continue };
-            if let Some(k) = t.keys().find(|k| !back.contains_key(*k)) {
+            if let Some(k) = t
+                .keys()
+                .find(|k| k.as_str() != "model" && unknown(chain, t, k))
+            {
+                // The model's keys, for the message: its defaults serialised back.
+                let mut m = toml::Table::new();
+                if let Some(v) = t.get("model") {
+                    m.insert("model".into(), v.clone());
+                }
+                let known: Vec<String> = if chain == "depth" {
+                    m.try_into::<DepthNoiseModel>()
+                        .ok()
+                        .and_then(|m| toml::Table::try_from(m).ok())
+                } else {
+                    m.try_into::<RgbNoiseModel>()
+                        .ok()
+                        .and_then(|m| toml::Table::try_from(m).ok())
+                }
+                .map(|b| b.keys().cloned().collect())
+                .unwrap_or_default();
                 return Err(Recipe::field(
                     file,
                     format!("sensor.{chain}[{i}].{k}"),
                     format!(
                         "unknown key for model {:?} (known: {})",
                         t.get("model").and_then(|m| m.as_str()).unwrap_or("?"),
-                        back.keys().cloned().collect::<Vec<_>>().join(", ")
+                        known.join(", ")
                     ),
                 ));
             }
@@ -755,5 +787,42 @@ object = "can"
             n += 1;
         }
         assert_eq!(n, 5);
+    }
+
+    #[test]
+    fn impossible_sensor_values_and_empty_bins_are_errors() {
+        let cases = [
+            (
+                "[[sensor.depth]]\nmodel = \"gaussian\"\nsigma_m = nan\n",
+                "sensor.depth[0].sigma_m",
+            ),
+            (
+                "[[sensor.depth]]\nmodel = \"gaussian\"\nsigma_m = -0.002\n",
+                "sensor.depth[0].sigma_m",
+            ),
+            (
+                "[[sensor.depth]]\nmodel = \"kinect_v1\"\n[[sensor.depth]]\nmodel = \"kinect_v1\"\nlevel = -0.5\n",
+                "sensor.depth[1].level",
+            ),
+            (
+                "[[sensor.depth]]\nmodel = \"random_holes\"\ncentre_probability = 1.01\n",
+                "sensor.depth[0].centre_probability",
+            ),
+            (
+                "[[sensor.rgb]]\nmodel = \"gaussian_blur\"\nsigma_px = -1.0\n",
+                "sensor.rgb[0].sigma_px",
+            ),
+            ("[compose.occlusion]\nbins = []\n", "compose.occlusion.bins"),
+        ];
+        for (extra, key) in cases {
+            let e = parse(&format!("{MIN}{extra}")).unwrap_err().to_string();
+            assert!(e.contains("r.toml") && e.contains(key), "{extra}: {e}");
+        }
+        let e = parse(&format!(
+            "{MIN}[[sensor.depth]]\nmodel = \"kinect_v1\"\ntypo_field = 1\n"
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("r.toml") && e.contains("typo_field"), "{e}");
     }
 }

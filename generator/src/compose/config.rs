@@ -373,6 +373,14 @@ impl BackgroundSpec {
 impl OcclusionSpec {
     /// Checks the spec; errors name `compose.occlusion.<key>`.
     pub fn validate(&self) -> Result<(), ComposeError> {
+        if self.bins.is_empty() {
+            return Err(err(
+                "compose.occlusion.bins",
+                "is empty: give at least one [lo, hi] visible-fraction bin, or leave out \
+                 [compose.occlusion]"
+                    .into(),
+            ));
+        }
         for (i, b) in self.bins.iter().enumerate() {
             let key = format!("compose.occlusion.bins[{i}]");
             range_f(&key, *b, 0.0, 1.0 + 1e-9)?;

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 /// `level` scales the shift σ and the additive σ, divides the discontinuity threshold and
 /// scales the dark threshold (`grey < level · dark_grey_threshold`); level 0 changes nothing.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct AzureKinect {
     /// Pixel-shift standard deviation, pixels. Default 0.25.
     pub shift_sigma_px: f32,

@@ -19,7 +19,7 @@ use std::f64::consts::TAU;
 ///
 /// `level` scales the amplitude: the effective amplitude is `level · amplitude_rel`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LowFrequencyDistortion {
     /// RMS relative bias at level 1 (dimensionless). Default 0.005 (0.5 %).
     pub amplitude_rel: f32,

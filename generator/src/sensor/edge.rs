@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 /// `level` divides the threshold: the effective threshold is `threshold_m / level` (level 2
 /// drops edges half as high; level 0 drops nothing).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct EdgeDropout {
     /// 3×3 max − min above which the centre reading is dropped, metres, at level 1. Default
     /// 0.8 (BlenderProc's `add_kinect_azure_noise`; there is no canonical constant, and Kinect-

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 ///
 /// `level` scales σ: the effective standard deviation is `level · sigma_m`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Gaussian {
     /// Standard deviation in metres at level 1. Default 0.001 (1 mm, the Azure model's value at
     /// 1 m, spec (d) 5; there is no literature default for a plain Gaussian).

@@ -16,7 +16,7 @@ use std::f32::consts::FRAC_PI_2;
 /// `θ > π/2 − level·(π/2 − theta_max_rad)` are dropped (level 1: θ > 80°, level 2: θ > 70°,
 /// level 0: nothing).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct GrazingDropout {
     /// Largest incidence angle kept at level 1, radians. Default 80° (1.3963 rad).
     pub theta_max_rad: f32,

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 /// `level` scales the centre density: the probability that a pixel is a hole centre is
 /// `level · centre_probability` (capped at 1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct RandomHoles {
     /// Probability per pixel of a hole centre at level 1. Default 0.0005 (about 150 holes in a
     /// 640×480 frame).

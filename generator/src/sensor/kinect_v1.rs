@@ -20,7 +20,7 @@ use std::f32::consts::FRAC_PI_2;
 ///
 /// `level` scales both standard deviations (σ_L and σ_z) linearly.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct KinectV1 {
     /// Lateral σ at θ = 0, pixels. Default 0.8.
     pub lateral_base_px: f32,

@@ -35,6 +35,7 @@ mod grazing;
 mod holes;
 mod kinect_v1;
 mod multiplicative;
+mod params;
 mod quantisation;
 mod rgb;
 mod rng;
@@ -49,6 +50,7 @@ pub use grazing::GrazingDropout;
 pub use holes::RandomHoles;
 pub use kinect_v1::KinectV1;
 pub use multiplicative::Multiplicative;
+pub use params::ParamError;
 pub use quantisation::DisparityQuantisation;
 pub use rgb::{
     ExposureJitter, GaussianBlur, RgbNoise, RgbNoiseChain, RgbNoiseModel, ShotNoise,

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 ///
 /// `level` scales σ_rel: the effective relative standard deviation is `level · sigma_rel`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Multiplicative {
     /// Relative standard deviation (dimensionless) at level 1. Default 0.001 (0.1 %, i.e. 1 mm
     /// at 1 m; spec (d) 7 gives no canonical value).

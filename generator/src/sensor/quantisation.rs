@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 /// `level` scales the disparity step: the effective step is `level · subpixel_px` pixels (and
 /// the disparity noise σ likewise).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct DisparityQuantisation {
     /// Projector–camera baseline, metres. Default 0.075 (Kinect v1, simkinect).
     pub baseline_m: f64,

@@ -24,7 +24,7 @@ pub trait RgbNoise: Send + Sync {
 ///
 /// `level` scales the standard deviation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ShotNoise {
     /// Variance per grey level, k (σ² = k·I, both in 8-bit units). Default 0.25 (σ ≈ 5.6 at
     /// I = 128, about a 1000-electron full well).
@@ -47,7 +47,7 @@ impl Default for ShotNoise {
 ///
 /// `level` scales σ.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct GaussianBlur {
     /// Standard deviation, pixels. Default 0.8.
     pub sigma_px: f32,
@@ -68,7 +68,7 @@ impl Default for GaussianBlur {
 ///
 /// `level` scales σ (stops).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ExposureJitter {
     /// Standard deviation of the exposure change, stops (log2 of the gain). Default 0.25.
     pub sigma_stops: f32,
@@ -90,7 +90,7 @@ impl Default for ExposureJitter {
 ///
 /// `level` scales σ.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct WhiteBalanceJitter {
     /// Standard deviation of each channel's log gain. Default 0.05 (about ±5 %).
     pub sigma_log_gain: f32,

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 /// `level` scales the baseline: the effective baseline is `level · baseline_m` (shadow widths
 /// scale with it; level 0 casts none).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ProjectorShadow {
     /// Projector position along the camera's +x axis, metres (negative: to the left). Default
     /// 0.075 (Kinect v1, as in simkinect).
