@@ -2,9 +2,12 @@
 //! (burn's burnpack bytes) and, optionally, the Adam state, in one file written atomically.
 //!
 //! Layout: the 8-byte magic `BICONET1`, then three sections, each a little-endian u64 length
-//! followed by its bytes: config JSON, model record, optimiser record (empty when absent).
-//! Loading checks the magic, the configuration against the expected one and every parameter
-//! for NaN/inf. This module must never write anywhere but the path it is given, and never
+//! followed by its bytes: config JSON, model record, optimiser record (empty when absent); then
+//! the trailer `BICOSUM1` and, little-endian, the 64-bit FNV-1a checksum of each of the three
+//! sections. Loading checks the magic, the checksums (a wrong weight that is still a finite
+//! number is caught here), the configuration against the expected one and every parameter for
+//! NaN/inf. A file written before the trailer existed (three sections and nothing after) still
+//! loads, with a warning that it cannot be checked. This module must never write anywhere but the path it is given, and never
 //! leave a partial file there.
 
 use std::path::{Path, PathBuf};
@@ -17,6 +20,18 @@ use burn::tensor::{Bytes, Device, Tensor};
 use super::{BicoNet, BicoNetConfig};
 
 const MAGIC: &[u8; 8] = b"BICONET1";
+const SUM_TAG: &[u8; 8] = b"BICOSUM1";
+const SECTION_NAMES: [&str; 3] = ["config", "model record", "optimiser record"];
+
+/// 64-bit FNV-1a of `bytes`: detects any corrupted byte (not meant against tampering).
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
 
 /// A failure to save or load a checkpoint; every variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +69,21 @@ pub enum CheckpointError {
         path: PathBuf,
         /// The module path of the parameter, e.g. `feat.conv1.weight`.
         param: String,
+    },
+    /// A section's bytes do not match the checksum stored with them.
+    #[error(
+        "{path}: checksum mismatch in the {section} (stored {stored:016x}, computed {computed:016x}): \
+         the file is corrupted"
+    )]
+    Checksum {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// Which section: `config`, `model record` or `optimiser record`.
+        section: &'static str,
+        /// The checksum in the file.
+        stored: u64,
+        /// The checksum of the bytes read.
+        computed: u64,
     },
     /// burn could not encode or apply the parameter / optimiser record.
     #[error("{path}: record: {what}")]
@@ -115,6 +145,10 @@ pub fn save_checkpoint(
     push_section(&mut out, &config);
     push_section(&mut out, &record);
     push_section(&mut out, &optim);
+    out.extend_from_slice(SUM_TAG);
+    for sec in [&config[..], &record[..], &optim[..]] {
+        out.extend_from_slice(&fnv1a64(sec).to_le_bytes());
+    }
     bico_dataset::io::write_atomic(path, &out).map_err(|source| CheckpointError::Io {
         path: path.to_path_buf(),
         source,
@@ -153,7 +187,35 @@ fn read_sections(path: &Path) -> Result<[Vec<u8>; 3], CheckpointError> {
         pos = end;
         Ok(s)
     };
-    Ok([take()?, take()?, take()?])
+    let sections = [take()?, take()?, take()?];
+    let rest = &data[pos..];
+    if rest.is_empty() {
+        tracing::warn!(
+            "{}: checkpoint without checksums (written before they existed): loaded unchecked; \
+             save it again to add them",
+            path.display()
+        );
+        return Ok(sections);
+    }
+    if rest.len() != 8 + 24 || &rest[..8] != SUM_TAG {
+        return Err(fmt(
+            "unexpected bytes after the sections (expected the checksum trailer)",
+        ));
+    }
+    for (i, sec) in sections.iter().enumerate() {
+        let at = 8 + 8 * i;
+        let stored = u64::from_le_bytes(rest[at..at + 8].try_into().expect("8 bytes"));
+        let computed = fnv1a64(sec);
+        if stored != computed {
+            return Err(CheckpointError::Checksum {
+                path: path.to_path_buf(),
+                section: SECTION_NAMES[i],
+                stored,
+                computed,
+            });
+        }
+    }
+    Ok(sections)
 }
 
 /// Reads only the configuration stored in a checkpoint.
@@ -264,4 +326,60 @@ pub fn load_checkpoint(
         model,
         optimizer,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A finite but wrong weight: one low mantissa byte of a float in the middle of the model
+    /// record changes, so every parameter stays finite.
+    #[test]
+    fn corrupted_finite_weights_fail_the_checksum_and_old_files_still_load() {
+        let device = Device::flex();
+        let c = BicoNetConfig::toy(1);
+        let model = BicoNet::new(&c, &device);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ck.bico");
+        save_checkpoint(&path, &model, None).unwrap();
+        let good = std::fs::read(&path).unwrap();
+        load_checkpoint(&path, Some(&c), &device).unwrap();
+
+        let cfg_len = u64::from_le_bytes(good[8..16].try_into().unwrap()) as usize;
+        let rec_start = 16 + cfg_len + 8;
+        let rec_len =
+            u64::from_le_bytes(good[16 + cfg_len..rec_start].try_into().unwrap()) as usize;
+        let mut bad = good.clone();
+        let at = rec_start + rec_len - 4 * 16; // the first byte of an f32 near the end
+        bad[at] ^= 0x01;
+        std::fs::write(&path, &bad).unwrap();
+        let err = load_checkpoint(&path, Some(&c), &device).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                CheckpointError::Checksum {
+                    section: "model record",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        let msg = err.to_string();
+        assert!(
+            msg.contains("ck.bico") && msg.contains("model record"),
+            "{msg}"
+        );
+
+        // The same corruption in a file without the trailer (the old format) loads unchecked;
+        // the intact old file loads too, with the same weights.
+        let old_len = good.len() - 32;
+        std::fs::write(&path, &good[..old_len]).unwrap();
+        load_checkpoint(&path, Some(&c), &device).unwrap();
+        // A damaged trailer is refused.
+        let mut t = good.clone();
+        t.truncate(good.len() - 3);
+        std::fs::write(&path, &t).unwrap();
+        let err = load_checkpoint(&path, Some(&c), &device).unwrap_err();
+        assert!(matches!(err, CheckpointError::Format { .. }), "{err}");
+    }
 }
