@@ -466,6 +466,10 @@ impl StudyRecipe {
             if let Some(l) = s.levels.iter().find(|l| !l.is_finite() || **l < 0.0) {
                 return bad(&format!("{k}.levels"), format!("{l} is not a level >= 0"));
             }
+            // The inline model's own parameters (a NaN sigma, a probability above 1, ...).
+            if let Err(e) = s.model.validate() {
+                return bad(&format!("{k}.model.{}", e.field), e.problem);
+            }
         }
         if !matches!(self.train.config.as_str(), "small" | "paper") {
             return bad(
@@ -615,6 +619,17 @@ variants = ["pose-reg", "full", "icp"]
                 "bootstrap_samples = 50",
                 "bootstrap_samples = 5",
                 "study.bootstrap_samples",
+            ),
+            // Inside the sweep's inline model table: an impossible value and a typo.
+            (
+                "lateral_angle_px = 0.0 }",
+                "lateral_angle_px = 0.0, axial_base_m = -0.001 }",
+                "noise.sweeps[0].model.axial_base_m",
+            ),
+            (
+                "lateral_angle_px = 0.0 }",
+                "lateral_angle_px = 0.0, lateral_bsae_px = 1.0 }",
+                "lateral_bsae_px",
             ),
         ];
         for (from, to, key) in cases {
