@@ -316,6 +316,21 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// The study's score stage on a finished study folder: scoring every variant on every bin,
+    /// the bootstrap intervals, the pooled cells, the paired tests, the breakdown points and
+    /// the overlays (drawn into a temporary folder), as `bico study` runs it; prints the
+    /// seconds. The folder is only read.
+    ///
+    /// Example: bico bench study-score --study study-quick-out
+    StudyScore {
+        /// A study output folder (`bico study --out`) whose evaluate stages are complete.
+        #[arg(long)]
+        study: PathBuf,
+        /// Folder of the real BOP datasets for the `[real]` section (default: $BICO_REAL_DATA;
+        /// without either that section is left out).
+        #[arg(long)]
+        real_data: Option<PathBuf>,
+    },
     /// The study's own training loop (instance sampling from disk, symmetric objects, the
     /// validation points, checkpoints) on a freshly generated training set of a study recipe:
     /// instances/s of the whole loop and of the optimiser steps alone, and peak RSS.

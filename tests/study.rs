@@ -130,6 +130,7 @@ fn tiny_study_end_to_end() {
     assert!(report.join("report.md").is_file());
     let md = std::fs::read_to_string(report.join("report.md")).unwrap();
     assert!(md.contains("## Ablation") && md.contains("full − pose-reg"));
+    assert!(md.contains("## Breakdown points") && md.contains("| score |"));
     // Learning is visible: the Training section, its plots, and the logs in results.json.
     assert!(md.contains("## Training") && md.contains("## Per object"));
     for stem in ["training_loss", "training_accuracy", "training_rotation"] {
@@ -170,6 +171,19 @@ fn tiny_study_end_to_end() {
         .map(|v| v.as_str().unwrap())
         .collect();
     assert_eq!(variants[variants.len() - 2..], ["random", "random-scene"]);
+    // Every sweep but the sim-to-real one has a breakdown point per variant and metric.
+    for sw in r["sweeps"].as_array().unwrap() {
+        let n = sw
+            .get("breakdown")
+            .and_then(|b| b.as_array())
+            .map_or(0, |b| b.len());
+        let want = if sw["name"] == "real" {
+            0
+        } else {
+            2 * variants.len()
+        };
+        assert_eq!(n, want, "breakdown points of {}", sw["name"]);
+    }
 
     // Both random baselines are recorded on the clean (unoccluded) bin. The ensemble must beat
     // the uninformed random pose (random rotation at a random depth point of the frame) by a

@@ -129,6 +129,50 @@ pub fn score(n: usize, seed: u64) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `bico bench study-score`: the time of the study's score stage on the finished study in
+/// `dir` (its recipe from `study_recipe.json`), overlays drawn into a temporary folder.
+pub fn study_score(
+    dir: &std::path::Path,
+    real_data: Option<&std::path::Path>,
+) -> anyhow::Result<ExitCode> {
+    use crate::study::{generate, recipe::StudyRecipe, run};
+    use anyhow::Context;
+    let file = dir.join("study_recipe.json");
+    let text =
+        std::fs::read_to_string(&file).with_context(|| format!("reading {}", file.display()))?;
+    let s: StudyRecipe = serde_json::from_str(&text)
+        .with_context(|| format!("parsing {} as a study recipe", file.display()))?;
+    let tmp = std::env::temp_dir().join(format!("bico-bench-study-score-{}", std::process::id()));
+    let paths = run::StudyPaths {
+        report: tmp.clone(),
+        ..run::StudyPaths::new(dir)
+    };
+    let mut bins = generate::test_bins(&s, &paths.data);
+    if let (Some(_), Some(root)) = (&s.real, run::real_data_root(real_data)) {
+        let real = generate::real_datasets(&s, &root)?;
+        bins.extend(generate::real_bins(&s, &real));
+    }
+    let t0 = std::time::Instant::now();
+    let r = run::collect(&s, &bins, &paths);
+    let secs = t0.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&tmp);
+    let r = r?;
+    let cells: usize = r.sweeps.iter().map(|sw| sw.bins.len()).sum::<usize>() * r.variants.len();
+    println!(
+        "study score stage of {} ({} bins x {} variants = {cells} cells, {} resamples, {} paired \
+         tests, {} breakdown points, {} threads)",
+        dir.display(),
+        r.sweeps.iter().map(|sw| sw.bins.len()).sum::<usize>(),
+        r.variants.len(),
+        r.bootstrap_samples,
+        r.paired.len(),
+        r.sweeps.iter().map(|sw| sw.breakdown.len()).sum::<usize>(),
+        rayon::current_num_threads()
+    );
+    println!("study score seconds: {secs:.3}");
+    Ok(ExitCode::SUCCESS)
+}
+
 /// `bico bench render`: render-only and to-disk frames/s of the generator per backend.
 pub fn render(
     models: Option<&std::path::Path>,

@@ -129,6 +129,9 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             } => bench::render(models.as_deref(), frames, jobs, &backends),
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
             BenchWhat::Score { estimates, seed } => bench::score(estimates, seed),
+            BenchWhat::StudyScore { study, real_data } => {
+                bench::study_score(&study, real_data.as_deref())
+            }
             BenchWhat::Overfit {
                 object,
                 frames,

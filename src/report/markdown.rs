@@ -10,8 +10,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 use super::plots::{write_plot, LinePlot, Series};
+use crate::study::breakdown::BREAKDOWN_METRICS;
 use crate::study::results::{
-    Cell, Interval, StudyResults, Sweep, TrainStep, TrainingLog, ValPoint,
+    Breakdown, Cell, Interval, StudyResults, Sweep, TrainStep, TrainingLog, ValPoint,
 };
 use crate::study::stats::{threshold_curve, Metric};
 
@@ -51,6 +52,104 @@ pub fn curve_plot_stem(sweep: &str) -> String {
     format!("{sweep}_adds_threshold_curve")
 }
 
+/// The breakdown point of `variant` for `m` on `sweep`, when recorded.
+fn breakdown_of<'a>(sweep: &'a Sweep, variant: &str, m: Metric) -> Option<&'a Breakdown> {
+    sweep
+        .breakdown
+        .iter()
+        .find(|b| b.variant == variant && b.metric == m.key())
+}
+
+/// A level in the sweep's units: at most two decimals, trailing zeros dropped.
+fn fmt_level(x: f64) -> String {
+    let s = format!("{x:.2}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
+}
+
+/// One breakdown cell of the report's table: `level [lo, hi]` in the sweep's units, "> last"
+/// for an end beyond the last level, and how many resamples never crossed.
+fn breakdown_text(b: &Breakdown, last: f64) -> String {
+    if b.clean <= 0.0 {
+        return "no clean accuracy".into();
+    }
+    let beyond = format!("> {}", fmt_level(last));
+    let end = |x: Option<f64>| x.map_or(beyond.clone(), fmt_level);
+    let mut t = match b.level {
+        Some(l) => fmt_level(l),
+        None => format!("not reached ({beyond})"),
+    };
+    if b.resamples > 0 {
+        let _ = write!(t, " [{}, {}]", end(b.lo), end(b.hi));
+        if b.not_reached > 0 {
+            let _ = write!(t, " ({} of {} never)", b.not_reached, b.resamples);
+        }
+    }
+    t
+}
+
+/// The "Breakdown points" section: one table, a row per sweep and variant.
+fn breakdown_section(s: &mut String, r: &StudyResults) {
+    let sweeps: Vec<&Sweep> = r
+        .sweeps
+        .iter()
+        .filter(|sw| !sw.breakdown.is_empty())
+        .collect();
+    if sweeps.is_empty() {
+        return;
+    }
+    let axes: Vec<String> = sweeps
+        .iter()
+        .map(|sw| format!("`{}`: {}", sw.name, sw.axis))
+        .collect();
+    let _ = writeln!(
+        s,
+        "## Breakdown points\n\n\
+         The level at which a variant's figure first falls to half of its value at the sweep's \
+         clean (lowest) level, linearly interpolated between levels, in the sweep's axis units \
+         ({}). A later recovery does not undo the first crossing; a curve that stays above half \
+         at every level is \"not reached\"; without clean accuracy there is nothing to lose (the \
+         record puts the level at the clean level). The interval is the 95 % percentile \
+         bootstrap: the instances of every bin resampled ({} resamples), the clean value and the \
+         crossing recomputed; a resample that never crosses counts as beyond the last level, \
+         and their number is given. The crosses on the sweep plots mark these levels.\n\n\
+         | sweep | variant | {} clean | breakdown | {} clean | breakdown |\n\
+         |---|---|---:|---|---:|---|",
+        axes.join("; "),
+        r.bootstrap_samples,
+        Metric::AdLt01d.label(),
+        Metric::AddsAuc.label()
+    );
+    for sw in sweeps {
+        let last = sw
+            .bins
+            .iter()
+            .map(|b| b.x)
+            .fold(f64::NEG_INFINITY, f64::max);
+        for v in &r.variants {
+            let mut row = format!("| {} | {v} |", sw.name);
+            let mut any = false;
+            for m in BREAKDOWN_METRICS {
+                match breakdown_of(sw, v, m) {
+                    Some(b) => {
+                        any = true;
+                        let _ = write!(row, " {:.1} | {} |", b.clean, breakdown_text(b, last));
+                    }
+                    None => row.push_str(" – | – |"),
+                }
+            }
+            if any {
+                let _ = writeln!(s, "{row}");
+            }
+        }
+    }
+    let _ = writeln!(s);
+}
+
 fn sweep_plot(r: &StudyResults, sweep: &Sweep, m: Metric) -> LinePlot {
     let xs: Vec<f64> = sweep.bins.iter().map(|b| b.x).collect();
     let x_range = (
@@ -72,16 +171,28 @@ fn sweep_plot(r: &StudyResults, sweep: &Sweep, m: Metric) -> LinePlot {
                     }
                 }
             }
+            // No mark without clean accuracy (the level is then the clean level by rule).
+            let marks = breakdown_of(sweep, v, m)
+                .filter(|b| b.clean > 0.0)
+                .and_then(|b| b.level.map(|l| (l, b.half)))
+                .into_iter()
+                .collect();
             Series {
                 name: v.clone(),
                 points,
                 band,
+                marks,
             }
         })
         .filter(|s| !s.points.is_empty())
         .collect();
+    let marked = BREAKDOWN_METRICS.contains(&m) && !sweep.breakdown.is_empty();
     LinePlot {
-        title: format!("{} vs {}", m.label(), sweep.axis),
+        title: if marked {
+            format!("{} vs {} (x: breakdown)", m.label(), sweep.axis)
+        } else {
+            format!("{} vs {}", m.label(), sweep.axis)
+        },
         x_label: sweep.axis.clone(),
         y_label: m.label().to_string(),
         x_range,
@@ -120,6 +231,7 @@ fn curve_plot(r: &StudyResults, sweep: &Sweep) -> LinePlot {
                     .map(|(t, a)| (t * 100.0, a))
                     .collect(),
                 band: Vec::new(),
+                marks: Vec::new(),
             })
         })
         .collect();
@@ -229,6 +341,7 @@ pub fn render_markdown(r: &StudyResults) -> String {
         let _ = writeln!(s);
     }
 
+    breakdown_section(&mut s, r);
     per_object_section(&mut s, r);
 
     let _ = writeln!(s, "## Paired significance\n");
@@ -385,6 +498,7 @@ fn training_plots(t: &TrainingLog) -> Vec<(String, LinePlot)> {
         name: name.to_string(),
         points: smoothed(&t.steps, w, f),
         band: Vec::new(),
+        marks: Vec::new(),
     };
     let loss_series = vec![
         loss("total", |s| s.total),
@@ -405,6 +519,7 @@ fn training_plots(t: &TrainingLog) -> Vec<(String, LinePlot)> {
             .filter_map(|v| f(v).map(|y| (v.step.max(1) as f64, scale * y)))
             .collect(),
         band: Vec::new(),
+        marks: Vec::new(),
     };
     let plot = |title: &str, y_label: &str, y_range: (f64, f64), series: Vec<Series>| LinePlot {
         title: title.to_string(),

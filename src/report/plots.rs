@@ -22,6 +22,8 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
     /// Band `(x, lo, hi)`, empty for none.
     pub band: Vec<(f64, f64, f64)>,
+    /// Points marked with a cross in the series' colour (the breakdown point), empty for none.
+    pub marks: Vec<(f64, f64)>,
 }
 
 /// A plot: axes, title and series.
@@ -143,6 +145,17 @@ where
         chart
             .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, c.filled())))
             .map_err(e)?;
+        // A mark: a cross inside a ring, larger than the level points.
+        chart
+            .draw_series(s.marks.iter().map(|&p| Cross::new(p, 6, c.stroke_width(2))))
+            .map_err(e)?;
+        chart
+            .draw_series(
+                s.marks
+                    .iter()
+                    .map(|&p| Circle::new(p, 8, c.stroke_width(1))),
+            )
+            .map_err(e)?;
     }
     if !plot.series.is_empty() {
         chart
@@ -182,6 +195,8 @@ where
         s.points.iter_mut().for_each(|q| q.0 = lg(q.0));
         s.band.retain(|q| q.0 > 0.0);
         s.band.iter_mut().for_each(|q| q.0 = lg(q.0));
+        s.marks.retain(|q| q.0 > 0.0);
+        s.marks.iter_mut().for_each(|q| q.0 = lg(q.0));
     }
     p.x_label = format!("{} (log scale)", plot.x_label);
     LOG_TICKS.with(|t| t.set(true));
@@ -264,6 +279,7 @@ mod tests {
                         .iter()
                         .map(|&x| (x, 85.0 - x * (k + 1) as f64, 95.0 - x * (k + 1) as f64))
                         .collect(),
+                    marks: vec![(20.0, 45.0)],
                 })
                 .collect(),
             legend_right: false,
@@ -311,6 +327,7 @@ mod tests {
                 name: "a".into(),
                 points: vec![(1.0, 50.0)],
                 band: vec![(1.0, 40.0, 60.0)],
+                marks: vec![(1.0, 25.0)],
             }],
             legend_right: true,
             log_x: false,

@@ -2,8 +2,11 @@
 
 use super::compare::{compare, write_comparison};
 use super::markdown::{curve_plot_stem, sweep_plot_stem, write_report};
+use crate::study::breakdown::sweep_breakdowns;
 use crate::study::results::*;
-use crate::study::stats::{make_cell, paired_test, pooled_cell, tests::synthetic_rows, Metric};
+use crate::study::stats::{
+    make_cell_with_resamples, paired_test, pooled_cell, tests::synthetic_rows, Metric,
+};
 
 /// A study with an occlusion sweep of 3 bins and a noise sweep of 2 levels, 3 variants whose
 /// errors grow with the bin, every 9th instance of the worst variant a failure.
@@ -14,27 +17,32 @@ pub fn synthetic_results(seed_salt: u64) -> StudyResults {
         ("occlusion", "occlusion (%)", vec![5.0, 35.0, 65.0]),
         ("noise_kinect_v1", "noise level", vec![0.0, 2.0]),
     ] {
+        let mut boots = Vec::new();
         let bins: Vec<BinResult> = xs
             .iter()
             .enumerate()
-            .map(|(k, &x)| BinResult {
-                label: format!("bin {k}"),
-                x,
-                split: format!("test_{name}_{k}"),
-                cells: variants
+            .map(|(k, &x)| {
+                let (cells, bin_boots): (Vec<Cell>, Vec<_>) = variants
                     .iter()
                     .enumerate()
                     .map(|(vi, v)| {
                         let centre = 0.004 * (1.0 + k as f64) * (1.0 + 3.0 * vi as f64);
                         let fail = if vi == 2 { 9 } else { 0 };
-                        make_cell(
+                        make_cell_with_resamples(
                             v,
                             synthetic_rows(24, centre, fail, seed_salt + vi as u64),
                             100,
                             7,
                         )
                     })
-                    .collect(),
+                    .unzip();
+                boots.push(bin_boots);
+                BinResult {
+                    label: format!("bin {k}"),
+                    x,
+                    split: format!("test_{name}_{k}"),
+                    cells,
+                }
             })
             .collect();
         let pooled = variants
@@ -47,12 +55,16 @@ pub fn synthetic_results(seed_salt: u64) -> StudyResults {
                 pooled_cell(v, &cells, 100, 7)
             })
             .collect();
-        sweeps.push(Sweep {
+        let mut sweep = Sweep {
             name: name.into(),
             axis: axis.into(),
             bins,
             pooled,
-        });
+            breakdown: Vec::new(),
+        };
+        let names: Vec<String> = variants.iter().map(|v| v.to_string()).collect();
+        sweep.breakdown = sweep_breakdowns(&sweep, &names, &boots);
+        sweeps.push(sweep);
     }
     let b0 = &sweeps[0].bins[0];
     let paired = vec![paired_test(
@@ -151,6 +163,73 @@ fn report_writes_markdown_and_decodable_plots() {
     let iv = c.metrics.adds_auc;
     let shown = format!("{:.1} [{:.1}, {:.1}]", iv.value, iv.lo, iv.hi);
     assert!(md.contains(&shown), "{shown}");
+}
+
+#[test]
+fn breakdown_points_reach_the_report_and_an_old_record_still_loads() {
+    let mut r = synthetic_results(0);
+    // 3 variants x 2 metrics per sweep, each with the study's 100 resamples.
+    for sw in &r.sweeps {
+        assert_eq!(sw.breakdown.len(), 6, "{}", sw.name);
+        assert!(sw.breakdown.iter().all(|b| b.resamples == 100));
+    }
+    // Hand-set records, one of each kind, on the occlusion sweep (levels 5 to 65).
+    let b = &mut r.sweeps[0].breakdown;
+    b[0] = Breakdown {
+        variant: "full".into(),
+        metric: "ad_lt_01d".into(),
+        clean: 80.0,
+        half: 40.0,
+        level: Some(20.0),
+        lo: Some(12.5),
+        hi: None,
+        resamples: 100,
+        not_reached: 30,
+    };
+    b[1] = Breakdown {
+        variant: "full".into(),
+        metric: "adds_auc".into(),
+        clean: 90.0,
+        half: 45.0,
+        level: None,
+        lo: Some(40.0),
+        hi: None,
+        resamples: 100,
+        not_reached: 90,
+    };
+    b[2].clean = 0.0;
+    b[2].half = 0.0;
+    let dir = tempfile::tempdir().unwrap();
+    write_report(&r, dir.path()).unwrap();
+    let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    assert!(md.contains("## Breakdown points"));
+    assert!(
+        md.contains(
+            "| occlusion | full | 80.0 | 20 [12.5, > 65] (30 of 100 never) | 90.0 | \
+             not reached (> 65) [40, > 65] (90 of 100 never) |"
+        ),
+        "{md}"
+    );
+    assert!(md.contains("| occlusion | pose-reg |") && md.contains("no clean accuracy"));
+    // The plot marks the crossing: the title says so and the SVG holds the ring of the mark.
+    let svg = std::fs::read_to_string(dir.path().join(format!(
+        "{}.svg",
+        sweep_plot_stem("occlusion", Metric::AdLt01d)
+    )))
+    .unwrap();
+    assert!(svg.contains("(x: breakdown)") && svg.contains("r=\"8\""));
+    // The record round-trips, and a results.json written before breakdown points loads.
+    let p = dir.path().join("results.json");
+    r.save(&p).unwrap();
+    assert_eq!(StudyResults::load(&p).unwrap(), r);
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    for sw in v["sweeps"].as_array_mut().unwrap() {
+        sw.as_object_mut().unwrap().remove("breakdown");
+    }
+    std::fs::write(&p, v.to_string()).unwrap();
+    let old = StudyResults::load(&p).unwrap();
+    assert!(old.sweeps.iter().all(|sw| sw.breakdown.is_empty()));
 }
 
 #[test]

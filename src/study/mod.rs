@@ -1,7 +1,9 @@
 //! The robustness study (`bico study`): the recipe ([`recipe`]), the stages that generate,
-//! train, evaluate and score, the result record ([`results`]) and its statistics ([`stats`]).
+//! train, evaluate and score, the result record ([`results`]), its statistics ([`stats`]) and
+//! the breakdown points ([`breakdown`]).
 //! It composes the library crates; it never draws (that is `crate::report`).
 
+pub mod breakdown;
 pub mod estimate;
 pub mod generate;
 pub mod recipe;

@@ -143,6 +143,36 @@ pub struct Sweep {
     pub bins: Vec<BinResult>,
     /// Every variant pooled over all bins of the sweep.
     pub pooled: Vec<Cell>,
+    /// Where each variant's ADD(-S) < 0.1 d and ADD-S AUC fall to half of their clean value
+    /// (variant-major, then metric); empty for the sim-to-real section, which is no axis.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub breakdown: Vec<Breakdown>,
+}
+
+/// A breakdown point: the level (in the sweep's axis units) at which one variant's accuracy
+/// figure first falls to half of its value at the clean level, linearly interpolated between
+/// levels, with its bootstrap interval (the rule: `crate::study::breakdown`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Breakdown {
+    /// Variant name.
+    pub variant: String,
+    /// Metric key (`ad_lt_01d`, `adds_auc`).
+    pub metric: String,
+    /// The figure at the clean level (the sweep's lowest x), percent.
+    pub clean: f64,
+    /// Half of it: the level at which the curve reaches this is the breakdown point.
+    pub half: f64,
+    /// The breakdown level; absent when the curve stays above `half` at every level.
+    pub level: Option<f64>,
+    /// 2.5 % bootstrap percentile of the level; absent when it lies among the resamples that
+    /// never cross (beyond the last level).
+    pub lo: Option<f64>,
+    /// 97.5 % bootstrap percentile; absent as `lo`.
+    pub hi: Option<f64>,
+    /// Bootstrap resamples behind the interval.
+    pub resamples: usize,
+    /// Resamples whose curve never fell to half of its own clean value.
+    pub not_reached: usize,
 }
 
 /// One bin of a sweep.
@@ -368,6 +398,14 @@ impl StudyResults {
             }
             for b in &sw.bins {
                 check(format!("{}.{}.x", sw.name, b.label), b.x);
+            }
+            for b in &sw.breakdown {
+                let place = format!("{}.breakdown.{}.{}", sw.name, b.variant, b.metric);
+                check(format!("{place}.clean"), b.clean);
+                check(format!("{place}.half"), b.half);
+                for x in [b.level, b.lo, b.hi].into_iter().flatten() {
+                    check(format!("{place}.level"), x);
+                }
             }
         }
         for p in &self.paired {

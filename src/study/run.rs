@@ -18,14 +18,16 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use bico_dataset::bop::{self, Dataset};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::breakdown;
 use super::estimate;
 use super::generate::{self, TestBin};
 use super::recipe::{derive_seed, StudyRecipe};
 use super::results::*;
-use super::score::{random_estimates, random_scene_estimates, score_rows, write_overlays};
-use super::stats::{make_cell, paired_test, pooled_cell, Metric};
+use super::score::{random_estimates, random_scene_estimates, write_overlays, Scorer};
+use super::stats::{make_cell_with_resamples, paired_test, pooled_cell, CellResamples, Metric};
 
 /// The folders of a study run.
 #[derive(Debug, Clone)]
@@ -220,11 +222,14 @@ pub fn run_study(
             estimate::estimate(&s, dir, split, run_dir, &est_dir)
         })?;
     }
+    eprintln!("study: score ...");
     let t0 = Instant::now();
     let mut results = collect(&s, &bins, &paths)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    eprintln!("study: score: {seconds:.1} s");
     times.push(StageTime {
         stage: "score".into(),
-        seconds: t0.elapsed().as_secs_f64(),
+        seconds,
         skipped: false,
     });
     results.stages = times;
@@ -248,6 +253,12 @@ pub fn run_study(
 }
 
 /// Scores every variant on every bin, adds the random baseline, pools, tests and draws overlays.
+///
+/// Each (dataset, split, variant) is scored once, with one metric index per object shared by
+/// every split and variant, and by every dataset with the same model ([`Scorer`]); a bin only
+/// filters its split's rows (the occlusion bins share one split). The statistics (every interval a
+/// bootstrap over the stored per-instance errors) and the paired tests then run in parallel.
+/// The numbers do not depend on the thread count.
 pub fn collect(
     s: &StudyRecipe,
     bins: &[TestBin],
@@ -263,80 +274,191 @@ pub fn collect(
     variants.push(RANDOM_SCENE_VARIANT.to_string());
 
     let mut datasets: BTreeMap<PathBuf, Dataset> = BTreeMap::new();
-    let mut sweeps: Vec<Sweep> = Vec::new();
     for tb in bins {
         if !datasets.contains_key(&tb.dir) {
             let ds =
                 Dataset::open(&tb.dir).with_context(|| format!("opening {}", tb.dir.display()))?;
             datasets.insert(tb.dir.clone(), ds);
         }
-        let ds = &datasets[&tb.dir];
-        let diam = super::score::diameters_m(ds);
-        let bin_seed = derive_seed(boot, &format!("{}/{}", tb.sweep, tb.label));
-        let mut cells = Vec::new();
-        for v in &variants {
-            let ests = if v == RANDOM_VARIANT {
-                random_estimates(ds, &tb.split, random_seed)?
-            } else if v == RANDOM_SCENE_VARIANT {
-                random_scene_estimates(ds, &tb.split, random_seed)?
-            } else {
-                let f = paths.estimates(&tb.dir, &tb.split).join(format!("{v}.csv"));
-                bop::read_results(&f).with_context(|| format!("reading {}", f.display()))?
-            };
-            let rows = score_rows(ds, &tb.split, &ests, tb.filter, &diam)?;
-            let mut cell = make_cell(v, rows, b_n, bin_seed);
-            if *v == s.evaluate.overlay_variant {
-                let stem = format!(
-                    "{}_{}_{v}",
-                    tb.sweep,
-                    tb.label.replace(|c: char| !c.is_ascii_alphanumeric(), "")
-                );
-                cell.overlays = write_overlays(
-                    ds,
-                    &tb.split,
-                    &cell.instances,
-                    &ests,
-                    &paths.report,
-                    &stem,
-                    v,
-                )?;
+    }
+    // Every split's rows, per variant (in `variants` order), and the overlay variant's estimates.
+    let mut scored: BTreeMap<(PathBuf, String), SplitScores> = BTreeMap::new();
+    let mut scorer = Scorer::new();
+    for (dir, ds) in &datasets {
+        for tb in bins.iter().filter(|b| b.dir == *dir) {
+            let key = (dir.clone(), tb.split.clone());
+            if scored.contains_key(&key) {
+                continue;
             }
-            cells.push(cell);
+            let gts = scorer
+                .split(ds, &tb.split)
+                .with_context(|| format!("scoring split {} of {}", tb.split, dir.display()))?;
+            let scorer = &scorer;
+            let per_variant: Vec<(Vec<InstanceResult>, Option<Vec<bop::Estimate>>)> = variants
+                .par_iter()
+                .map(|v| -> anyhow::Result<_> {
+                    let ests = if v == RANDOM_VARIANT {
+                        random_estimates(ds, &tb.split, random_seed)?
+                    } else if v == RANDOM_SCENE_VARIANT {
+                        random_scene_estimates(ds, &tb.split, random_seed)?
+                    } else {
+                        let f = paths.estimates(dir, &tb.split).join(format!("{v}.csv"));
+                        bop::read_results(&f).with_context(|| format!("reading {}", f.display()))?
+                    };
+                    let rows = scorer.rows(&gts, &ests).with_context(|| {
+                        format!("scoring {v} on split {} of {}", tb.split, dir.display())
+                    })?;
+                    let keep = (*v == s.evaluate.overlay_variant).then_some(ests);
+                    Ok((rows, keep))
+                })
+                .collect::<anyhow::Result<_>>()?;
+            let overlay_ests = per_variant.iter().find_map(|p| p.1.clone());
+            scored.insert(
+                key,
+                SplitScores {
+                    rows: per_variant.into_iter().map(|p| p.0).collect(),
+                    overlay_ests,
+                },
+            );
         }
+    }
+    eprintln!(
+        "study: score: {} splits x {} variants matched, {} metric indices built",
+        scored.len(),
+        variants.len(),
+        scorer.indices_built()
+    );
+    let split_of = |tb: &TestBin| &scored[&(tb.dir.clone(), tb.split.clone())];
+
+    // One cell per (bin, variant), in parallel.
+    let jobs: Vec<(usize, usize)> = (0..bins.len())
+        .flat_map(|bi| (0..variants.len()).map(move |vi| (bi, vi)))
+        .collect();
+    let mut cells: Vec<(Cell, CellResamples)> = jobs
+        .par_iter()
+        .map(|&(bi, vi)| {
+            let tb = &bins[bi];
+            let bin_seed = derive_seed(boot, &format!("{}/{}", tb.sweep, tb.label));
+            // The rows' visible fractions are the split's (finite JSON numbers), so filtering
+            // them here keeps the instances a filter on the raw errors kept.
+            let rows: Vec<InstanceResult> = split_of(tb).rows[vi]
+                .iter()
+                .filter(|r| tb.filter.contains(r.visib_fract))
+                .cloned()
+                .collect();
+            make_cell_with_resamples(&variants[vi], rows, b_n, bin_seed)
+        })
+        .collect();
+    // The overlay pictures of the overlay variant's cells.
+    let overlay_jobs: Vec<usize> = jobs
+        .iter()
+        .enumerate()
+        .filter(|(_, &(_, vi))| variants[vi] == s.evaluate.overlay_variant)
+        .map(|(k, _)| k)
+        .collect();
+    let overlays: Vec<(usize, Vec<Overlay>)> = overlay_jobs
+        .par_iter()
+        .map(|&k| -> anyhow::Result<_> {
+            let (bi, vi) = jobs[k];
+            let (tb, v) = (&bins[bi], &variants[vi]);
+            let stem = format!(
+                "{}_{}_{v}",
+                tb.sweep,
+                tb.label.replace(|c: char| !c.is_ascii_alphanumeric(), "")
+            );
+            let ests = split_of(tb).overlay_ests.as_deref().unwrap_or_default();
+            let o = write_overlays(
+                &datasets[&tb.dir],
+                &tb.split,
+                &cells[k].0.instances,
+                ests,
+                &paths.report,
+                &stem,
+                v,
+            )?;
+            Ok((k, o))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    for (k, o) in overlays {
+        cells[k].0.overlays = o;
+    }
+
+    let mut sweeps: Vec<Sweep> = Vec::new();
+    let mut boots: Vec<Vec<Vec<CellResamples>>> = Vec::new();
+    let mut cells = cells.into_iter();
+    for tb in bins {
+        let (bin_cells, bin_boots): (Vec<Cell>, Vec<CellResamples>) =
+            cells.by_ref().take(variants.len()).unzip();
         let bin = BinResult {
             label: tb.label.clone(),
             x: tb.x,
             split: tb.split.clone(),
-            cells,
+            cells: bin_cells,
         };
-        match sweeps.iter_mut().find(|sw| sw.name == tb.sweep) {
-            Some(sw) => sw.bins.push(bin),
-            None => sweeps.push(Sweep {
-                name: tb.sweep.clone(),
-                axis: generate::sweep_axis(&tb.sweep),
-                bins: vec![bin],
-                pooled: Vec::new(),
-            }),
+        match sweeps.iter().position(|sw| sw.name == tb.sweep) {
+            Some(i) => {
+                sweeps[i].bins.push(bin);
+                boots[i].push(bin_boots);
+            }
+            None => {
+                sweeps.push(Sweep {
+                    name: tb.sweep.clone(),
+                    axis: generate::sweep_axis(&tb.sweep),
+                    bins: vec![bin],
+                    pooled: Vec::new(),
+                    breakdown: Vec::new(),
+                });
+                boots.push(vec![bin_boots]);
+            }
         }
     }
-    let mut paired = Vec::new();
-    for sw in &mut sweeps {
-        let pool_seed = derive_seed(boot, &format!("{}/all", sw.name));
-        sw.pooled = variants
-            .iter()
-            .map(|v| {
-                let cells: Vec<&Cell> = sw
-                    .bins
-                    .iter()
-                    .filter_map(|b| StudyResults::cell(b, v))
-                    .collect();
-                pooled_cell(v, &cells, b_n, pool_seed)
-            })
-            .collect();
-        for (a, b) in comparison_pairs(&variants) {
-            let rows_of = |v: &str, bin: Option<&BinResult>| -> Vec<InstanceResult> {
+
+    // Pooled cells, one per (sweep, variant), in parallel.
+    let pool_jobs: Vec<(usize, usize)> = (0..sweeps.len())
+        .flat_map(|si| (0..variants.len()).map(move |vi| (si, vi)))
+        .collect();
+    let pooled: Vec<Cell> = pool_jobs
+        .par_iter()
+        .map(|&(si, vi)| {
+            let sw = &sweeps[si];
+            let pool_seed = derive_seed(boot, &format!("{}/all", sw.name));
+            let cells: Vec<&Cell> = sw
+                .bins
+                .iter()
+                .filter_map(|b| StudyResults::cell(b, &variants[vi]))
+                .collect();
+            pooled_cell(&variants[vi], &cells, b_n, pool_seed)
+        })
+        .collect();
+    let mut pooled = pooled.into_iter();
+    for (sw, boots) in sweeps.iter_mut().zip(&boots) {
+        sw.pooled = pooled.by_ref().take(variants.len()).collect();
+        // The real datasets are categories, not an axis: no breakdown point.
+        if sw.name != generate::REAL_SWEEP {
+            sw.breakdown = breakdown::sweep_breakdowns(sw, &variants, boots);
+        }
+    }
+
+    // Paired tests: every (sweep, pair, bin or all, metric), in parallel, kept in that order.
+    let pairs = comparison_pairs(&variants);
+    let mut tests: Vec<(usize, usize, Option<usize>, Metric)> = Vec::new();
+    for (si, sw) in sweeps.iter().enumerate() {
+        for pi in 0..pairs.len() {
+            for bin in (0..sw.bins.len()).map(Some).chain(std::iter::once(None)) {
+                for m in [Metric::AddsAuc, Metric::AddsLt2cm, Metric::AdLt01d] {
+                    tests.push((si, pi, bin, m));
+                }
+            }
+        }
+    }
+    let paired: Vec<PairedTest> = tests
+        .par_iter()
+        .filter_map(|&(si, pi, bin, m)| {
+            let sw = &sweeps[si];
+            let (a, b) = &pairs[pi];
+            let rows_of = |v: &str| -> Vec<InstanceResult> {
                 match bin {
-                    Some(bin) => StudyResults::cell(bin, v)
+                    Some(k) => StudyResults::cell(&sw.bins[k], v)
                         .map(|c| c.instances.clone())
                         .unwrap_or_default(),
                     None => sw
@@ -347,36 +469,24 @@ pub fn collect(
                         .collect(),
                 }
             };
-            let bins: Vec<Option<&BinResult>> = sw
-                .bins
-                .iter()
-                .map(Some)
-                .chain(std::iter::once(None))
-                .collect();
-            for bin in bins {
-                let label = bin.map_or("all".to_string(), |b| b.label.clone());
-                for m in [Metric::AddsAuc, Metric::AddsLt2cm, Metric::AdLt01d] {
-                    let seed = derive_seed(
-                        boot,
-                        &format!("paired/{}/{label}/{a}/{b}/{}", sw.name, m.key()),
-                    );
-                    if let Some(t) = paired_test(
-                        &sw.name,
-                        &label,
-                        m,
-                        &a,
-                        &rows_of(&a, bin),
-                        &b,
-                        &rows_of(&b, bin),
-                        b_n,
-                        seed,
-                    ) {
-                        paired.push(t);
-                    }
-                }
-            }
-        }
-    }
+            let label = bin.map_or("all".to_string(), |k| sw.bins[k].label.clone());
+            let seed = derive_seed(
+                boot,
+                &format!("paired/{}/{label}/{a}/{b}/{}", sw.name, m.key()),
+            );
+            paired_test(
+                &sw.name,
+                &label,
+                m,
+                a,
+                &rows_of(a),
+                b,
+                &rows_of(b),
+                b_n,
+                seed,
+            )
+        })
+        .collect();
     Ok(StudyResults {
         schema: SCHEMA_VERSION,
         name: s.study.name.clone(),
@@ -391,6 +501,13 @@ pub fn collect(
         real_skipped: None,
         training: None,
     })
+}
+
+/// One split's scoring: every variant's rows (all GT instances of the split, in the study's
+/// variant order) and the overlay variant's estimates.
+struct SplitScores {
+    rows: Vec<Vec<InstanceResult>>,
+    overlay_ests: Option<Vec<bop::Estimate>>,
 }
 
 /// The learning curves of the run folder `run` (`None` when it has no logs).

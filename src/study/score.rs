@@ -2,16 +2,17 @@
 //! bin out; the random-pose baseline; the overlay pictures of a bin's best, median and worst
 //! case. Reads the dataset (ground truth, models, RGB); never runs the estimator.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 use anyhow::Context;
 use bico_dataset::bop::{Dataset, Estimate};
-use bico_dataset::eval::{self, InstanceErrors};
+use bico_dataset::eval::{self, EstRecord, EvalModel, GtRecord, InstanceErrors};
 use bico_dataset::Pose;
 use glam::{DMat3, DQuat, DVec3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use super::recipe::derive_seed;
 use super::results::{InstanceResult, Overlay};
@@ -47,23 +48,151 @@ pub fn diameters_m(ds: &Dataset) -> BTreeMap<u32, f64> {
         .unwrap_or_default()
 }
 
-/// Scores `ests` on `split` and keeps the instances in `filter`, as study rows.
-pub fn score_rows(
-    ds: &Dataset,
-    split: &str,
-    ests: &[Estimate],
-    filter: BinFilter,
-    diam: &BTreeMap<u32, f64>,
-) -> anyhow::Result<Vec<InstanceResult>> {
-    let report = eval::score_bop(ds, split, ests, None)
-        .with_context(|| format!("scoring split {split} of {}", ds.root().display()))?;
-    let sym = eval::default_symmetric_ids(ds);
-    Ok(report
-        .instances
-        .iter()
-        .filter(|r| filter.contains(r.visib_fract))
-        .map(|r| to_row(r, diam, &sym))
-        .collect())
+/// What an object's metric index is built from; two datasets whose object has the same key
+/// (bit for bit) share one index.
+#[derive(Debug, Clone, PartialEq)]
+struct ModelKey {
+    /// The metric points, as `f32` bits.
+    points: Vec<[u32; 3]>,
+    /// Diameter from `models_info.json`, millimetres (as bits).
+    diameter_mm: u64,
+    /// Scored with ADD-S inside ADD(-S).
+    symmetric: bool,
+}
+
+/// One split's ground truth as scoring records, with its dataset's conventions (symmetric
+/// objects, diameters); from [`Scorer::split`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SplitGt {
+    /// The GT instances, as [`eval::score_bop`] reads them.
+    pub gts: Vec<GtRecord>,
+    sym: Vec<u32>,
+    diam: BTreeMap<u32, f64>,
+    root: String,
+}
+
+/// The scoring state of a study, built once and shared by every dataset, split, variant and
+/// bin scored with it: each object's metric index (its point set with the k-d tree and the
+/// nearest-neighbour grid, the costly part). An index is built on first need and kept for every
+/// later dataset whose object has the same metric points, diameter and symmetry flag (the study's
+/// generated datasets all carry the same built-in models); an object that differs is rebuilt.
+/// [`eval::score_bop`] rebuilds every index on every call; the rows are the same (see the test
+/// `scorer_rows_equal_score_bop`).
+#[derive(Default)]
+pub struct Scorer {
+    models: BTreeMap<u32, EvalModel>,
+    keys: BTreeMap<u32, ModelKey>,
+    /// Indices built, for the record.
+    built: usize,
+}
+
+impl Scorer {
+    /// A scorer with no index yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// How many metric indices were built so far.
+    pub fn indices_built(&self) -> usize {
+        self.built
+    }
+
+    /// The ground truth of `split` of `ds` (as [`eval::score_bop`] reads it), after making the
+    /// index of every object in it that of `ds` (built in parallel where missing or different).
+    /// The rows of this split must be computed before the next dataset's `split` call.
+    pub fn split(&mut self, ds: &Dataset, split: &str) -> anyhow::Result<SplitGt> {
+        let root = ds.root().display().to_string();
+        let sp = ds
+            .split(split)
+            .with_context(|| format!("{root} has no split {split}"))?;
+        let mut gts = Vec::new();
+        for scene in sp.scenes() {
+            for &im_id in scene.frame_ids()? {
+                let info = scene.gt_info(im_id)?;
+                for (gt_id, g) in scene.gt(im_id)?.iter().enumerate() {
+                    gts.push(GtRecord {
+                        scene_id: scene.id(),
+                        im_id,
+                        gt_id: gt_id as u32,
+                        obj_id: g.obj_id,
+                        pose: g.pose,
+                        visib_fract: info.and_then(|i| i.get(gt_id)).map(|i| i.visib_fract),
+                    });
+                }
+            }
+        }
+        let sym = eval::default_symmetric_ids(ds);
+        let ids: BTreeSet<u32> = gts.iter().map(|g| g.obj_id).collect();
+        let keys: Vec<(u32, ModelKey, Vec<glam::Vec3>)> = ids
+            .into_par_iter()
+            .map(|id| -> anyhow::Result<_> {
+                let diameter_mm = ds
+                    .models_info()
+                    .and_then(|mi| mi.get(&id))
+                    .map(|m| m.diameter)
+                    .with_context(|| {
+                        format!(
+                            "{}: obj_id {id} appears in the ground truth of split {split} but \
+                             not in models_info.json",
+                            ds.models_info_path().display()
+                        )
+                    })?;
+                let pts = eval::metric_points(ds, id)
+                    .with_context(|| format!("metric points of obj_id {id} of {root}"))?;
+                let key = ModelKey {
+                    points: pts.iter().map(|p| p.to_array().map(f32::to_bits)).collect(),
+                    diameter_mm: diameter_mm.to_bits(),
+                    symmetric: sym.contains(&id),
+                };
+                Ok((id, key, pts))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        let stale: Vec<(u32, ModelKey, Vec<glam::Vec3>)> = keys
+            .into_iter()
+            .filter(|(id, key, _)| self.keys.get(id) != Some(key))
+            .collect();
+        let built: Vec<(u32, ModelKey, EvalModel)> = stale
+            .into_par_iter()
+            .map(|(id, key, pts)| -> anyhow::Result<_> {
+                let diameter_m = f64::from_bits(key.diameter_mm) * 1e-3;
+                let m = eval::eval_model(&pts, diameter_m, key.symmetric)
+                    .with_context(|| format!("{}", ds.model_path(id).display()))?;
+                Ok((id, key, m))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        self.built += built.len();
+        for (id, key, m) in built {
+            self.keys.insert(id, key);
+            self.models.insert(id, m);
+        }
+        Ok(SplitGt {
+            gts,
+            sym,
+            diam: diameters_m(ds),
+            root,
+        })
+    }
+
+    /// Matches `ests` to the split's ground truth and gives every GT instance's row, sorted by
+    /// (scene, image, gt id); a bin keeps the rows its filter contains.
+    pub fn rows(&self, split: &SplitGt, ests: &[Estimate]) -> anyhow::Result<Vec<InstanceResult>> {
+        let ests: Vec<EstRecord> = ests
+            .iter()
+            .map(|e| EstRecord {
+                scene_id: e.scene_id,
+                im_id: e.im_id,
+                obj_id: e.obj_id,
+                score: e.score,
+                pose: e.pose,
+            })
+            .collect();
+        let errors = eval::instance_errors(&split.gts, &ests, &self.models)
+            .with_context(|| format!("scoring {}", split.root))?;
+        Ok(errors
+            .iter()
+            .map(|r| to_row(r, &split.diam, &split.sym))
+            .collect())
+    }
 }
 
 fn finite(x: f64) -> Option<f64> {
@@ -307,6 +436,75 @@ pub fn write_overlays(
 mod tests {
     use super::*;
     use crate::study::stats::tests::synthetic_rows;
+
+    /// The real BOP datasets' folder: `$BICO_REAL_DATA`, else `../shared/data` when present.
+    fn real_data() -> Option<std::path::PathBuf> {
+        std::env::var_os("BICO_REAL_DATA")
+            .filter(|v| !v.is_empty())
+            .map(Into::into)
+            .or_else(|| {
+                let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+                p.is_dir().then_some(p)
+            })
+    }
+
+    /// The shared scorer gives the rows of the one-call `score_bop` path (the study's former
+    /// scoring: score the split, keep a bin's instances by their raw visible fraction, convert),
+    /// for every bin filter, with estimates that miss some instances and double others.
+    #[test]
+    fn scorer_rows_equal_score_bop() {
+        let Some(root) = real_data() else {
+            eprintln!("skipped: set BICO_REAL_DATA to the folder with ycbv/");
+            return;
+        };
+        let ds = Dataset::open(&root.join("ycbv")).unwrap();
+        let mut ests = random_estimates(&ds, "test", 3).unwrap();
+        let extra: Vec<Estimate> = ests
+            .iter()
+            .step_by(3)
+            .map(|e| Estimate {
+                score: 0.5,
+                pose: Pose::new(e.pose.r, e.pose.t + DVec3::new(0.01, 0.0, 0.0)),
+                ..*e
+            })
+            .collect();
+        ests.retain(|e| e.im_id % 4 != 1);
+        ests.extend(extra);
+        let diam = diameters_m(&ds);
+        let sym = eval::default_symmetric_ids(&ds);
+        let report = eval::score_bop(&ds, "test", &ests, None).unwrap();
+        let mut scorer = Scorer::new();
+        let split = scorer.split(&ds, "test").unwrap();
+        let built = scorer.indices_built();
+        assert!(built > 0);
+        let rows = scorer.rows(&split, &ests).unwrap();
+        // A second read of the split reuses every index and gives the same records.
+        assert_eq!(scorer.split(&ds, "test").unwrap(), split);
+        assert_eq!(scorer.indices_built(), built);
+        for filter in [
+            BinFilter::All,
+            BinFilter::Visib([0.0, 0.5]),
+            BinFilter::Visib([0.5, 1.0]),
+        ] {
+            let want: Vec<InstanceResult> = report
+                .instances
+                .iter()
+                .filter(|r| filter.contains(r.visib_fract))
+                .map(|r| to_row(r, &diam, &sym))
+                .collect();
+            let got: Vec<InstanceResult> = rows
+                .iter()
+                .filter(|r| filter.contains(r.visib_fract))
+                .cloned()
+                .collect();
+            assert!(!want.is_empty());
+            assert_eq!(got, want, "{filter:?}");
+        }
+        assert!(
+            rows.iter().any(|r| r.adds_m.is_none()),
+            "some instances missed"
+        );
+    }
 
     #[test]
     fn bin_filter_edges() {

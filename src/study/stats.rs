@@ -4,10 +4,10 @@
 //! Deterministic for a seed (the bootstrap draws from `ChaCha8Rng` streams, see
 //! `bico_dataset::metrics::bootstrap`). Never reads or writes files.
 
-use bico_dataset::metrics::{
-    auc_ycb, bootstrap_ci, fraction_below, median, paired_bootstrap_diff, ADDS_2CM_THRESHOLD_M,
-    YCB_AUC_MAX_M,
-};
+use bico_dataset::metrics::{auc_ycb, fraction_below, median, ADDS_2CM_THRESHOLD_M, YCB_AUC_MAX_M};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use super::results::{Cell, CellMetrics, InstanceResult, Interval, PairedTest};
 
@@ -106,58 +106,194 @@ impl Metric {
     }
 }
 
-fn interval(metric: Metric, rows: &[InstanceResult], resamples: usize, seed: u64) -> Interval {
+/// The draws of bootstrap resample `r` of a sample of `n` as counts per index: the same indices
+/// as `bico_dataset::metrics::bootstrap` draws (`ChaCha8Rng::seed_from_u64(seed)` on stream
+/// `r`, `n` uniform draws in `0..n`), so every interval equals the library's
+/// `bootstrap_ci` / `paired_bootstrap_diff` to the bit (tested below).
+fn resample_counts(n: usize, seed: u64, r: usize, counts: &mut Vec<u32>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(r as u64);
+    counts.clear();
+    counts.resize(n, 0);
+    for _ in 0..n {
+        counts[rng.random_range(0..n)] += 1;
+    }
+}
+
+/// A sample prepared for resampling: the values and the permutation that sorts them
+/// (`f64::total_cmp`). A resample is written out in sorted order, so the statistic's own sort
+/// (the AUC's, the median's) finds sorted input and takes linear time; every statistic here
+/// depends only on the multiset of values, so the result is the same as on the drawn order.
+struct SortedSample<'a> {
+    values: &'a [f64],
+    order: Vec<usize>,
+}
+
+impl<'a> SortedSample<'a> {
+    fn new(values: &'a [f64]) -> Self {
+        let mut order: Vec<usize> = (0..values.len()).collect();
+        order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+        Self { values, order }
+    }
+
+    /// The resample with `counts[i]` copies of value `i`, in ascending order, into `out`.
+    fn write(&self, counts: &[u32], out: &mut Vec<f64>) {
+        out.clear();
+        for &i in &self.order {
+            for _ in 0..counts[i] {
+                out.push(self.values[i]);
+            }
+        }
+    }
+}
+
+/// The 2.5 % and 97.5 % percentiles of `stats` with linear interpolation between order
+/// statistics (numpy's default), as the library's bootstrap intervals: NaNs sort last.
+fn percentile_interval(stats: &[f64]) -> (f64, f64) {
+    let mut sorted = stats.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    (
+        percentile_sorted(&sorted, 0.025),
+        percentile_sorted(&sorted, 0.975),
+    )
+}
+
+/// Percentile `q` in [0, 1] of sorted data, linear interpolation (numpy `method="linear"`).
+fn percentile_sorted(sorted: &[f64], q: f64) -> f64 {
+    let pos = q * (sorted.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    let frac = pos - lo as f64;
+    if lo == hi {
+        sorted[lo]
+    } else {
+        sorted[lo] + (sorted[hi] - sorted[lo]) * frac
+    }
+}
+
+/// The statistic of `metric` on each of `resamples` bootstrap resamples of `values` (index `r`
+/// is resample `r`), in parallel; deterministic for a seed whatever the thread count.
+pub fn resampled_stats(metric: Metric, values: &[f64], resamples: usize, seed: u64) -> Vec<f64> {
+    let sample = SortedSample::new(values);
+    (0..resamples)
+        .into_par_iter()
+        .map_init(
+            || (Vec::new(), Vec::with_capacity(values.len())),
+            |(counts, buf), r| {
+                resample_counts(values.len(), seed, r, counts);
+                sample.write(counts, buf);
+                metric.stat(buf)
+            },
+        )
+        .collect()
+}
+
+/// `metric`'s interval on `rows` and its resampled statistics (empty for an empty sample).
+fn interval(
+    metric: Metric,
+    rows: &[InstanceResult],
+    resamples: usize,
+    seed: u64,
+) -> (Interval, Vec<f64>) {
     let values = metric.values(rows);
     if values.is_empty() {
         // An empty cell: zeros with n = 0, which the report prints as a dash.
-        return Interval {
+        let empty = Interval {
             value: 0.0,
             lo: 0.0,
             hi: 0.0,
             n: 0,
         };
+        return (empty, Vec::new());
     }
     let value = metric.stat(&values);
-    let (lo, hi) =
-        bootstrap_ci(&values, |v| metric.stat(v), resamples.max(1), seed).unwrap_or((value, value));
-    Interval {
+    let stats = resampled_stats(metric, &values, resamples.max(1), seed);
+    let (lo, hi) = percentile_interval(&stats);
+    let iv = Interval {
         value,
         lo,
         hi,
         n: values.len(),
+    };
+    (iv, stats)
+}
+
+/// The bootstrap statistics behind a cell's intervals that the breakdown points reuse:
+/// resample `r` of each list is the cell's resample `r` (empty for an empty sample).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CellResamples {
+    /// ADD-S AUC of every resample.
+    pub adds_auc: Vec<f64>,
+    /// ADD(-S) < 0.1 d of every resample.
+    pub ad_lt_01d: Vec<f64>,
+}
+
+impl CellResamples {
+    /// The resampled statistics of `metric`, for the metrics kept (`None` for the others).
+    pub fn of(&self, metric: Metric) -> Option<&[f64]> {
+        match metric {
+            Metric::AddsAuc => Some(&self.adds_auc),
+            Metric::AdLt01d => Some(&self.ad_lt_01d),
+            _ => None,
+        }
     }
+}
+
+/// The summary of `rows` (one variant on one bin) with `resamples` bootstrap resamples, and the
+/// resampled statistics the breakdown points need.
+pub fn cell_metrics_with_resamples(
+    rows: &[InstanceResult],
+    resamples: usize,
+    seed: u64,
+) -> (CellMetrics, CellResamples) {
+    let matched: Vec<f64> = rows.iter().filter_map(|r| r.adds_m).collect();
+    let median_adds_m = (!matched.is_empty()).then(|| median(&matched));
+    let (adds_auc, auc_stats) = interval(Metric::AddsAuc, rows, resamples, seed);
+    let (ad_lt_01d, ad_stats) = interval(Metric::AdLt01d, rows, resamples, seed ^ 0x01d);
+    let m = CellMetrics {
+        n: rows.len(),
+        n_failed: rows.iter().filter(|r| r.adds_m.is_none()).count(),
+        adds_auc,
+        adds_lt_2cm: interval(Metric::AddsLt2cm, rows, resamples, seed ^ 0x2c).0,
+        ad_lt_01d,
+        nonsym_add_lt_01d: interval(Metric::NonsymAddLt01d, rows, resamples, seed ^ 0x4d01).0,
+        nonsym_re_median_deg: interval(Metric::NonsymReMedian, rows, resamples, seed ^ 0x8e).0,
+        median_adds_m,
+    };
+    let r = CellResamples {
+        adds_auc: auc_stats,
+        ad_lt_01d: ad_stats,
+    };
+    (m, r)
 }
 
 /// The summary of `rows` (one variant on one bin) with `resamples` bootstrap resamples.
+#[cfg(test)]
 pub fn cell_metrics(rows: &[InstanceResult], resamples: usize, seed: u64) -> CellMetrics {
-    let matched: Vec<f64> = rows.iter().filter_map(|r| r.adds_m).collect();
-    let median_adds_m = (!matched.is_empty()).then(|| median(&matched));
-    CellMetrics {
-        n: rows.len(),
-        n_failed: rows.iter().filter(|r| r.adds_m.is_none()).count(),
-        adds_auc: interval(Metric::AddsAuc, rows, resamples, seed),
-        adds_lt_2cm: interval(Metric::AddsLt2cm, rows, resamples, seed ^ 0x2c),
-        ad_lt_01d: interval(Metric::AdLt01d, rows, resamples, seed ^ 0x01d),
-        nonsym_add_lt_01d: interval(Metric::NonsymAddLt01d, rows, resamples, seed ^ 0x4d01),
-        nonsym_re_median_deg: interval(Metric::NonsymReMedian, rows, resamples, seed ^ 0x8e),
-        median_adds_m,
-    }
+    cell_metrics_with_resamples(rows, resamples, seed).0
 }
 
 /// A cell holding `rows` (sorted by scene, image, gt id so variants pair up).
-pub fn make_cell(
+pub fn make_cell(variant: &str, rows: Vec<InstanceResult>, resamples: usize, seed: u64) -> Cell {
+    make_cell_with_resamples(variant, rows, resamples, seed).0
+}
+
+/// [`make_cell`] with the resampled statistics of its intervals (for the breakdown points).
+pub fn make_cell_with_resamples(
     variant: &str,
     mut rows: Vec<InstanceResult>,
     resamples: usize,
     seed: u64,
-) -> Cell {
+) -> (Cell, CellResamples) {
     rows.sort_by_key(|r| (r.scene_id, r.im_id, r.gt_id));
-    Cell {
+    let (metrics, boot) = cell_metrics_with_resamples(&rows, resamples, seed);
+    let cell = Cell {
         variant: variant.to_string(),
-        metrics: cell_metrics(&rows, resamples, seed),
+        metrics,
         instances: rows,
         overlays: Vec::new(),
-    }
+    };
+    (cell, boot)
 }
 
 /// A cell pooling several cells' instances; the returned cell keeps no instance list.
@@ -202,7 +338,7 @@ pub fn paired_test(
     }
     let va = metric.values(&ra);
     let vb = metric.values(&rb);
-    let p = paired_bootstrap_diff(&va, &vb, |v| metric.stat(v), resamples.max(1), seed).ok()?;
+    let (diff, lo, hi) = paired_diff(metric, &va, &vb, resamples.max(1), seed)?;
     Some(PairedTest {
         sweep: sweep.to_string(),
         bin: bin.to_string(),
@@ -210,11 +346,47 @@ pub fn paired_test(
         a: a_name.to_string(),
         b: b_name.to_string(),
         n: ra.len(),
-        diff: p.diff,
-        lo: p.lo,
-        hi: p.hi,
-        significant: p.significant && ra.len() >= MIN_PAIRED_N,
+        diff,
+        lo,
+        hi,
+        significant: (lo > 0.0 || hi < 0.0) && ra.len() >= MIN_PAIRED_N,
     })
+}
+
+/// `(stat(a) − stat(b), lo, hi)`: the paired bootstrap of `bico_dataset`'s
+/// `paired_bootstrap_diff` (the same resamples, the same numbers), each resample written out in
+/// sorted order as in [`resampled_stats`]. `None` for empty or unequal samples.
+fn paired_diff(
+    metric: Metric,
+    a: &[f64],
+    b: &[f64],
+    resamples: usize,
+    seed: u64,
+) -> Option<(f64, f64, f64)> {
+    if a.len() != b.len() || a.is_empty() || resamples == 0 {
+        return None;
+    }
+    let (sa, sb) = (SortedSample::new(a), SortedSample::new(b));
+    let diffs: Vec<f64> = (0..resamples)
+        .into_par_iter()
+        .map_init(
+            || {
+                (
+                    Vec::new(),
+                    Vec::with_capacity(a.len()),
+                    Vec::with_capacity(b.len()),
+                )
+            },
+            |(counts, ba, bb), r| {
+                resample_counts(a.len(), seed, r, counts);
+                sa.write(counts, ba);
+                sb.write(counts, bb);
+                metric.stat(ba) - metric.stat(bb)
+            },
+        )
+        .collect();
+    let (lo, hi) = percentile_interval(&diffs);
+    Some((metric.stat(a) - metric.stat(b), lo, hi))
 }
 
 /// The fewest shared instances for which a paired difference may be called significant.
@@ -381,6 +553,43 @@ pub(crate) mod tests {
         assert!(c.windows(2).all(|w| w[0].1 <= w[1].1));
         assert_eq!(c[0].1, 0.0);
         assert!((c.last().unwrap().1 - 90.0).abs() < 1e-9);
+    }
+
+    /// The study's bootstrap (counts, sorted resamples) gives the library's intervals to the bit,
+    /// for every metric, with failures, ties and several seeds and sizes.
+    #[test]
+    fn bootstrap_equals_the_library_bit_for_bit() {
+        use bico_dataset::metrics::{bootstrap_ci, paired_bootstrap_diff};
+        for (n, seed) in [(1, 3), (7, 11), (40, 5), (133, 99)] {
+            let mut a = synthetic_rows(n, 0.012, 5, seed);
+            // Ties: a few identical errors.
+            for r in a.iter_mut().step_by(4) {
+                r.adds_m = r.adds_m.map(|_| 0.01);
+            }
+            let b = synthetic_rows(n, 0.03, 3, seed + 1);
+            for m in Metric::ALL {
+                let v = m.values(&a);
+                if v.is_empty() {
+                    continue;
+                }
+                let (iv, stats) = interval(m, &a, 150, seed);
+                let want = bootstrap_ci(&v, |x| m.stat(x), 150, seed).unwrap();
+                assert_eq!(
+                    (iv.lo.to_bits(), iv.hi.to_bits()),
+                    (want.0.to_bits(), want.1.to_bits()),
+                    "{m:?} n {n}"
+                );
+                assert_eq!(stats.len(), 150);
+                let vb = m.values(&b);
+                let got = paired_diff(m, &v, &vb, 150, seed).unwrap();
+                let want = paired_bootstrap_diff(&v, &vb, |x| m.stat(x), 150, seed).unwrap();
+                assert_eq!(
+                    (got.0.to_bits(), got.1.to_bits(), got.2.to_bits()),
+                    (want.diff.to_bits(), want.lo.to_bits(), want.hi.to_bits()),
+                    "{m:?} n {n}"
+                );
+            }
+        }
     }
 
     #[test]
