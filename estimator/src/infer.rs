@@ -272,6 +272,22 @@ pub fn infer_instance(
     opts: &InferOptions,
     shared_s: f64,
 ) -> Vec<InstanceOutcome> {
+    infer_instance_with_geometry(s, None, net_out, variants, opts, shared_s)
+}
+
+/// [`infer_instance`] with a separate geometry sample `geo` of the same instance for the
+/// network-free steps: `icp` runs on it, and `full+icp` refines on it, so neither depends on
+/// the network's N and M (`None`: both use `s`). `geo` has its own centroid; poses are moved
+/// between the two centred frames.
+pub fn infer_instance_with_geometry(
+    s: &InstanceSample,
+    geo: Option<&InstanceSample>,
+    net_out: Option<&NetOutputs>,
+    variants: &[Variant],
+    opts: &InferOptions,
+    shared_s: f64,
+) -> Vec<InstanceOutcome> {
+    let g = geo.unwrap_or(s);
     let parts = net_out.map(|o| parts(s, o));
     let mut bcm_s: Option<(Result<Vec<Pose32>, SolverError>, f64)> = None;
     let mut bcm_m: Option<(Result<Vec<Pose32>, SolverError>, f64)> = None;
@@ -285,11 +301,11 @@ pub fn infer_instance(
         .map(|v| {
             let t0 = Instant::now();
             if v.method == Method::Icp {
-                let model: Vec<Vec3> = (0..s.m_points()).map(|i| v3(&s.model_geo, i, 6)).collect();
-                let scene: Vec<Vec3> = (0..s.n_points()).map(|i| v3(&s.scene_geo, i, 6)).collect();
+                let model: Vec<Vec3> = (0..g.m_points()).map(|i| v3(&g.model_geo, i, 6)).collect();
+                let scene: Vec<Vec3> = (0..g.n_points()).map(|i| v3(&g.scene_geo, i, 6)).collect();
                 let r = icp(&model, None, &scene, &Pose::default(), &opts.icp)?;
                 return Ok(InstancePose {
-                    pose: to_camera(r.pose),
+                    pose: Pose::new(r.pose.r, r.pose.t + g.centroid),
                     seconds: shared_s + t0.elapsed().as_secs_f64(),
                     score: r.fitness,
                 });
@@ -339,7 +355,12 @@ pub fn infer_instance(
                 }
                 Method::FullIcp => {
                     let init = average_poses(&set, v.mode)?;
-                    refine_point_to_plane(s, &init, &opts.icp).unwrap_or(init)
+                    // Into `g`'s centred frame and back: x_g = x_s + c_s − c_g.
+                    let shift = s.centroid - g.centroid;
+                    let init_g = Pose::new(init.r, init.t + shift);
+                    refine_point_to_plane(g, &init_g, &opts.icp)
+                        .map(|p| Pose::new(p.r, p.t - shift))
+                        .unwrap_or(init)
                 }
                 _ => average_poses(&set, v.mode)?,
             };
@@ -468,6 +489,15 @@ pub fn estimate_split(
     present.dedup();
     let models = ModelCache::load(ds, &present, sample_cfg.m_points, opts.seed)?;
     let needs_net = variants.iter().any(|v| v.method.needs_net());
+    // With a network, `icp` and `full+icp` get their own geometry sample (`opts.icp_sample`),
+    // so the training-free baseline and the refinement do not depend on the network's N.
+    let geo_models =
+        match run {
+            Some(_) if variants.iter().any(|v| v.method.uses_own_geometry()) => Some(
+                ModelCache::load(ds, &present, opts.icp_sample.m_points, opts.seed)?,
+            ),
+            _ => None,
+        };
     let mut out: Vec<VariantEstimates> = variants
         .iter()
         .map(|&variant| VariantEstimates {
@@ -509,8 +539,28 @@ pub fn estimate_split(
             (true, Some((_, net))) => Some(forward_sample(net, &sample, &opts.device)),
             _ => None,
         };
+        // The same instance and seed as without a network, so `icp` gives the same poses
+        // with or without `--model`.
+        let geo = match &geo_models {
+            Some(gm) => Some(sample_instance(
+                ds,
+                inst,
+                class,
+                gm,
+                &opts.icp_sample,
+                mix(opts.seed, idx as u64),
+            )?),
+            None => None,
+        };
         let shared = t0.elapsed().as_secs_f64();
-        let results = infer_instance(&sample, net_out.as_ref(), variants, opts, shared);
+        let results = infer_instance_with_geometry(
+            &sample,
+            geo.as_ref(),
+            net_out.as_ref(),
+            variants,
+            opts,
+            shared,
+        );
         for ((v, r), tm) in out.iter_mut().zip(results).zip(times.iter_mut()) {
             match r {
                 Ok(r) => {

@@ -205,3 +205,64 @@ fn estimate_split_icp_without_a_model_and_counts_failures() {
     assert_eq!((r.no_valid_depth, r.variants[0].failures), (1, 1));
     assert!(r.variants[0].estimates.is_empty());
 }
+
+#[test]
+fn icp_samples_its_own_points_whatever_the_networks_n() {
+    let dir = tempfile::tempdir().unwrap();
+    crate::sample::tests::tiny_dataset(dir.path(), true);
+    let ds = Dataset::open(dir.path()).unwrap();
+    let device = Device::flex();
+    device.seed(9);
+    let opts = InferOptions {
+        icp_sample: SampleConfig {
+            n_points: 200,
+            m_points: 200,
+            ..InferOptions::default().icp_sample
+        },
+        ..InferOptions::default()
+    };
+    let v = [Variant::new(Method::Icp), Variant::new(Method::FullIcp)];
+    let alone = estimate_split(&ds, "test", None, &v[..1], &opts, &mut |_, _| {}).unwrap();
+    let alone = alone.variants[0].estimates[0].pose;
+    for n in [32, 64] {
+        let mut cfg = BicoNetConfig::small(1);
+        cfg.n_points = n;
+        cfg.m_points = n;
+        let net = BicoNet::new(&cfg, &device);
+        let manifest = RunManifest {
+            sample: SampleConfig {
+                n_points: n,
+                m_points: n,
+                ..opts.icp_sample.clone()
+            },
+            net: cfg,
+            objects: vec![1],
+            dataset: dir.path().to_path_buf(),
+            split_train: "test".into(),
+            split_val: "test".into(),
+            seed: 0,
+            epoch: 0,
+            best_epoch: None,
+            best_val_adds: None,
+        };
+        let r = estimate_split(
+            &ds,
+            "test",
+            Some((&manifest, &net)),
+            &v,
+            &opts,
+            &mut |_, _| {},
+        )
+        .unwrap();
+        // `icp` is the same pose as without a network, bit for bit: it never saw the N points.
+        assert_eq!(r.variants[0].estimates[0].pose, alone, "N = {n}");
+        // `full+icp` refines in the same camera frame: a finite pose near the observed
+        // surface (the cube's front face is at z = 0.48 m, its centre 2 cm behind).
+        let p = r.variants[1].estimates[0].pose;
+        assert!(
+            p.is_finite() && (p.t.z - 0.49).abs() < 0.05,
+            "N = {n}: {}",
+            p.t
+        );
+    }
+}

@@ -27,7 +27,8 @@ pub enum Method {
     Full,
     /// `full+icp`: the `full` pose refined by point-to-plane ICP of the model points (with
     /// their normals) to the observed points, what a practitioner runs after a network (the
-    /// paper's predecessors refine with ICP).
+    /// paper's predecessors refine with ICP). The refinement samples its own points
+    /// (`InferOptions::icp_sample`, 1,000 by default), not the network's N and M.
     FullIcp,
     /// `ransac`: least-squares RANSAC (Kabsch on 3-point sets) on the BCM-S and BCM-M
     /// correspondences together, instead of point pairs.
@@ -37,7 +38,9 @@ pub enum Method {
     /// `ransac-m`: RANSAC on the BCM-M correspondences only.
     RansacM,
     /// `icp`: no network: point-to-point ICP of the sampled model points to the observed
-    /// points, started at the observed centroid with the identity rotation.
+    /// points, started at the observed centroid with the identity rotation. It samples its
+    /// own points (`InferOptions::icp_sample`), with or without a network run, so the
+    /// baseline does not change with the network's N and M.
     Icp,
 }
 
@@ -79,6 +82,12 @@ impl Method {
     /// True when the method needs the network's outputs.
     pub fn needs_net(self) -> bool {
         self != Method::Icp
+    }
+
+    /// True when it runs on the instance's own geometry sample (`InferOptions::icp_sample`)
+    /// beside the network's: `icp`, and the refinement step of `full+icp`.
+    pub fn uses_own_geometry(self) -> bool {
+        matches!(self, Method::Icp | Method::FullIcp)
     }
 
     /// True when it uses T_PR.
