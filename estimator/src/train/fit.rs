@@ -432,6 +432,10 @@ pub fn fit(
                         let (v, _) = run_validation(m, epoch, done)?;
                         val_rows.push(v);
                         progress(TrainEvent::Validation { val: v });
+                        // Both logs so far, so a long epoch can be watched; a resume keeps
+                        // only the rows of completed epochs (`logs::read_log`).
+                        logs::write(&log_path, &logs::log_csv(&log_rows))?;
+                        logs::write(&val_path, &logs::val_csv(&val_rows))?;
                     }
                 }
             }
