@@ -191,7 +191,7 @@ fn tiny_study_end_to_end() {
     // the uninformed random pose (random rotation at a random depth point of the frame) by a
     // wide margin, and the centroid-anchored random rotation (`random`: it knows where the
     // object is, a strong baseline for ADD-S) by at least 2 points, which needs a trained
-    // network (measured in release: full 84.2, random 80.1, pose-reg 83.6; with 2 epochs on 16
+    // network (measured in release: full 86.6, random 80.1, pose-reg 85.3; with 2 epochs on 16
     // frames the ensemble lost to it, 78.9 against 80.1).
     let auc = |v: &str| {
         clean_cell(&r, v)["metrics"]["adds_auc"]["value"]

@@ -34,11 +34,16 @@ pub fn train_with(
         "paper" => NetSize::Paper,
         _ => NetSize::Small,
     };
-    if let Some(p) = s.train.points {
+    if s.train.points.is_some() || s.train.geo_scale.is_some() {
         let mut net = cfg.net_config(1);
-        net.n_points = p;
-        net.m_points = p;
-        net.k_points = (p / 2).max(1);
+        if let Some(p) = s.train.points {
+            net.n_points = p;
+            net.m_points = p;
+            net.k_points = (p / 2).max(1);
+        }
+        if let Some(g) = s.train.geo_scale {
+            net.geo_scale = g;
+        }
         cfg.net = NetSize::Custom(Box::new(net));
     }
     cfg.epochs = epochs;

@@ -208,6 +208,10 @@ pub struct TrainSettings {
     /// network configuration's (500 for `small`, 1000 for `paper`).
     #[serde(default)]
     pub points: Option<usize>,
+    /// The network's length unit (`BicoNetConfig::geo_scale`: xyz enters multiplied by it,
+    /// predicted coordinates leave divided by it); default: the configuration's (1).
+    #[serde(default)]
+    pub geo_scale: Option<f32>,
 }
 
 fn default_lr() -> f64 {
@@ -485,6 +489,11 @@ impl StudyRecipe {
                 return bad("train.points", format!("{p} is outside 16..4096"));
             }
         }
+        if let Some(g) = self.train.geo_scale {
+            if !(g.is_finite() && (1e-3..=1e4).contains(&g)) {
+                return bad("train.geo_scale", format!("{g} is outside 0.001..10000"));
+            }
+        }
         if !(16..=512).contains(&self.train.crop) {
             return bad(
                 "train.crop",
@@ -608,6 +617,16 @@ variants = ["pose-reg", "full", "icp"]
             ("epochs = 1", "epochs = 1\ncrop = 4", "train.crop"),
             ("epochs = 1", "epochs = 1\nlr = -0.1", "train.lr"),
             ("epochs = 1", "epochs = 1\npoints = 8", "train.points"),
+            (
+                "epochs = 1",
+                "epochs = 1\ngeo_scale = 0.0",
+                "train.geo_scale",
+            ),
+            (
+                "epochs = 1",
+                "epochs = 1\ngeo_scale = nan",
+                "train.geo_scale",
+            ),
             ("epochs = 1", "epochs = 1\nlr = nan", "train.lr"),
             ("\"icp\"]", "\"icp\", \"magic\"]", "evaluate.variants[3]"),
             (

@@ -134,9 +134,11 @@ fn unit_geo_scale() -> f32 {
     1.0
 }
 
-/// The `small` network's [`BicoNetConfig::geo_scale`] (see `docs/training.md` for the
-/// measurement that chose it).
-pub const SMALL_GEO_SCALE: f32 = 1.0;
+/// The `small` network's [`BicoNetConfig::geo_scale`]: xyz in units of 1/30 m, so an object's
+/// centred points span about ±1 instead of ±0.03 and are not drowned by the unit normals and the
+/// biases of the first layer. Chosen by a measured sweep over 1, 10, 30 and 100 (`docs/training.md`,
+/// "Third round").
+pub const SMALL_GEO_SCALE: f32 = 30.0;
 
 impl BicoNetConfig {
     /// The reference layer sizes (estimator-spec §3) for `n_classes` objects: about 36.36 M
@@ -211,6 +213,9 @@ impl BicoNetConfig {
         c.pose_s = [32, 64];
         c.global_m = [32, 32];
         c.head = [64, 32, 16];
+        // Metres: the unit tests' step counts and rates were set for it (at 30 the outputs'
+        // first steps are 30 times smaller in metres, so a 30-step overfit needs more steps).
+        c.geo_scale = 1.0;
         c
     }
 

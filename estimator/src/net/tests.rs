@@ -746,3 +746,53 @@ fn standardised_embedding_has_zero_mean_and_unit_spread_per_channel() {
         assert!((var - 1.0).abs() < 0.02, "variance {var}");
     }
 }
+
+/// `geo_scale` is a change of length unit and nothing else: the same weights at scale g₂ fed
+/// xyz multiplied by g₁/g₂ give the scale-g₁ network's coordinates and offsets times g₁/g₂ and
+/// the same normals and rotations.
+#[test]
+fn geo_scale_is_a_change_of_length_unit() {
+    let device = Device::flex();
+    let (g1, g2) = (1.0f32, 30.0f32);
+    let mut c1 = tiny();
+    c1.geo_scale = g1;
+    device.seed(4);
+    let n1 = BicoNet::new(&c1, &device);
+    // The same weights (a clone), another length unit.
+    let mut n2 = n1.clone();
+    n2.config.geo_scale = g2;
+    let batch = tiny_batch(&c1, 2, 9);
+    let mut scaled = batch.clone();
+    let k = g1 / g2;
+    for geo in [&mut scaled.scene_geo, &mut scaled.model_geo] {
+        for row in geo.chunks_mut(6) {
+            for v in &mut row[..3] {
+                *v *= k;
+            }
+        }
+    }
+    let a = run(&n1, &batch, &device);
+    let b = run(&n2, &scaled, &device);
+    let times = |t: Tensor<3>, f: f32| host(t).into_iter().map(|v| v * f).collect::<Vec<_>>();
+    let pairs = [
+        (times(a.bcm_s_coords, k), host(b.bcm_s_coords)),
+        (times(a.bcm_m_coords, k), host(b.bcm_m_coords)),
+        (times(a.pose_trans, k), host(b.pose_trans)),
+        (host(a.bcm_s_normals), host(b.bcm_s_normals)),
+        (host(a.bcm_m_normals), host(b.bcm_m_normals)),
+        (host(a.pose_quat), host(b.pose_quat)),
+    ];
+    for (i, (x, y)) in pairs.into_iter().enumerate() {
+        let scale = x.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+        let d = x
+            .iter()
+            .zip(&y)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            d < 1e-4 * scale.max(1.0),
+            "output {i}: differs by {d} (scale {scale})"
+        );
+        assert!(x.iter().any(|v| *v != 0.0), "output {i} is all zero");
+    }
+}

@@ -80,7 +80,8 @@ fn strided_pairs(
 }
 
 /// The index into `set` of the equivalent `gt ∘ S` nearest `est`: the smallest mean distance
-/// between `est x` and `(gt ∘ S) x` over `points` (model frame). 0 for an empty set.
+/// between `est x` and `(gt ∘ S) x` over up to [`SELECT_POINTS`] evenly strided `points`
+/// (model frame), like every choice here. 0 for an empty set.
 pub fn nearest_to_pose(gt: &Pose, set: &[Pose], est: &Pose, points: &[Vec3]) -> usize {
     if set.len() <= 1 {
         return 0;
@@ -195,8 +196,11 @@ mod tests {
         let est = wobble.compose(&gt.compose(&set[which]));
         let want = gt.compose(&set[which]);
         let got = gt.compose(&set[nearest_to_pose(&gt, &set, &est, &pts)]);
+        // Over the strided points the choice is made on (`SELECT_POINTS` of the 200): on all
+        // 200 a neighbouring step 1.14° away can be nearer by a hair.
         let d = |a: &Pose| {
             pts.iter()
+                .step_by(stride(pts.len()))
                 .map(|p| (a.apply(p.as_dvec3()) - est.apply(p.as_dvec3())).length())
                 .sum::<f64>()
         };
