@@ -375,8 +375,10 @@ pub fn infer_instance_with_geometry(
 }
 
 /// The point-to-plane ICP refinement of `full+icp`: the sampled model points with their
-/// normals against the observed points, from `init` (centred frame), pairs within 2 cm (or
-/// the configured distance if smaller). `None` when ICP fails (then the unrefined pose
+/// normals against the observed points, from `init` (centred frame), coarse to fine: first with
+/// pairs within the configured distance (the `icp` baseline's, 10 cm in a study), which can
+/// still pull in a wrong axis or a centroid a few centimetres off, then within 2 cm (or the
+/// configured distance if smaller). `None` when both stages fail (then the unrefined pose
 /// stands).
 fn refine_point_to_plane(s: &InstanceSample, init: &Pose, icp_cfg: &IcpConfig) -> Option<Pose> {
     let m = s.m_points();
@@ -391,20 +393,25 @@ fn refine_point_to_plane(s: &InstanceSample, init: &Pose, icp_cfg: &IcpConfig) -
         })
         .collect();
     let scene: Vec<Vec3> = (0..s.n_points()).map(|i| v3(&s.scene_geo, i, 6)).collect();
-    let cfg = IcpConfig {
-        metric: crate::baseline::IcpMetric::PointToPlane,
-        max_correspondence_m: icp_cfg
-            .max_correspondence_m
-            .min(REFINE_MAX_CORRESPONDENCE_M),
-        ..*icp_cfg
+    let stage = |from: &Pose, max_correspondence_m: f32| {
+        let cfg = IcpConfig {
+            metric: crate::baseline::IcpMetric::PointToPlane,
+            max_correspondence_m,
+            ..*icp_cfg
+        };
+        icp(&model, Some(&normals), &scene, from, &cfg)
+            .ok()
+            .map(|r| r.pose)
+            .filter(|p| p.is_finite())
     };
-    icp(&model, Some(&normals), &scene, init, &cfg)
-        .ok()
-        .map(|r| r.pose)
-        .filter(|p| p.is_finite())
+    let fine = icp_cfg
+        .max_correspondence_m
+        .min(REFINE_MAX_CORRESPONDENCE_M);
+    let coarse = stage(init, icp_cfg.max_correspondence_m);
+    stage(coarse.as_ref().unwrap_or(init), fine).or(coarse)
 }
 
-/// Pair distance of the `full+icp` refinement, metres: it starts near the answer.
+/// Pair distance of the fine stage of the `full+icp` refinement, metres.
 pub const REFINE_MAX_CORRESPONDENCE_M: f32 = 0.02;
 
 /// One variant's estimates over a split.

@@ -26,7 +26,8 @@ pub enum Method {
     /// `full` (default): T_PR ∪ T_BCM-S ∪ T_BCM-M, the paper's final pose.
     Full,
     /// `full+icp`: the `full` pose refined by point-to-plane ICP of the model points (with
-    /// their normals) to the observed points, what a practitioner runs after a network (the
+    /// their normals) to the observed points, coarse to fine (the `icp` pair distance, then
+    /// 2 cm), what a practitioner runs after a network (the
     /// paper's predecessors refine with ICP). The refinement samples its own points
     /// (`InferOptions::icp_sample`, 1,000 by default), not the network's N and M.
     FullIcp,
