@@ -105,9 +105,18 @@ pub enum Command {
     /// sweeps, then write DIR/results.json and the report DIR/report/ (tables with bootstrap
     /// intervals, plots, overlay pictures). Finished stages are skipped on a rerun.
     ///
+    /// Bring your own estimator: `--export-bop DIR` writes every test split as a BOP dataset
+    /// (DIR/<split id>/, each with a README, test_targets_bop19.json, a BOP19 results-CSV
+    /// template and bico's own estimates where evaluated) after running only the generate
+    /// stages; the recipe's [[evaluate.external]] entries (name = "mine",
+    /// path = "results/mine_{split}.csv") then score your CSVs like bico's variants. Adding or
+    /// changing them in an existing study folder reruns only the score and report stages.
+    /// See docs/study.md.
+    ///
     /// Example: bico study --recipe scenes/study-quick.toml --out study-out
     ///          bico study --report-only study-out
     ///          bico study --compare study-a study-b --out cmp
+    ///          bico study --recipe scenes/study-quick.toml --out study-out --export-bop bop-export
     Study {
         /// The study recipe (TOML).
         #[arg(long, required_unless_present_any = ["report_only", "compare"])]
@@ -121,6 +130,11 @@ pub enum Command {
         /// Put two studies side by side (each a study folder or its results.json).
         #[arg(long, num_args = 2, value_names = ["A", "B"], conflicts_with = "recipe")]
         compare: Option<Vec<PathBuf>>,
+        /// Export the study's test splits as BOP datasets into DIR (one folder per split, with
+        /// a README of the layout and a results-CSV template) and stop: only the generate
+        /// stages run (or are reused from --out).
+        #[arg(long, value_name = "DIR", requires = "recipe", conflicts_with_all = ["report_only", "compare"])]
+        export_bop: Option<PathBuf>,
         /// Folder of real BOP datasets for the recipe's [real] sim-to-real section (default:
         /// $BICO_REAL_DATA; without either, that section is skipped with a message).
         #[arg(long, value_name = "DIR")]

@@ -2,7 +2,9 @@
 //! report, run as the binary does. Checks that the report, plots and results.json exist, every
 //! number is finite, the ensemble beats the random-pose baseline on the clean bin, a rerun skips
 //! every finished stage with identical numbers, a second independent run gives the same
-//! numbers, `--report-only` and `--compare` work.
+//! numbers, `--report-only` and `--compare` work, the mask-quality sweep gives the masks the
+//! IoU its level says, and bico's ICP estimates exported with `--export-bop` and imported as an
+//! external estimator give the figures of the `icp` variant.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -16,8 +18,9 @@ fn scenes() -> PathBuf {
 }
 
 /// Two objects, 128x96 images, 64 training frames, 2 occlusion bins and one noise sweep of two
-/// levels, 4 frames each; eight epochs of the small network at 64 points (about 300 steps:
-/// enough to beat the centroid-anchored random rotation on ADD-S).
+/// levels, 4 frames each, one mask-quality sweep (half the mask wrong) on 3 frames; eight epochs
+/// of the small network at 64 points (about 300 steps: enough to beat the centroid-anchored
+/// random rotation on ADD-S).
 fn tiny_recipe(dir: &Path) -> PathBuf {
     let s = scenes();
     let text = format!(
@@ -46,6 +49,13 @@ frames = 4
 name = "kinect_axial"
 model = {{ model = "kinect_v1", lateral_base_px = 0.0, lateral_angle_px = 0.0 }}
 levels = [0.0, 3.0]
+
+[masks]
+frames = 3
+
+[[masks.sweeps]]
+kind = "wrong"
+levels = [0.0, 0.5]
 
 [train]
 epochs = 8
@@ -308,4 +318,243 @@ fn tiny_study_end_to_end() {
     let text = String::from_utf8(o.stdout).unwrap();
     assert!(text.contains("The recipes are identical"));
     assert!(cmp.join("compare.md").is_file() && cmp.join("compare.json").is_file());
+
+    mask_sweep_checks(&out, &first);
+    external_round_trip(tmp.path(), &recipe, &out);
+}
+
+fn png_mask(p: &Path) -> Vec<bool> {
+    let img = image::open(p)
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        .to_luma8();
+    img.as_raw().iter().map(|&v| v != 0).collect()
+}
+
+/// The mask-quality sweep: the estimator's copy has the scenes' true ground truth (the same
+/// scene_gt.json and scene_gt_info.json) and perturbed masks whose IoU with the true ones is the
+/// level's (1 - f) / (1 + f), as recorded in results.json and the report.
+fn mask_sweep_checks(out: &Path, r: &serde_json::Value) {
+    let sw = r["sweeps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "mask_wrong")
+        .expect("a mask_wrong sweep");
+    let ious: Vec<f64> = sw["bins"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["mask_iou"].as_f64().expect("mask_iou of every bin"))
+        .collect();
+    assert_eq!(ious[0], 1.0);
+    // (1 - f) / (1 + f) = 1/3 at f = 0.5, up to each small mask's rounding of f |M| pixels
+    // (checked exactly per mask below).
+    assert!(
+        (ious[1] - 1.0 / 3.0).abs() < 0.05,
+        "IoU at 50 % wrong: {}",
+        ious[1]
+    );
+    assert_eq!(sw["bins"][1]["label"], "50 % wrong");
+    let md = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(md.contains("mean IoU of the given mask with the true one"));
+
+    let (src, given) = (
+        out.join("data/masks/test/000000"),
+        out.join("data/mask_wrong/test_mask1/000000"),
+    );
+    for f in ["scene_gt.json", "scene_gt_info.json", "scene_camera.json"] {
+        assert_eq!(
+            std::fs::read(src.join(f)).unwrap(),
+            std::fs::read(given.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    let mut checked = 0;
+    for e in std::fs::read_dir(src.join("mask_visib")).unwrap() {
+        let name = e.unwrap().file_name();
+        let truth = png_mask(&src.join("mask_visib").join(&name));
+        let g = png_mask(&given.join("mask_visib").join(&name));
+        let total = truth.iter().filter(|&&b| b).count();
+        if total == 0 {
+            continue;
+        }
+        // n = round(f |M|) pixels dropped and as many added: IoU (|M| - n) / (|M| + n).
+        let n = (0.5 * total as f64).round() as usize;
+        let inter = truth.iter().zip(&g).filter(|(a, b)| **a && **b).count();
+        let union = truth.iter().zip(&g).filter(|(a, b)| **a || **b).count();
+        assert_eq!((inter, union), (total - n, total + n), "{name:?}");
+        assert_eq!(g.iter().filter(|&&b| b).count(), total, "{name:?}");
+        // Level 0 is the true mask itself.
+        let g0 = png_mask(
+            &out.join("data/mask_wrong/test_mask0/000000/mask_visib")
+                .join(&name),
+        );
+        assert_eq!(g0, truth);
+        checked += 1;
+    }
+    assert!(checked > 0);
+}
+
+/// A sweep's cells of `variant`, bin by bin, then pooled, without the variant's name.
+fn variant_figures(r: &serde_json::Value, variant: &str) -> Vec<serde_json::Value> {
+    let mut out = Vec::new();
+    for sw in r["sweeps"].as_array().unwrap() {
+        let cells = sw["bins"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|b| b["cells"].as_array().unwrap())
+            .chain(sw["pooled"].as_array().unwrap())
+            .chain(sw["breakdown"].as_array().into_iter().flatten());
+        for c in cells.filter(|c| c["variant"] == variant) {
+            let mut c = c.clone();
+            c["variant"] = "".into();
+            // Overlay pictures are drawn for the overlay variant alone.
+            c.as_object_mut().unwrap().remove("overlays");
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// `--export-bop` writes every study split as a BOP dataset with bico's own estimates; those of
+/// `icp`, imported as the external estimator `icp-ext`, score exactly as the `icp` variant (every
+/// cell, pooled cell and breakdown point), with only the score and report stages rerun. A CSV
+/// row naming a scene the study does not have, and a file for a split it does not have, are
+/// errors naming the file.
+fn external_round_trip(tmp: &Path, recipe: &Path, out: &Path) {
+    let export = tmp.join("export");
+    let o = bico()
+        .args(["study", "--recipe"])
+        .arg(recipe)
+        .arg("--out")
+        .arg(out)
+        .arg("--export-bop")
+        .arg(&export)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let readme = std::fs::read_to_string(export.join("README.md")).unwrap();
+    for id in [
+        "occlusion-test",
+        "noise_kinect_axial-test_noise1",
+        "mask_wrong-test_mask1",
+    ] {
+        assert!(readme.contains(id), "{id} in the export's README");
+        let d = export.join(id);
+        assert!(d.join("README.md").is_file() && d.join("test_targets_bop19.json").is_file());
+        assert!(d.join("test/000000/scene_gt.json").is_file() && d.join("camera.json").is_file());
+        let template = std::fs::read_to_string(d.join("results_template.csv")).unwrap();
+        assert!(template.starts_with("scene_id,im_id,obj_id,score,R,t,time\n"));
+        assert!(template.lines().count() > 1);
+        assert!(d.join("bico/icp.csv").is_file());
+    }
+    // The exported mask split carries the perturbed masks the estimators are given.
+    let given = out.join("data/mask_wrong/test_mask1/000000/mask_visib");
+    let name = std::fs::read_dir(&given)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .file_name();
+    assert_eq!(
+        std::fs::read(
+            export
+                .join("mask_wrong-test_mask1/test/000000/mask_visib")
+                .join(&name)
+        )
+        .unwrap(),
+        std::fs::read(given.join(&name)).unwrap()
+    );
+
+    let base = std::fs::read_to_string(recipe).unwrap();
+    let with_external = |path: &str| {
+        let p = tmp.join("with_external.toml");
+        std::fs::write(
+            &p,
+            format!("{base}\n[[evaluate.external]]\nname = \"icp-ext\"\npath = \"{path}\"\n"),
+        )
+        .unwrap();
+        p
+    };
+    let study = |p: &Path| {
+        bico()
+            .args(["study", "--recipe"])
+            .arg(p)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+
+    // A row naming a scene the study does not have.
+    let bad = tmp.join("bad");
+    for id in std::fs::read_dir(&export).unwrap() {
+        let id = id.unwrap().file_name().to_string_lossy().into_owned();
+        let f = export.join(&id).join("bico/icp.csv");
+        if f.is_file() {
+            std::fs::create_dir_all(bad.join(&id)).unwrap();
+            let mut text = std::fs::read_to_string(&f).unwrap();
+            if id == "occlusion-test" {
+                text.push_str("77,0,1,1,1 0 0 0 1 0 0 0 1,0 0 500,-1\n");
+            }
+            std::fs::write(bad.join(&id).join("icp.csv"), text).unwrap();
+        }
+    }
+    let o = study(&with_external("bad/{split}/icp.csv"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("bad/occlusion-test/icp.csv")
+            && err.contains("line")
+            && err.contains("scene_id 77"),
+        "{err}"
+    );
+    // A file for a split the study does not have.
+    std::fs::remove_file(bad.join("occlusion-test/icp.csv")).unwrap();
+    std::fs::create_dir_all(bad.join("occlusoin-test")).unwrap();
+    std::fs::copy(
+        export.join("occlusion-test/bico/icp.csv"),
+        bad.join("occlusoin-test/icp.csv"),
+    )
+    .unwrap();
+    let o = study(&with_external("bad/{split}/icp.csv"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("occlusoin-test") && err.contains("does not have"),
+        "{err}"
+    );
+
+    // The round trip.
+    let o = study(&with_external("export/{split}/bico/icp.csv"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = read_json(&out.join("results.json"));
+    assert!(r["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["stage"] != "score" && s["stage"] != "report")
+        .all(|s| s["skipped"] == true));
+    let variants: Vec<&str> = r["variants"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(variants.contains(&"icp-ext"));
+    let (icp, ext) = (variant_figures(&r, "icp"), variant_figures(&r, "icp-ext"));
+    assert!(icp.len() > 10);
+    assert_eq!(ext, icp);
+    // Its paired test against icp finds no difference.
+    let pair = r["paired"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["a"] == "icp-ext" && p["b"] == "icp")
+        .expect("a paired test of icp-ext against icp");
+    assert_eq!(pair["diff"].as_f64(), Some(0.0), "{pair}");
+    assert_eq!(pair["significant"], false);
+    let md = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(md.contains("External estimators") && md.contains("icp-ext"));
 }

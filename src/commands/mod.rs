@@ -54,12 +54,14 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
             out,
             report_only,
             compare,
+            export_bop,
             real_data,
         } => study::run(
             recipe.as_deref(),
             out.as_deref(),
             report_only.as_deref(),
             compare.as_deref(),
+            export_bop.as_deref(),
             real_data.as_deref(),
         ),
         Command::Generate {

@@ -17,12 +17,13 @@ fn results_path(p: &Path) -> PathBuf {
     }
 }
 
-/// Dispatches the three forms of `bico study`.
+/// Dispatches the forms of `bico study`.
 pub fn run(
     recipe: Option<&Path>,
     out: Option<&Path>,
     report_only: Option<&Path>,
     compare_dirs: Option<&[PathBuf]>,
+    export_bop: Option<&Path>,
     real_data: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
     if let Some([a, b]) = compare_dirs {
@@ -51,6 +52,12 @@ pub fn run(
     let (Some(recipe), Some(out)) = (recipe, out) else {
         anyhow::bail!("bico study needs --recipe and --out (or --report-only / --compare)");
     };
+    if let Some(dir) = export_bop {
+        let ids = crate::study::run::export_study(recipe, out, dir, real_data)?;
+        eprintln!("exported {} study splits as BOP datasets", ids.len());
+        println!("{}", dir.join("README.md").display());
+        return Ok(ExitCode::SUCCESS);
+    }
     crate::study::run::run_study(recipe, out, real_data)?;
     println!("{}", out.join("report").join("report.md").display());
     Ok(ExitCode::SUCCESS)

@@ -274,6 +274,7 @@ pub fn render_markdown(r: &StudyResults) -> String {
             .join(", ")
     );
 
+    external_note(&mut s, r);
     let _ = writeln!(
         s,
         "## Stage times\n\n| stage | seconds | note |\n|---|---:|---|"
@@ -390,6 +391,7 @@ pub fn render_markdown(r: &StudyResults) -> String {
             );
         } else {
             let _ = writeln!(s, "## Sweep `{}`: {}\n", sw.name, sw.axis);
+            mask_quality_table(&mut s, sw);
         }
         for m in Metric::ALL {
             if real {
@@ -471,6 +473,49 @@ pub fn render_markdown(r: &StudyResults) -> String {
 }
 
 /// Whether `sw` is the sim-to-real section (one bin per real dataset).
+/// The estimators of `[[evaluate.external]]`, when the recipe has any.
+fn external_note(s: &mut String, r: &StudyResults) {
+    let Some(ext) = r.recipe["evaluate"]["external"].as_array() else {
+        return;
+    };
+    let list: Vec<String> = ext
+        .iter()
+        .map(|e| {
+            format!(
+                "`{}` (`{}`)",
+                e["name"].as_str().unwrap_or("?"),
+                e["path"].as_str().unwrap_or("?")
+            )
+        })
+        .collect();
+    if !list.is_empty() {
+        let _ = writeln!(
+            s,
+            "External estimators, read from BOP19 results CSVs (`{{split}}` is each study split's \
+             id) and scored exactly as bico's variants: {}.\n",
+            list.join(", ")
+        );
+    }
+}
+
+/// A mask-quality sweep's levels in physical units with the measured IoU of the given masks.
+fn mask_quality_table(s: &mut String, sw: &Sweep) {
+    if sw.bins.iter().all(|b| b.mask_iou.is_none()) {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "Every estimator is given these masks instead of the true visible masks; scoring uses the \
+         true ground truth.\n\n| level | split | mean IoU of the given mask with the true one |\n\
+         |---|---|---:|"
+    );
+    for b in &sw.bins {
+        let iou = b.mask_iou.map_or("–".to_string(), |v| format!("{v:.3}"));
+        let _ = writeln!(s, "| {} | {} | {iou} |", b.label, b.split);
+    }
+    s.push('\n');
+}
+
 fn is_real(sw: &Sweep) -> bool {
     sw.name == crate::study::generate::REAL_SWEEP
 }

@@ -42,6 +42,7 @@ pub fn synthetic_results(seed_salt: u64) -> StudyResults {
                     x,
                     split: format!("test_{name}_{k}"),
                     cells,
+                    mask_iou: None,
                 }
             })
             .collect();

@@ -10,6 +10,7 @@ use anyhow::{bail, Context};
 use bico_generator::job::{self, JobOptions};
 use bico_generator::recipe::{ObjectSpec, Recipe, SweepTarget};
 
+use super::masks;
 use super::recipe::{derive_seed, StudyRecipe};
 use super::score::BinFilter;
 
@@ -41,6 +42,9 @@ pub struct TestBin {
     pub split: String,
     /// Instances of the split in this bin.
     pub filter: BinFilter,
+    /// Mask-quality sweeps: the measured mean IoU of the given masks with the true ones (from
+    /// the sweep's `mask_quality.json`, once built).
+    pub mask_iou: Option<f64>,
 }
 
 fn load_base(study_file: &Path, rel: &Path, key: &str) -> anyhow::Result<(Recipe, PathBuf)> {
@@ -144,6 +148,26 @@ pub fn targets(
             });
         }
     }
+    if let Some(m) = &s.masks {
+        let rel = m
+            .recipe
+            .as_ref()
+            .or(s.noise.recipe.as_ref())
+            .context("masks.recipe: required without noise.recipe")?;
+        let (mut r, file) = load_base(study_file, rel, "masks.recipe")?;
+        apply_study(&mut r, s, "generate_masks", m.frames, masks::SOURCE_SPLIT);
+        // Clean sensor: the masks are the only thing that degrades along these sweeps.
+        r.compose.occlusion = None;
+        r.sensor.depth.clear();
+        r.sensor.rgb.clear();
+        r.sensor.noise_levels.clear();
+        out.push(GenTarget {
+            name: "masks".into(),
+            recipe: r,
+            file,
+            dir: mask_source_dir(data_dir),
+        });
+    }
     Ok(out)
 }
 
@@ -158,6 +182,7 @@ pub fn test_bins(s: &StudyRecipe, data_dir: &Path) -> Vec<TestBin> {
             dir: data_dir.join("occlusion"),
             split: "test".into(),
             filter: BinFilter::Visib([lo, hi]),
+            mask_iou: None,
         });
     }
     for sw in &s.noise.sweeps {
@@ -169,15 +194,56 @@ pub fn test_bins(s: &StudyRecipe, data_dir: &Path) -> Vec<TestBin> {
                 dir: data_dir.join(format!("noise_{}", sw.name)),
                 split: format!("test_noise{k}"),
                 filter: BinFilter::All,
+                mask_iou: None,
+            });
+        }
+    }
+    for sw in s.masks.iter().flat_map(|m| m.effective_sweeps()) {
+        let dir = mask_sweep_dir(data_dir, sw.name());
+        let quality = masks::read_quality(&dir).ok();
+        for (k, l) in sw.levels().into_iter().enumerate() {
+            out.push(TestBin {
+                sweep: mask_sweep_name(sw.name()),
+                label: masks::level_label(sw.kind, l),
+                x: masks::axis_x(sw.kind, l),
+                dir: dir.clone(),
+                split: masks::level_split(k),
+                filter: BinFilter::All,
+                mask_iou: quality
+                    .as_ref()
+                    .and_then(|q| q.levels.get(k))
+                    .and_then(|q| q.mean_iou),
             });
         }
     }
     out
 }
 
-/// Axis label of a sweep.
-pub fn sweep_axis(sweep: &str) -> String {
-    if sweep == "occlusion" {
+/// The dataset folder of the clean scenes of the mask-quality sweeps.
+pub fn mask_source_dir(data_dir: &Path) -> PathBuf {
+    data_dir.join("masks")
+}
+
+/// The dataset folder of mask-quality sweep `name` (one split per level).
+pub fn mask_sweep_dir(data_dir: &Path, name: &str) -> PathBuf {
+    data_dir.join(mask_sweep_name(name))
+}
+
+/// The sweep (and dataset folder) name of mask-quality sweep `name`.
+pub fn mask_sweep_name(name: &str) -> String {
+    format!("mask_{name}")
+}
+
+/// Axis label of a sweep of study `s`.
+pub fn sweep_axis(s: &StudyRecipe, sweep: &str) -> String {
+    let mask = s
+        .masks
+        .iter()
+        .flat_map(|m| m.effective_sweeps())
+        .find(|m| mask_sweep_name(m.name()) == sweep);
+    if let Some(m) = mask {
+        masks::axis(m.kind)
+    } else if sweep == "occlusion" {
         "occlusion (1 - visib_fract), %".into()
     } else if sweep == REAL_SWEEP {
         "real dataset (sim-to-real)".into()
@@ -301,6 +367,7 @@ pub fn real_bins(
             dir: dir.clone(),
             split: rs.split.clone(),
             filter: BinFilter::All,
+            mask_iou: None,
         })
         .collect()
 }

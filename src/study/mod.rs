@@ -5,7 +5,9 @@
 
 pub mod breakdown;
 pub mod estimate;
+pub mod external;
 pub mod generate;
+pub mod masks;
 pub mod recipe;
 pub mod results;
 pub mod run;

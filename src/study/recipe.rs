@@ -55,6 +55,9 @@ pub struct StudyRecipe {
     /// `[noise]`: the noise sweeps.
     #[serde(default)]
     pub noise: NoiseSweeps,
+    /// `[masks]`: the optional mask-quality sweeps (the estimator is given a perturbed mask).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub masks: Option<MaskSweeps>,
     /// `[train]`: the network training.
     pub train: TrainSettings,
     /// `[evaluate]`: variants and report options.
@@ -166,6 +169,128 @@ pub struct NoiseSweep {
     pub levels: Vec<f32>,
 }
 
+/// `[masks]`: the mask-quality sweeps. The test scenes (clean sensor, no occlusion targeting)
+/// are generated once; each sweep level is a copy of them whose `mask_visib` images (what the
+/// estimator reads as the segmentation) are perturbed, while the ground truth used for scoring
+/// (poses, visible fractions) stays the true one. Without `sweeps`, the four default sweeps of
+/// [`MaskSweeps::effective_sweeps`] run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaskSweeps {
+    /// Generator recipe of the test scenes, relative to the study recipe's folder; default:
+    /// `noise.recipe` (one of the two is required).
+    #[serde(default)]
+    pub recipe: Option<PathBuf>,
+    /// Frames (the same frames at every level, so results pair up); default 20.
+    #[serde(default = "default_mask_frames")]
+    pub frames: usize,
+    /// The sweeps; empty or absent: the defaults.
+    #[serde(default)]
+    pub sweeps: Vec<MaskSweep>,
+}
+
+fn default_mask_frames() -> usize {
+    20
+}
+
+/// `[[masks.sweeps]]`: one kind of mask error at several levels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaskSweep {
+    /// Short name (file names, tables); default: the kind (`erode`).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// What goes wrong.
+    pub kind: MaskKind,
+    /// Levels in the kind's unit (whole pixels for `erode`, `dilate`, `shift`; a fraction in
+    /// [0, 1) for `wrong`); default: [`MaskKind::default_levels`]. Include 0 (the true mask)
+    /// for a clean reference and a breakdown point.
+    #[serde(default)]
+    pub levels: Vec<f64>,
+}
+
+impl MaskSweep {
+    /// The sweep's name: `name`, else the kind's.
+    pub fn name(&self) -> &str {
+        self.name.as_deref().unwrap_or(self.kind.key())
+    }
+
+    /// The levels: `levels`, else the kind's defaults.
+    pub fn levels(&self) -> Vec<f64> {
+        if self.levels.is_empty() {
+            self.kind.default_levels().to_vec()
+        } else {
+            self.levels.clone()
+        }
+    }
+}
+
+/// The kinds of mask error a segmenter makes (`crate::study::masks` applies them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MaskKind {
+    /// Erosion by a disc of radius `level` pixels (the mask misses the object's rim).
+    Erode,
+    /// Dilation by a disc of radius `level` pixels (the mask bleeds into the background).
+    Dilate,
+    /// Translation by `level` pixels along one image axis, the direction drawn per instance.
+    Shift,
+    /// A fraction `level` of the mask's pixels wrong: that many object pixels (a slice cut off
+    /// along a random direction) are dropped and as many background pixels next to the mask are
+    /// added, so the IoU with the true mask is (1 − level) / (1 + level).
+    Wrong,
+}
+
+impl MaskKind {
+    /// Recipe spelling.
+    pub fn key(self) -> &'static str {
+        match self {
+            MaskKind::Erode => "erode",
+            MaskKind::Dilate => "dilate",
+            MaskKind::Shift => "shift",
+            MaskKind::Wrong => "wrong",
+        }
+    }
+
+    /// Default levels: erode and dilate 0, 2, 4, 8 px; shift 0, 4, 8, 16 px; wrong 0, 0.2,
+    /// 0.4, 0.6.
+    pub fn default_levels(self) -> &'static [f64] {
+        match self {
+            MaskKind::Erode | MaskKind::Dilate => &[0.0, 2.0, 4.0, 8.0],
+            MaskKind::Shift => &[0.0, 4.0, 8.0, 16.0],
+            MaskKind::Wrong => &[0.0, 0.2, 0.4, 0.6],
+        }
+    }
+
+    /// Whether levels are pixels (else a fraction).
+    pub fn in_pixels(self) -> bool {
+        !matches!(self, MaskKind::Wrong)
+    }
+}
+
+impl MaskSweeps {
+    /// The sweeps that run: `sweeps`, else one of each kind (erode, dilate, shift, wrong) at
+    /// its default levels.
+    pub fn effective_sweeps(&self) -> Vec<MaskSweep> {
+        if !self.sweeps.is_empty() {
+            return self.sweeps.clone();
+        }
+        [
+            MaskKind::Erode,
+            MaskKind::Dilate,
+            MaskKind::Shift,
+            MaskKind::Wrong,
+        ]
+        .into_iter()
+        .map(|kind| MaskSweep {
+            name: None,
+            kind,
+            levels: Vec::new(),
+        })
+        .collect()
+    }
+}
+
 /// `[train]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -249,6 +374,22 @@ pub struct EvaluateSettings {
     pub overlay_variant: String,
     /// Evaluation seed; derived from the study seed when absent.
     pub seed: Option<u64>,
+    /// `[[evaluate.external]]`: estimators run outside bico, read from BOP19 results CSVs and
+    /// scored like the variants (see `crate::study::external`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub external: Vec<ExternalEstimator>,
+}
+
+/// `[[evaluate.external]]`: one external estimator, `name = "mine"` and
+/// `path = "results/mine_{split}.csv"` (relative to the study recipe's folder, or absolute;
+/// `{split}` is replaced by each study split's id, e.g. `occlusion-test`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExternalEstimator {
+    /// The name in tables and plots; it must differ from every variant.
+    pub name: String,
+    /// Path pattern with `{split}` exactly once.
+    pub path: String,
 }
 
 fn default_overlay_variant() -> String {
@@ -475,6 +616,49 @@ impl StudyRecipe {
                 return bad(&format!("{k}.model.{}", e.field), e.problem);
             }
         }
+        if let Some(m) = &self.masks {
+            if m.recipe.is_none() && self.noise.recipe.is_none() {
+                return bad(
+                    "masks.recipe",
+                    "required when the recipe has no noise.recipe".into(),
+                );
+            }
+            if m.frames == 0 {
+                return bad("masks.frames", "must be at least 1".into());
+            }
+            let sweeps = m.effective_sweeps();
+            for (i, sw) in sweeps.iter().enumerate() {
+                let k = format!("masks.sweeps[{i}]");
+                let name = sw.name();
+                if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+                    return bad(
+                        &format!("{k}.name"),
+                        format!("{name:?} must be [A-Za-z0-9_]+"),
+                    );
+                }
+                if sweeps[..i].iter().any(|o| o.name() == name) {
+                    return bad(
+                        &format!("{k}.name"),
+                        format!("{name:?} is used twice (give each sweep of a kind a name)"),
+                    );
+                }
+                for (j, l) in sw.levels().iter().enumerate() {
+                    let key = format!("{k}.levels[{j}]");
+                    if !l.is_finite() || *l < 0.0 {
+                        return bad(&key, format!("{l} is not a level >= 0"));
+                    }
+                    if sw.kind.in_pixels() && (l.fract() != 0.0 || *l > 64.0) {
+                        return bad(
+                            &key,
+                            format!("{l}: {} levels are whole pixels in 0..=64", sw.kind.key()),
+                        );
+                    }
+                    if !sw.kind.in_pixels() && *l >= 1.0 {
+                        return bad(&key, format!("{l}: a fraction of the mask must be < 1"));
+                    }
+                }
+            }
+        }
         if !matches!(self.train.config.as_str(), "small" | "paper") {
             return bad(
                 "train.config",
@@ -526,15 +710,53 @@ impl StudyRecipe {
                 );
             }
         }
-        if !self
+        for (i, e) in self.evaluate.external.iter().enumerate() {
+            let k = format!("evaluate.external[{i}]");
+            let plain = !e.name.is_empty()
+                && e.name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "_-+.".contains(c));
+            if !plain {
+                return bad(
+                    &format!("{k}.name"),
+                    format!("{:?} must be letters, digits, _, -, + and .", e.name),
+                );
+            }
+            let taken = self.evaluate.variants.contains(&e.name)
+                || KNOWN_VARIANTS.contains(&e.name.as_str())
+                || e.name == super::results::RANDOM_VARIANT
+                || e.name == super::results::RANDOM_SCENE_VARIANT
+                || self.evaluate.external[..i].iter().any(|o| o.name == e.name);
+            if taken {
+                return bad(
+                    &format!("{k}.name"),
+                    format!(
+                        "{:?} is already a variant or another external's name",
+                        e.name
+                    ),
+                );
+            }
+            if e.path.matches("{split}").count() != 1 {
+                return bad(
+                    &format!("{k}.path"),
+                    format!("{:?} must hold {{split}} exactly once", e.path),
+                );
+            }
+        }
+        let overlay_ok = self
             .evaluate
             .variants
             .contains(&self.evaluate.overlay_variant)
-        {
+            || self
+                .evaluate
+                .external
+                .iter()
+                .any(|e| e.name == self.evaluate.overlay_variant);
+        if !overlay_ok {
             return bad(
                 "evaluate.overlay_variant",
                 format!(
-                    "{:?} is not among evaluate.variants",
+                    "{:?} is not among evaluate.variants nor evaluate.external",
                     self.evaluate.overlay_variant
                 ),
             );
@@ -660,6 +882,102 @@ variants = ["pose-reg", "full", "icp"]
             .unwrap_err()
             .to_string();
         assert!(e.contains("study.objects[0]"), "{e}");
+    }
+
+    #[test]
+    fn mask_sweeps_have_documented_defaults_and_checked_levels() {
+        let r = parse(&format!("{}\n[masks]\n", base())).unwrap();
+        let m = r.masks.as_ref().unwrap();
+        assert_eq!(m.frames, 20);
+        let sw = m.effective_sweeps();
+        let names: Vec<&str> = sw.iter().map(|s| s.name()).collect();
+        assert_eq!(names, ["erode", "dilate", "shift", "wrong"]);
+        assert_eq!(sw[0].levels(), [0.0, 2.0, 4.0, 8.0]);
+        assert_eq!(sw[2].levels(), [0.0, 4.0, 8.0, 16.0]);
+        assert_eq!(sw[3].levels(), [0.0, 0.2, 0.4, 0.6]);
+        let one =
+            "\n[masks]\nframes = 3\n[[masks.sweeps]]\nkind = \"erode\"\nlevels = [0.0, 2.0]\n";
+        let r = parse(&format!("{}{one}", base())).unwrap();
+        assert_eq!(r.masks.unwrap().effective_sweeps().len(), 1);
+        let cases = [
+            (
+                "levels = [0.0, 2.0]\n",
+                "levels = [0.0, 2.5]\n",
+                "masks.sweeps[0].levels[1]",
+            ),
+            (
+                "levels = [0.0, 2.0]\n",
+                "levels = [-1.0]\n",
+                "masks.sweeps[0].levels[0]",
+            ),
+            (
+                "kind = \"erode\"\nlevels = [0.0, 2.0]",
+                "kind = \"wrong\"\nlevels = [1.0]",
+                "masks.sweeps[0].levels[0]",
+            ),
+            ("frames = 3", "frames = 0", "masks.frames"),
+            ("kind = \"erode\"", "kind = \"blur\"", "blur"),
+            (
+                "levels = [0.0, 2.0]\n",
+                "levels = [0.0, 2.0]\n[[masks.sweeps]]\nkind = \"erode\"\n",
+                "masks.sweeps[1].name",
+            ),
+        ];
+        for (from, to, key) in cases {
+            let text = format!("{}{}", base(), one.replacen(from, to, 1));
+            let e = parse(&text).unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains("t.toml"), "{key}: {e}");
+        }
+        // Without any generator recipe for the scenes.
+        let b = base();
+        let (head, tail) = (
+            &b[..b.find("[noise]").unwrap()],
+            &b[b.find("[train]").unwrap()..],
+        );
+        let e = parse(&format!("{head}{tail}{one}"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("masks.recipe"), "{e}");
+        assert!(parse(&format!(
+            "{head}{tail}{}",
+            one.replacen("frames = 3", "frames = 3\nrecipe = \"noise-sweep.toml\"", 1)
+        ))
+        .is_ok());
+    }
+
+    #[test]
+    fn external_estimators_are_checked() {
+        let ext = |name: &str, path: &str| {
+            format!(
+                "{}\n[[evaluate.external]]\nname = \"{name}\"\npath = \"{path}\"\n",
+                base()
+            )
+        };
+        let r = parse(&ext("mine", "res/mine_{split}.csv")).unwrap();
+        assert_eq!(r.evaluate.external[0].name, "mine");
+        let r2 = parse(&ext("mine", "res/mine_{split}.csv").replacen(
+            "variants = [",
+            "overlay_variant = \"mine\"\nvariants = [",
+            1,
+        ))
+        .unwrap();
+        assert_eq!(r2.evaluate.overlay_variant, "mine");
+        for (name, path, key) in [
+            ("icp", "a_{split}.csv", "evaluate.external[0].name"),
+            ("random", "a_{split}.csv", "evaluate.external[0].name"),
+            ("my method", "a_{split}.csv", "evaluate.external[0].name"),
+            ("mine", "a.csv", "evaluate.external[0].path"),
+            ("mine", "{split}/{split}.csv", "evaluate.external[0].path"),
+        ] {
+            let e = parse(&ext(name, path)).unwrap_err().to_string();
+            assert!(e.contains(key), "{name} {path}: {e}");
+        }
+        let twice = format!(
+            "{}[[evaluate.external]]\nname = \"mine\"\npath = \"b_{{split}}.csv\"\n",
+            ext("mine", "a_{split}.csv")
+        );
+        let e = parse(&twice).unwrap_err().to_string();
+        assert!(e.contains("evaluate.external[1].name"), "{e}");
     }
 
     #[test]

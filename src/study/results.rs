@@ -186,6 +186,10 @@ pub struct BinResult {
     pub split: String,
     /// One cell per variant, in [`StudyResults::variants`] order.
     pub cells: Vec<Cell>,
+    /// Mask-quality sweeps: the mean IoU of the masks the estimators were given with the true
+    /// visible masks (scored instances).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mask_iou: Option<f64>,
 }
 
 /// One variant on one bin.

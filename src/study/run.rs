@@ -3,7 +3,8 @@
 //!
 //! Layout of the output folder `OUT`:
 //! - `study_recipe.json`: the parsed recipe; a rerun with a different recipe is refused;
-//! - `data/<name>/`: the generated BOP datasets (train, occlusion, noise_<sweep>);
+//! - `data/<name>/`: the generated BOP datasets (train, occlusion, noise_<sweep>, masks) and each
+//!   mask-quality sweep's copy of `masks` with perturbed masks (mask_<sweep>, `super::masks`);
 //! - `run/`: the training run (estimator::run layout); `run_real/`: the sim-to-real network;
 //! - `estimates/<dataset>/<split>/<variant>.csv`: BOP19 results of every variant;
 //! - `stages/<stage>.json`: written when a stage completed (its wall time); its presence skips it;
@@ -23,7 +24,9 @@ use serde::{Deserialize, Serialize};
 
 use super::breakdown;
 use super::estimate;
+use super::external;
 use super::generate::{self, TestBin};
+use super::masks;
 use super::recipe::{derive_seed, StudyRecipe};
 use super::results::*;
 use super::score::{random_estimates, random_scene_estimates, write_overlays, Scorer};
@@ -127,22 +130,119 @@ pub fn git_revision() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// The recipe without what only the score and report stages read (`evaluate.external`,
+/// `evaluate.overlay_variant`): two recipes equal in this form share every earlier stage.
+fn stage_recipe(s: &StudyRecipe) -> anyhow::Result<serde_json::Value> {
+    let mut v = serde_json::to_value(s)?;
+    if let Some(e) = v.get_mut("evaluate").and_then(|e| e.as_object_mut()) {
+        e.remove("external");
+        e.remove("overlay_variant");
+    }
+    Ok(v)
+}
+
+/// Records the recipe in `OUT/study_recipe.json`; a folder holding a study of another recipe is
+/// refused, except that external estimators and the overlay variant may change (they only
+/// affect the score and report stages, which always run).
 fn guard_recipe(paths: &StudyPaths, s: &StudyRecipe) -> anyhow::Result<()> {
     std::fs::create_dir_all(&paths.root)
         .with_context(|| format!("creating {}", paths.root.display()))?;
     let file = paths.root.join("study_recipe.json");
     let text = serde_json::to_string_pretty(s)?;
     if let Ok(old) = std::fs::read_to_string(&file) {
-        if old != text {
+        if old == text {
+            return Ok(());
+        }
+        let same = serde_json::from_str::<StudyRecipe>(&old)
+            .ok()
+            .map(|o| stage_recipe(&o))
+            .transpose()?
+            .is_some_and(|o| o == stage_recipe(s).unwrap_or_default());
+        if !same {
             bail!(
-                "{} holds a study with another recipe; use a new --out folder (or delete it)",
+                "{} holds a study with another recipe; use a new --out folder (or delete it); \
+                 only [[evaluate.external]] and evaluate.overlay_variant may change in place",
                 paths.root.display()
             );
         }
-        return Ok(());
     }
     bico_dataset::io::write_atomic(&file, text.as_bytes())
         .with_context(|| format!("writing {}", file.display()))
+}
+
+/// Loads the recipe (external paths made absolute) and guards the output folder.
+fn open_study(recipe_file: &Path, paths: &StudyPaths) -> anyhow::Result<StudyRecipe> {
+    let mut s = StudyRecipe::load(recipe_file)?;
+    external::resolve_paths(&mut s, recipe_file);
+    guard_recipe(paths, &s)?;
+    Ok(s)
+}
+
+/// The generate stages: the generator targets, then every mask-quality sweep's perturbed copy.
+fn generate_all(
+    s: &StudyRecipe,
+    recipe_file: &Path,
+    paths: &StudyPaths,
+    jobs: usize,
+    times: &mut Vec<StageTime>,
+) -> anyhow::Result<()> {
+    for t in generate::targets(s, recipe_file, &paths.data)? {
+        stage(paths, &format!("generate_{}", t.name), times, || {
+            generate::run_target(&t, jobs).map(|_| ())
+        })?;
+    }
+    for sw in s.masks.iter().flat_map(|m| m.effective_sweeps()) {
+        let name = generate::mask_sweep_name(sw.name());
+        stage(paths, &format!("generate_{name}"), times, || {
+            let seed = derive_seed(s.study.seed, &format!("masks/{}", sw.name()));
+            let q = masks::build_sweep(
+                &generate::mask_source_dir(&paths.data),
+                &generate::mask_sweep_dir(&paths.data, sw.name()),
+                &sw,
+                seed,
+            )?;
+            for l in &q.levels {
+                eprintln!(
+                    "study: {name}: {}: mean IoU with the true mask {} over {} instances ({} \
+                     given masks empty)",
+                    masks::level_label(sw.kind, l.level),
+                    l.mean_iou.map_or("-".into(), |v| format!("{v:.3}")),
+                    l.instances,
+                    l.empty_given
+                );
+            }
+            Ok(())
+        })?;
+    }
+    Ok(())
+}
+
+/// `bico study --export-bop DIR`: runs (or reuses) the generate stages into `out` and writes
+/// every test split as a BOP dataset under `export` (see [`external::export_bop`]); the real
+/// datasets of a `[real]` section are included when the real-data folder is given. Returns the
+/// split ids.
+pub fn export_study(
+    recipe_file: &Path,
+    out: &Path,
+    export: &Path,
+    real_data: Option<&Path>,
+) -> anyhow::Result<Vec<String>> {
+    let paths = StudyPaths::new(out);
+    let s = open_study(recipe_file, &paths)?;
+    let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut times = Vec::new();
+    generate_all(&s, recipe_file, &paths, jobs, &mut times)?;
+    let mut bins = generate::test_bins(&s, &paths.data);
+    if let (Some(_), Some(root)) = (&s.real, real_data_root(real_data)) {
+        let real = generate::real_datasets(&s, &root)?;
+        bins.extend(generate::real_bins(&s, &real));
+    }
+    external::export_bop(
+        &s,
+        &bins,
+        &|d: &Path, sp: &str| paths.estimates(d, sp),
+        export,
+    )
 }
 
 /// The real-data folder of the `[real]` section: `flag`, else `$BICO_REAL_DATA`; `None` (the
@@ -163,17 +263,11 @@ pub fn run_study(
     out: &Path,
     real_data: Option<&Path>,
 ) -> anyhow::Result<StudyResults> {
-    let s = StudyRecipe::load(recipe_file)?;
     let paths = StudyPaths::new(out);
-    guard_recipe(&paths, &s)?;
+    let s = open_study(recipe_file, &paths)?;
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut times = Vec::new();
-
-    for t in generate::targets(&s, recipe_file, &paths.data)? {
-        stage(&paths, &format!("generate_{}", t.name), &mut times, || {
-            generate::run_target(&t, jobs).map(|_| ())
-        })?;
-    }
+    generate_all(&s, recipe_file, &paths, jobs, &mut times)?;
     stage(&paths, "train", &mut times, || {
         estimate::train(&s, &paths.data.join("train"), &paths.run)
     })?;
@@ -270,6 +364,8 @@ pub fn collect(
     let boot = seed_of("bootstrap");
     let random_seed = derive_seed(s.eval_seed(), "random");
     let mut variants = s.evaluate.variants.clone();
+    let externals: Vec<String> = s.evaluate.external.iter().map(|e| e.name.clone()).collect();
+    variants.extend(externals.iter().cloned());
     variants.push(RANDOM_VARIANT.to_string());
     variants.push(RANDOM_SCENE_VARIANT.to_string());
 
@@ -280,6 +376,13 @@ pub fn collect(
                 Dataset::open(&tb.dir).with_context(|| format!("opening {}", tb.dir.display()))?;
             datasets.insert(tb.dir.clone(), ds);
         }
+    }
+    let known: std::collections::BTreeSet<String> = external::study_splits(bins)
+        .into_iter()
+        .map(|x| x.2)
+        .collect();
+    for e in &s.evaluate.external {
+        external::check_unknown_splits(e, &known)?;
     }
     // Every split's rows, per variant (in `variants` order), and the overlay variant's estimates.
     let mut scored: BTreeMap<(PathBuf, String), SplitScores> = BTreeMap::new();
@@ -301,6 +404,9 @@ pub fn collect(
                         random_estimates(ds, &tb.split, random_seed)?
                     } else if v == RANDOM_SCENE_VARIANT {
                         random_scene_estimates(ds, &tb.split, random_seed)?
+                    } else if let Some(e) = s.evaluate.external.iter().find(|e| e.name == *v) {
+                        let f = external::results_file(e, &external::split_id(dir, &tb.split));
+                        external::read_external(&f, ds, &tb.split, v)?
                     } else {
                         let f = paths.estimates(dir, &tb.split).join(format!("{v}.csv"));
                         bop::read_results(&f).with_context(|| format!("reading {}", f.display()))?
@@ -394,6 +500,7 @@ pub fn collect(
             x: tb.x,
             split: tb.split.clone(),
             cells: bin_cells,
+            mask_iou: tb.mask_iou,
         };
         match sweeps.iter().position(|sw| sw.name == tb.sweep) {
             Some(i) => {
@@ -403,7 +510,7 @@ pub fn collect(
             None => {
                 sweeps.push(Sweep {
                     name: tb.sweep.clone(),
-                    axis: generate::sweep_axis(&tb.sweep),
+                    axis: generate::sweep_axis(s, &tb.sweep),
                     bins: vec![bin],
                     pooled: Vec::new(),
                     breakdown: Vec::new(),
@@ -440,7 +547,7 @@ pub fn collect(
     }
 
     // Paired tests: every (sweep, pair, bin or all, metric), in parallel, kept in that order.
-    let pairs = comparison_pairs(&variants);
+    let pairs = comparison_pairs(&variants, &externals);
     let mut tests: Vec<(usize, usize, Option<usize>, Metric)> = Vec::new();
     for (si, sw) in sweeps.iter().enumerate() {
         for pi in 0..pairs.len() {
@@ -575,7 +682,7 @@ pub fn training_log(run: &Path) -> anyhow::Result<Option<TrainingLog>> {
 /// RANSAC on the same correspondences, the ensemble against the classical ICP baseline and
 /// both random baselines, and `full+icp` against `full` and `icp`, for the variants that were
 /// evaluated.
-pub fn comparison_pairs(variants: &[String]) -> Vec<(String, String)> {
+pub fn comparison_pairs(variants: &[String], externals: &[String]) -> Vec<(String, String)> {
     let has = |v: &str| variants.iter().any(|x| x == v);
     let pp = ["bcm", "bcm-s", "bcm-m"].into_iter().find(|v| has(v));
     let mut out = Vec::new();
@@ -597,6 +704,15 @@ pub fn comparison_pairs(variants: &[String]) -> Vec<(String, String)> {
     for baseline in [RANDOM_VARIANT, RANDOM_SCENE_VARIANT] {
         if has("full") && has(baseline) {
             out.push(("full".to_string(), baseline.to_string()));
+        }
+    }
+    // Each external estimator against bico's ensemble, its refinement, the classical ICP
+    // baseline and the centroid-anchored random pose.
+    for e in externals {
+        for other in ["full", "full+icp", "icp", RANDOM_VARIANT] {
+            if has(e) && has(other) {
+                out.push((e.clone(), other.to_string()));
+            }
         }
     }
     out
