@@ -159,6 +159,13 @@ pub fn parse_results_lines(file: &Path, bytes: &[u8]) -> Result<Vec<(u64, Estima
             return Err(col(5, "non-finite translation (NaN pose)"));
         }
         let pose = Pose::from_bop(&r, &t).map_err(|e| col(4, &e.to_string()))?;
+        let (err, det) = (pose.orthonormality_error(), pose.r.determinant());
+        if err > super::scene::NOT_A_ROTATION || det <= 0.0 {
+            return Err(col(
+                4,
+                &format!("not a rotation matrix (max |R R^T - I| = {err:.3e}, det = {det:.4})"),
+            ));
+        }
         out.push((
             line,
             Estimate {

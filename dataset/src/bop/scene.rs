@@ -25,6 +25,9 @@ use super::BopError;
 /// 1e-5: YCB-V files, written with ~7 significant digits, are off by up to 2.2e-6 and are not
 /// worth a warning; LM-O (9.5e-3) is.
 pub const ORTHONORMALITY_TOLERANCE: f64 = 1e-5;
+/// Beyond this `max |R R^T - I|` a matrix is no rotation written with too few digits but not a
+/// rotation at all: `validate` reports it as an error and results files are refused.
+pub const NOT_A_ROTATION: f64 = 1e-2;
 
 /// A map keyed by im_id.
 pub type FrameMap<T> = BTreeMap<u32, T>;

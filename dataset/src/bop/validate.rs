@@ -166,7 +166,12 @@ fn scene_id_of(name: &str) -> Option<u32> {
 pub fn validate_with(root: &Path, opts: &ValidateOptions) -> Vec<Problem> {
     let mut cx = Ctx { out: Vec::new() };
     if !root.is_dir() {
-        cx.err(root, None, "dataset folder does not exist");
+        let what = if root.exists() {
+            "is not a directory (the dataset root is the folder holding models/ and the splits)"
+        } else {
+            "dataset folder does not exist"
+        };
+        cx.err(root, None, what);
         return cx.out;
     }
     // Dataset-level files.
@@ -503,17 +508,19 @@ fn validate_scene(
                 }
                 gt = p.value;
                 if let Some((field, err, det)) = stats.worst {
-                    cx.warn(
-                        &gt_p,
-                        Some(field),
-                        format!(
-                            "{} of {} rotations are not orthonormal (tolerance {:e}); worst: \
-                             max |R R^T - I| = {err:.3e}, det = {det:.6}",
-                            stats.non_orthonormal,
-                            stats.instances,
-                            scene::ORTHONORMALITY_TOLERANCE
-                        ),
+                    let message = format!(
+                        "{} of {} rotations are not orthonormal (tolerance {:e}); worst: \
+                         max |R R^T - I| = {err:.3e}, det = {det:.6}",
+                        stats.non_orthonormal,
+                        stats.instances,
+                        scene::ORTHONORMALITY_TOLERANCE
                     );
+                    // Beyond printing precision: not a rotation at all (an error, not a warning).
+                    if err > scene::NOT_A_ROTATION || det <= 0.0 {
+                        cx.err(&gt_p, Some(field), message);
+                    } else {
+                        cx.warn(&gt_p, Some(field), message);
+                    }
                 }
             }
             Err(e) => cx.bop(&e),

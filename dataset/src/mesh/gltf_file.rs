@@ -16,6 +16,8 @@ const MAX_VISITS: usize = 1_000_000;
 
 pub(crate) fn load_gltf(path: &Path, scale: f32) -> Result<Mesh, MeshError> {
     guard_parser(path, "glTF", || {
+        let bytes = std::fs::read(path).map_err(|e| MeshError::io(path, e))?;
+        precheck(&bytes, path, true)?;
         let imported = gltf::import(path).map_err(|e| import_err(path, e))?;
         build(imported, scale, path)
     })
@@ -23,9 +25,64 @@ pub(crate) fn load_gltf(path: &Path, scale: f32) -> Result<Mesh, MeshError> {
 
 pub(crate) fn from_gltf_bytes(bytes: &[u8], scale: f32, path: &Path) -> Result<Mesh, MeshError> {
     guard_parser(path, "glTF", || {
+        precheck(bytes, path, false)?;
         let imported = gltf::import_slice(bytes).map_err(|e| import_err(path, e))?;
         build(imported, scale, path)
     })
+}
+
+/// What the gltf crate's own checks miss, before its import runs: a primitive whose POSITION
+/// accessor does not exist (gltf-json 1.4's validation indexes it unchecked and panics), and,
+/// for a file on disk (`files`), a missing external buffer or image, which is named (the
+/// import's I/O error would only name the `.gltf`). A document that does not even parse is
+/// left to the import, which reports it.
+fn precheck(bytes: &[u8], path: &Path, files: bool) -> Result<(), MeshError> {
+    let Ok(g) = gltf::Gltf::from_slice_without_validation(bytes) else {
+        return Ok(());
+    };
+    let root = g.document.into_json();
+    let n = root.accessors.len();
+    for (i, m) in root.meshes.iter().enumerate() {
+        for (j, p) in m.primitives.iter().enumerate() {
+            let pos = p
+                .attributes
+                .get(&gltf::json::validation::Checked::Valid(
+                    gltf::json::mesh::Semantic::Positions,
+                ))
+                .map(|a| a.value());
+            if let Some(a) = pos.filter(|&a| a >= n) {
+                return Err(MeshError::parse(
+                    path,
+                    "glTF document",
+                    format!(
+                        "meshes[{i}].primitives[{j}].attributes.POSITION: accessor {a} does not \
+                         exist ({n} accessors)"
+                    ),
+                ));
+            }
+        }
+    }
+    if files {
+        let dir = path.parent().unwrap_or(Path::new(""));
+        let uris = root.buffers.iter().filter_map(|b| b.uri.as_deref());
+        let images = root.images.iter().filter_map(|im| im.uri.as_deref());
+        for uri in uris.chain(images) {
+            if uri.starts_with("data:") {
+                continue;
+            }
+            let file = dir.join(uri);
+            if !file.is_file() {
+                return Err(MeshError::io(
+                    &file,
+                    std::io::Error::new(
+                        std::io::ErrorKind::NotFound,
+                        format!("referenced by {} is missing", path.display()),
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn import_err(path: &Path, e: gltf::Error) -> MeshError {

@@ -2,7 +2,9 @@
 //! whose message names the file and the field, and must leave every existing file as it was.
 //!
 //! The dataset is a tiny one written here (one scene, two frames, a cube model); the real
-//! frames are not needed.
+//! frames are not needed. `catalogue` holds the table of bad inputs of every kind.
+
+mod catalogue;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
