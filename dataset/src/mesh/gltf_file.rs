@@ -37,6 +37,21 @@ pub(crate) fn from_gltf_bytes(bytes: &[u8], scale: f32, path: &Path) -> Result<M
 /// import's I/O error would only name the `.gltf`). A document that does not even parse is
 /// left to the import, which reports it.
 fn precheck(bytes: &[u8], path: &Path, files: bool) -> Result<(), MeshError> {
+    // A GLB header whose total length is below the header's own 12 bytes makes gltf 1.4
+    // subtract with overflow (a panic where overflow checks are on; found by fuzzing).
+    if let Some(len) = bytes
+        .strip_prefix(b"glTF")
+        .and_then(|b| b.get(4..8))
+        .map(|l| u32::from_le_bytes([l[0], l[1], l[2], l[3]]))
+    {
+        if len < 12 {
+            return Err(MeshError::parse(
+                path,
+                "GLB header",
+                format!("total length {len} is shorter than the 12-byte header"),
+            ));
+        }
+    }
     let Ok(g) = gltf::Gltf::from_slice_without_validation(bytes) else {
         return Ok(());
     };
@@ -440,5 +455,19 @@ mod tests {
             );
         }
         assert!(Mesh::from_gltf_bytes(b"glTF\x02\0\0\0garbage", 1.0, Path::new("g.glb")).is_err());
+    }
+
+    /// Inputs that made the gltf crate panic (found by the catalogue test and the fuzzer).
+    #[test]
+    fn gltf_inputs_that_made_the_parser_panic_are_errors() {
+        // A POSITION accessor that does not exist (gltf-json indexes it unchecked).
+        let bad = triangle_gltf(4, 2.0).replace("\"POSITION\": 0", "\"POSITION\": 7");
+        let e = Mesh::from_gltf_bytes(bad.as_bytes(), 1.0, Path::new("a.gltf")).unwrap_err();
+        assert!(e.to_string().contains("accessor 7 does not exist"), "{e}");
+        // A GLB whose header gives a total length below 12 bytes (overflowing subtraction).
+        let mut glb = b"glTF\x02\0\0\0\0\0\0\0".to_vec();
+        glb.extend_from_slice(b"\xe4\x03\0\0JSON{}");
+        let e = Mesh::from_gltf_bytes(&glb, 1.0, Path::new("b.glb")).unwrap_err();
+        assert!(e.to_string().contains("total length 0"), "{e}");
     }
 }
