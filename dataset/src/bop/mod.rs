@@ -28,7 +28,8 @@ pub use validate::{validate, Problem, Severity};
 pub use writer::{DatasetWriter, FrameData};
 
 pub use models_info::{
-    read_models_info, write_models_info, ContinuousSymmetryMm, ModelInfo, ModelsInfo,
+    parse_models_info, read_models_info, write_models_info, ContinuousSymmetryMm, ModelInfo,
+    ModelsInfo,
 };
 
 /// Errors of reading, writing and validating BOP datasets. Every variant names the file.

@@ -120,7 +120,17 @@ pub type ModelsInfo = BTreeMap<u32, ModelInfo>;
 
 /// Reads `models_info.json`. Keys must be integer obj_ids.
 pub fn read_models_info(path: &Path) -> Result<ModelsInfo, BopError> {
-    let raw: BTreeMap<String, ModelInfo> = super::json::read_json(path)?;
+    let bytes = std::fs::read(path).map_err(|e| BopError::io(path, e))?;
+    parse_models_info(path, &bytes)
+}
+
+/// Parses the bytes of a `models_info.json`; `path` only names the file in errors.
+pub fn parse_models_info(path: &Path, bytes: &[u8]) -> Result<ModelsInfo, BopError> {
+    let raw: BTreeMap<String, ModelInfo> =
+        serde_json::from_slice(bytes).map_err(|e| BopError::Json {
+            file: path.to_path_buf(),
+            source: e,
+        })?;
     let mut out = ModelsInfo::new();
     for (k, v) in raw {
         let id: u32 = k.parse().map_err(|_| BopError::Field {

@@ -1,0 +1,24 @@
+//! Feeds arbitrary text to the study recipe parser (`bico study --recipe`): TOML syntax, the
+//! typed parse (unknown keys refused) and `StudyRecipe::validate`, including the inline noise
+//! models of the sweeps. It must return `Ok` or a `RecipeError`, never panic.
+//!
+//! The parser lives in the `bico` binary crate, which has no library target; its module is
+//! self-contained (it uses only `bico_generator`, serde, thiserror and toml), so it is compiled
+//! into this target from its source file.
+#![no_main]
+
+use std::path::Path;
+
+use libfuzzer_sys::fuzz_target;
+
+#[allow(dead_code)]
+#[path = "../../src/study/recipe.rs"]
+mod recipe;
+
+fuzz_target!(|data: &[u8]| {
+    if let Ok(text) = std::str::from_utf8(data) {
+        if let Ok(r) = recipe::StudyRecipe::from_toml(text, Path::new("fuzz.toml")) {
+            let _ = r.seeds();
+        }
+    }
+});
