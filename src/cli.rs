@@ -6,8 +6,10 @@ use clap::{Parser, Subcommand};
 
 /// bico: robust 6D object pose estimation from RGB-D images.
 ///
-/// Reads and writes BOP datasets, scores pose estimates with the published metrics, and
-/// benchmarks the pose solver. Units are metres inside; BOP files keep their millimetres.
+/// Generates synthetic BOP datasets (rendered scenes, depth-sensor noise, exact masks and poses),
+/// trains and runs BiCo-Net and classical baselines, scores estimates with the published metrics,
+/// runs robustness studies against occlusion, noise and mask quality, and benchmarks each stage.
+/// Units are metres inside; BOP files keep their millimetres.
 #[derive(Debug, Parser)]
 #[command(name = "bico", version, about, long_about = None, propagate_version = true)]
 pub struct Cli {

@@ -85,11 +85,9 @@ fn check(dataset: &Path, split: &str, results: &Path, want: &serde_json::Value, 
 
 #[test]
 fn bop19_matches_toolkit_on_real_frames() {
-    let Some(real) = std::env::var_os("BICO_REAL_DATA").filter(|v| !v.is_empty()) else {
-        eprintln!("skipped: set BICO_REAL_DATA to the folder with lmo/, ycbv/ and lm/ to compare with the toolkit's figures");
+    let Some(real) = bico_dataset::real_data_dir() else {
         return;
     };
-    let real = PathBuf::from(real);
     let exp = expected();
     for name in ["ycbv", "lm", "lmo"] {
         check(
@@ -131,13 +129,13 @@ fn bop19_matches_toolkit_on_a_generated_split() {
     let want = &exp["sets"]["gen"];
     let gt = std::fs::read(data.join("train_pbr/000000/scene_gt.json")).unwrap();
     let hash = format!("{:016x}", fnv1a64(&gt));
-    if hash != want["scene_gt_fnv1a64"].as_str().unwrap() {
-        eprintln!(
-            "skipped: the generator's ground truth changed (scene_gt.json fnv1a64 {hash}); \
-             refresh tests/oracle/est_gen.csv and expected_bop19.json with scripts/bop_oracle/"
-        );
-        return;
-    }
+    assert_eq!(
+        hash,
+        want["scene_gt_fnv1a64"].as_str().unwrap(),
+        "the generator's ground truth changed (scene_gt.json fnv1a64 {hash}): the toolkit's \
+         figures no longer apply; refresh tests/oracle/est_gen.csv and expected_bop19.json with \
+         scripts/bop_oracle/"
+    );
     check(
         &data,
         "train_pbr",

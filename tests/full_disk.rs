@@ -86,7 +86,10 @@ fn generate_onto_a_full_disk_fails_clearly_keeps_its_frames_and_resumes() {
     let mnt = d.path().join("mnt");
     std::fs::create_dir_all(&mnt).unwrap();
     if let Some(why) = no_small_disk(&mnt) {
-        eprintln!("SKIPPED full-disk test: {why}");
+        bico_dataset::test_skip::skip(
+            bico_dataset::test_skip::Need::Platform,
+            &format!("the full-disk test: {why}"),
+        );
         return;
     }
     let bico = env!("CARGO_BIN_EXE_bico");

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 const RECIPE: &str = r#"
 name = "kill-test"
-frames = 30
+frames = 96
 seed = 5
 frames_per_scene = 12
 [camera]
@@ -89,12 +89,17 @@ fn generate_killed_many_times_resumes_to_the_same_bytes_and_refuses_other_runs()
     let full_run = t0.elapsed();
     let want = files(&whole);
 
-    // Kill at pseudo-random moments within the first half of a full run's time (a fixed LCG,
-    // so that a failure replays the same schedule), at most 12 times, then let it finish.
+    // Kill up to twelve times, then let it finish. Even kills land at pseudo-random moments within
+    // the first half of a full run's time (a fixed LCG, so that a failure replays the same
+    // schedule): on a fast machine many fall in start-up and exercise the clean-up of
+    // temporaries. Odd kills wait until the resumed run has committed a frame beyond what was
+    // there and strike at once: a run that committed only at its end would finish first.
     let mut state: u64 = 0x2545_F491_4F6C_DD1D;
     let mut done = Vec::new();
     let mut kills = 0;
+    let mut progress_kills = 0;
     loop {
+        let before = frames_done(&killed);
         let mut child = generate(&recipe, &killed, "cpu", &[])
             .stderr(Stdio::null())
             .spawn()
@@ -108,14 +113,32 @@ fn generate_killed_many_times_resumes_to_the_same_bytes_and_refuses_other_runs()
             .wrapping_mul(6_364_136_223_846_793_005)
             .wrapping_add(1_442_695_040_888_963_407);
         let frac = (state >> 11) as f64 / (1u64 << 53) as f64;
-        let deadline = Instant::now() + full_run.mul_f64(0.5 * frac);
+        let start = Instant::now();
+        let mut deadline = start + full_run.mul_f64(0.5 * frac);
+        let wait_for_progress = kills % 2 == 1;
         let mut exited = None;
-        while Instant::now() < deadline {
+        loop {
             if let Some(st) = child.try_wait().unwrap() {
                 exited = Some(st);
                 break;
             }
-            std::thread::sleep(Duration::from_millis(5));
+            if wait_for_progress {
+                if frames_done(&killed) > before {
+                    deadline = Instant::now();
+                    break;
+                }
+                assert!(
+                    start.elapsed() < Duration::from_secs(120),
+                    "a resumed run committed no frame in 120 s"
+                );
+            } else if Instant::now() >= deadline {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        while exited.is_none() && Instant::now() < deadline {
+            exited = child.try_wait().unwrap();
+            std::thread::sleep(Duration::from_millis(2));
         }
         if let Some(st) = exited {
             assert!(st.success(), "a resumed run failed: {st}");
@@ -124,6 +147,7 @@ fn generate_killed_many_times_resumes_to_the_same_bytes_and_refuses_other_runs()
         child.kill().unwrap();
         child.wait().unwrap();
         kills += 1;
+        progress_kills += usize::from(wait_for_progress);
         done.push(frames_done(&killed));
     }
     eprintln!(
@@ -131,12 +155,13 @@ fn generate_killed_many_times_resumes_to_the_same_bytes_and_refuses_other_runs()
         full_run.as_secs_f64()
     );
     assert!(
-        done.windows(2).all(|w| w[1] >= w[0]),
-        "committed frames went down: {done:?}"
+        progress_kills >= 2,
+        "only {progress_kills} runs were killed after committing a frame and before finishing \
+         ({kills} kills): frames are not committed as they finish ({done:?})"
     );
     assert!(
-        done.iter().any(|&n| n > 0),
-        "no killed run committed a frame: {done:?}"
+        done.windows(2).all(|w| w[1] >= w[0]),
+        "committed frames went down: {done:?}"
     );
     let got = files(&killed);
     let debris: Vec<_> = got

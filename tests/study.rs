@@ -256,7 +256,10 @@ fn tiny_study_end_to_end() {
             assert!(out.join("run_real").join("run.json").is_file());
         }
         None => {
-            eprintln!("real section skipped: set BICO_REAL_DATA to the shared data folder");
+            bico_dataset::test_skip::skip(
+                bico_dataset::test_skip::Need::RealData,
+                "the study's [real] section: set BICO_REAL_DATA to the shared data folder",
+            );
             assert!(real.is_none() && md.contains("Not run: the [real] sim-to-real section"));
         }
     }
@@ -320,7 +323,77 @@ fn tiny_study_end_to_end() {
     assert!(cmp.join("compare.md").is_file() && cmp.join("compare.json").is_file());
 
     mask_sweep_checks(&out, &first);
+    pretrained_round_trip(tmp.path(), &recipe, &out, &first);
     external_round_trip(tmp.path(), &recipe, &out);
+}
+
+/// `[train] pretrained` studies a network trained elsewhere: pointed at the first study's run,
+/// a study of the same recipe (without its [real] section) generates no training set, runs no
+/// train stage, and gives the same figures in every synthetic sweep. A run of other objects is
+/// refused before anything is written.
+fn pretrained_round_trip(tmp: &Path, recipe: &Path, out: &Path, first: &serde_json::Value) {
+    let base = std::fs::read_to_string(recipe).unwrap();
+    let synthetic = &base[..base.find("\n[real]").unwrap()];
+    let with_run = |run: &Path| {
+        let p = tmp.join("pretrained.toml");
+        let text = synthetic.replace(
+            "[train]\n",
+            &format!("[train]\npretrained = {:?}\n", run.to_string_lossy()),
+        );
+        assert_ne!(text, synthetic);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let out3 = tmp.join("out_pretrained");
+    let o = bico()
+        .args(["study", "--recipe"])
+        .arg(with_run(&out.join("run")))
+        .arg("--out")
+        .arg(&out3)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!out3.join("data/train").exists() && !out3.join("run").exists());
+    let r = read_json(&out3.join("results.json"));
+    assert!(r["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|s| s["stage"] != "train" && s["stage"] != "generate_train"));
+    let synthetic_sweeps = |v: &serde_json::Value| -> Vec<serde_json::Value> {
+        v["sweeps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s["name"] != "real")
+            .cloned()
+            .collect()
+    };
+    assert_eq!(synthetic_sweeps(&r), synthetic_sweeps(first));
+    assert_eq!(strip_times(r.clone())["training"], first["training"]);
+
+    // A run that lacks one of the study's objects.
+    let other = tmp.join("other_run");
+    std::fs::create_dir_all(&other).unwrap();
+    let mut manifest = read_json(&out.join("run/run.json"));
+    manifest["objects"] = serde_json::json!([1]);
+    std::fs::write(other.join("run.json"), manifest.to_string()).unwrap();
+    std::fs::copy(out.join("run/best.ckpt"), other.join("best.ckpt")).unwrap();
+    let out4 = tmp.join("out_other");
+    let o = bico()
+        .args(["study", "--recipe"])
+        .arg(with_run(&other))
+        .arg("--out")
+        .arg(&out4)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("train.pretrained") && err.contains("missing [2]"),
+        "{err}"
+    );
+    assert!(!out4.exists(), "a refused study wrote {}", out4.display());
 }
 
 fn png_mask(p: &Path) -> Vec<bool> {

@@ -7,8 +7,10 @@
 //! many estimates as GT instances are used. A GT instance left without an estimate gets infinite
 //! errors, so it counts as a failure in every summary and stays in the sample count.
 //!
-//! Everything here is in metres and degrees only where a name says so. This module never reads
-//! files: callers hand it records ([`crate::bop`] converts files to records).
+//! Everything here is in metres and degrees only where a name says so. The scoring itself works
+//! on records that callers hand it ([`crate::bop`] converts files to records); the one place it
+//! reads files is [`metric_points`], which loads an object's metric point set (a YCB-Video
+//! `points.xyz` or the model's vertices, millimetres on disk, metres here).
 
 pub mod bop19;
 

@@ -553,8 +553,7 @@ mod tests {
 
     #[test]
     fn icp_converges_on_a_real_lmo_model() {
-        let Ok(root) = std::env::var("BICO_REAL_DATA") else {
-            eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+        let Some(root) = bico_dataset::real_data_dir() else {
             return;
         };
         let path = std::path::Path::new(&root).join("lmo/models/obj_000005.ply");

@@ -116,7 +116,10 @@ fn rendered_depth_matches_the_real_sensor_depth() {
     let mut backends: Vec<Box<dyn Renderer>> = vec![Box::new(RasterRenderer::new())];
     match WgpuRenderer::new() {
         Ok(r) => backends.push(Box::new(r)),
-        Err(e) => eprintln!("no wgpu adapter ({e}): the CPU backends only"),
+        Err(e) => bico_dataset::test_skip::skip(
+            bico_dataset::test_skip::Need::Wgpu,
+            &format!("the wgpu backend: no adapter ({e}); the CPU backends only"),
+        ),
     }
     backends.push(Box::new(CpuRenderer::new()));
     for mut r in backends {

@@ -35,6 +35,11 @@ pub fn split_id(dir: &Path, split: &str) -> String {
 /// is relative to the folder of the study recipe `recipe_file`.
 pub fn resolve_paths(s: &mut StudyRecipe, recipe_file: &Path) {
     let base = recipe_file.parent().unwrap_or(Path::new("."));
+    if let Some(p) = &mut s.train.pretrained {
+        if Path::new(p.as_str()).is_relative() {
+            *p = base.join(&*p).to_string_lossy().into_owned();
+        }
+    }
     for e in &mut s.evaluate.external {
         if Path::new(&e.path).is_relative() {
             e.path = base.join(&e.path).to_string_lossy().into_owned();

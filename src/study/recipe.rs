@@ -337,6 +337,11 @@ pub struct TrainSettings {
     /// predicted coordinates leave divided by it); default: the configuration's (1).
     #[serde(default)]
     pub geo_scale: Option<f32>,
+    /// A trained run folder (`bico train --out`, relative to the recipe file) to study instead
+    /// of training one: the training set is not generated, the train stage does not run, and
+    /// every other key of `[train]` is ignored. Its objects must include the study's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pretrained: Option<String>,
 }
 
 fn default_lr() -> f64 {

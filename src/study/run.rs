@@ -174,8 +174,52 @@ fn guard_recipe(paths: &StudyPaths, s: &StudyRecipe) -> anyhow::Result<()> {
 fn open_study(recipe_file: &Path, paths: &StudyPaths) -> anyhow::Result<StudyRecipe> {
     let mut s = StudyRecipe::load(recipe_file)?;
     external::resolve_paths(&mut s, recipe_file);
+    // Every generator recipe the study names is loaded (and refused) before anything is written
+    // into the output folder.
+    generate::targets(&s, recipe_file, &paths.data)?;
+    if let Some(dir) = &s.train.pretrained {
+        check_pretrained(&s, Path::new(dir))
+            .with_context(|| format!("{}: train.pretrained", recipe_file.display()))?;
+    }
     guard_recipe(paths, &s)?;
     Ok(s)
+}
+
+/// The run folder whose network the study evaluates: `[train] pretrained`, else `OUT/run`.
+fn study_run(s: &StudyRecipe, paths: &StudyPaths) -> PathBuf {
+    s.train
+        .pretrained
+        .as_ref()
+        .map_or_else(|| paths.run.clone(), PathBuf::from)
+}
+
+/// A pretrained run must hold a readable manifest whose objects include every object of the
+/// study (the built-in objects get the ids 1, 2, ... in the order of `[study] objects`).
+fn check_pretrained(s: &StudyRecipe, dir: &Path) -> anyhow::Result<()> {
+    let m = bico_estimator::run::read_manifest(dir)
+        .with_context(|| format!("reading the run {}", dir.display()))?;
+    let best = dir.join(bico_estimator::run::BEST_CKPT);
+    if !best.is_file() {
+        bail!(
+            "{} has no {}",
+            dir.display(),
+            bico_estimator::run::BEST_CKPT
+        );
+    }
+    let missing: Vec<u32> = (1..=s.study.objects.len() as u32)
+        .filter(|id| !m.objects.contains(id))
+        .collect();
+    if !missing.is_empty() {
+        bail!(
+            "the run {} was trained on objects {:?}; the study's objects {:?} need ids 1..={}, \
+             missing {missing:?}",
+            dir.display(),
+            m.objects,
+            s.study.objects,
+            s.study.objects.len()
+        );
+    }
+    Ok(())
 }
 
 /// The generate stages: the generator targets, then every mask-quality sweep's perturbed copy.
@@ -187,6 +231,9 @@ fn generate_all(
     times: &mut Vec<StageTime>,
 ) -> anyhow::Result<()> {
     for t in generate::targets(s, recipe_file, &paths.data)? {
+        if t.name == "train" && s.train.pretrained.is_some() {
+            continue;
+        }
         stage(paths, &format!("generate_{}", t.name), times, || {
             generate::run_target(&t, jobs).map(|_| ())
         })?;
@@ -268,9 +315,17 @@ pub fn run_study(
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut times = Vec::new();
     generate_all(&s, recipe_file, &paths, jobs, &mut times)?;
-    stage(&paths, "train", &mut times, || {
-        estimate::train(&s, &paths.data.join("train"), &paths.run)
-    })?;
+    let run = study_run(&s, &paths);
+    if s.train.pretrained.is_some() {
+        eprintln!(
+            "study: train: skipped, the network of {} is studied",
+            run.display()
+        );
+    } else {
+        stage(&paths, "train", &mut times, || {
+            estimate::train(&s, &paths.data.join("train"), &paths.run)
+        })?;
+    }
     let mut bins = generate::test_bins(&s, &paths.data);
     let real_root = s.real.as_ref().and_then(|_| real_data_root(real_data));
     let mut real_skipped = None;
@@ -311,7 +366,7 @@ pub fn run_study(
         let is_real = bins
             .iter()
             .any(|b| b.sweep == generate::REAL_SWEEP && b.dir == *dir);
-        let run_dir = if is_real { &paths.run_real } else { &paths.run };
+        let run_dir = if is_real { &paths.run_real } else { &run };
         stage(&paths, &name, &mut times, || {
             estimate::estimate(&s, dir, split, run_dir, &est_dir)
         })?;
@@ -328,7 +383,7 @@ pub fn run_study(
     });
     results.stages = times;
     results.real_skipped = real_skipped;
-    results.training = training_log(&paths.run)?;
+    results.training = training_log(&run)?;
     let t0 = Instant::now();
     crate::report::markdown::write_report(&results, &paths.report)?;
     results.stages.push(StageTime {

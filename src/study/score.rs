@@ -437,24 +437,12 @@ mod tests {
     use super::*;
     use crate::study::stats::tests::synthetic_rows;
 
-    /// The real BOP datasets' folder: `$BICO_REAL_DATA`, else `../shared/data` when present.
-    fn real_data() -> Option<std::path::PathBuf> {
-        std::env::var_os("BICO_REAL_DATA")
-            .filter(|v| !v.is_empty())
-            .map(Into::into)
-            .or_else(|| {
-                let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-                p.is_dir().then_some(p)
-            })
-    }
-
     /// The shared scorer gives the rows of the one-call `score_bop` path (the study's former
     /// scoring: score the split, keep a bin's instances by their raw visible fraction, convert),
     /// for every bin filter, with estimates that miss some instances and double others.
     #[test]
     fn scorer_rows_equal_score_bop() {
-        let Some(root) = real_data() else {
-            eprintln!("skipped: set BICO_REAL_DATA to the folder with ycbv/");
+        let Some(root) = bico_dataset::real_data_dir() else {
             return;
         };
         let ds = Dataset::open(&root.join("ycbv")).unwrap();

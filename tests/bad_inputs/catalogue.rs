@@ -746,6 +746,38 @@ fn cases() -> Vec<Case> {
                 f.score_good()
             },
         ),
+        case(
+            "models_info discrete symmetry of 15 numbers",
+            &["models_info.json", "symmetries_discrete[0]", "16"],
+            |f| {
+                f.edit_json(&f.data.join("models/models_info.json"), |v| {
+                    let m = vec![1; 15];
+                    v["1"]["symmetries_discrete"] = serde_json::json!([m]);
+                });
+                f.score_good()
+            },
+        ),
+        case(
+            "models_info continuous symmetry of zero axis",
+            &["models_info.json", "symmetries_continuous[0]", "axis"],
+            |f| {
+                f.edit_json(&f.data.join("models/models_info.json"), |v| {
+                    v["1"]["symmetries_continuous"] =
+                        serde_json::json!([{"axis": [0, 0, 0], "offset": [0, 0, 0]}]);
+                });
+                f.score_good()
+            },
+        ),
+        case(
+            "study missing generator recipe",
+            &["s_base.toml", "nowhere.toml"],
+            |f| {
+                f.study(
+                    "s_base.toml",
+                    &study_recipe(|t| t.replace("tabletop.toml", "nowhere.toml")),
+                )
+            },
+        ),
         case("camera.json fx missing", &["camera.json", "fx"], |f| {
             f.edit_json(&f.data.join("camera.json"), |v| {
                 v.as_object_mut().unwrap().remove("fx");
@@ -1157,48 +1189,6 @@ fn cases() -> Vec<Case> {
     ]
 }
 
-/// Cases that still fail (open defects of issue 18), run by
-/// `cargo test --test bad_inputs -- --ignored known_defects`: `bico score` ignores malformed
-/// symmetries in models_info.json (it scores the object as symmetric without them), and
-/// `bico study` writes `study_recipe.json` into its output folder before it has loaded the
-/// generator recipes, so a study refused for a missing recipe has already changed the folder.
-fn known_defects() -> Vec<Case> {
-    vec![
-        case(
-            "models_info discrete symmetry of 15 numbers",
-            &["models_info.json", "symmetries_discrete[0]", "16"],
-            |f| {
-                f.edit_json(&f.data.join("models/models_info.json"), |v| {
-                    let m = vec![1; 15];
-                    v["1"]["symmetries_discrete"] = serde_json::json!([m]);
-                });
-                f.score_good()
-            },
-        ),
-        case(
-            "models_info continuous symmetry of zero axis",
-            &["models_info.json", "symmetries_continuous[0]", "axis"],
-            |f| {
-                f.edit_json(&f.data.join("models/models_info.json"), |v| {
-                    v["1"]["symmetries_continuous"] =
-                        serde_json::json!([{"axis": [0, 0, 0], "offset": [0, 0, 0]}]);
-                });
-                f.score_good()
-            },
-        ),
-        case(
-            "study missing generator recipe",
-            &["s_base.toml", "nowhere.toml"],
-            |f| {
-                f.study(
-                    "s_base.toml",
-                    &study_recipe(|t| t.replace("tabletop.toml", "nowhere.toml")),
-                )
-            },
-        ),
-    ]
-}
-
 fn assert_all_refused(cases: &[Case]) {
     let failures = run_cases(cases);
     eprintln!("{} bad inputs tried", cases.len());
@@ -1216,12 +1206,6 @@ fn catalogue_of_bad_inputs() {
     let cases = cases();
     assert!(cases.len() >= 60, "only {} cases", cases.len());
     assert_all_refused(&cases);
-}
-
-#[test]
-#[ignore = "open defects of issue 18: see known_defects()"]
-fn catalogue_known_defects() {
-    assert_all_refused(&known_defects());
 }
 
 /// Runs every case on a fresh fixture; returns one text per failed case.

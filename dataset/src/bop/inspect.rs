@@ -188,7 +188,6 @@ impl fmt::Display for Summary {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
 
     #[test]
     fn bins() {
@@ -203,8 +202,7 @@ mod tests {
 
     #[test]
     fn real_data_summaries() {
-        let Some(root) = std::env::var_os("BICO_REAL_DATA").map(PathBuf::from) else {
-            eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+        let Some(root) = crate::real_data_dir() else {
             return;
         };
         let lmo = summarize(&Dataset::open(&root.join("lmo")).unwrap()).unwrap();

@@ -145,6 +145,10 @@ pub fn parse_models_info(path: &Path, bytes: &[u8]) -> Result<ModelsInfo, BopErr
                 problem: format!("must be finite and positive, got {}", v.diameter),
             });
         }
+        // A malformed symmetry is refused here, where the file is read, so that no reader (the
+        // scorer's symmetric-object list among them) treats the object as symmetric without a
+        // usable symmetry.
+        v.symmetries(path, id)?;
         out.insert(id, v);
     }
     Ok(out)

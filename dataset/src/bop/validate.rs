@@ -1072,8 +1072,7 @@ mod tests {
 
     #[test]
     fn real_data_has_no_errors() {
-        let Some(root) = std::env::var_os("BICO_REAL_DATA").map(PathBuf::from) else {
-            eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+        let Some(root) = crate::real_data_dir() else {
             return;
         };
         for name in ["lm", "lmo", "ycbv"] {

@@ -87,11 +87,10 @@ mod tests {
 
     #[test]
     fn real_ycbv_points() {
-        let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
-            eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+        let Some(root) = crate::real_data_dir() else {
             return;
         };
-        let path = Path::new(&root).join("ycbv/models/obj_000001_points.xyz");
+        let path = root.join("ycbv/models/obj_000001_points.xyz");
         let mut pts = read_xyz(&path, MM_TO_M).unwrap();
         pts.truncate(2620);
         assert_eq!(pts.len(), 2620);

@@ -251,8 +251,7 @@ fn unknown_split_and_object_are_named() {
 
 #[test]
 fn real_lm_cat_frame() {
-    let Some(root) = std::env::var_os("BICO_REAL_DATA").map(PathBuf::from) else {
-        eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+    let Some(root) = bico_dataset::real_data_dir() else {
         return;
     };
     let ds = Dataset::open(&root.join("lm")).unwrap();

@@ -9,6 +9,11 @@
 //!
 //! Objects are placed by hand on a grid (a benchmark needs a fixed workload, not a composer).
 //! This module prints nothing; it returns figures. It never asserts a speed.
+//!
+//! The timed half ([`decimate`], [`bench_render`]) needs the `decimate` feature (meshoptimizer,
+//! a C++ build); without it only the fixed scene's models, layout and camera are here, which
+//! the renderer's cross-checks reuse.
+#![cfg_attr(not(feature = "decimate"), allow(unused_imports, dead_code))]
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -21,7 +26,9 @@ use super::frame::{self, FrameCtx, Rendered};
 use super::manifest::Manifest;
 use super::{pipeline, Book, JobError};
 use crate::recipe::{ImageSpec, VisibilityRule};
-use crate::render::{self, Backend, Light, RenderObject, RenderScene};
+#[cfg(feature = "decimate")]
+use crate::render::Backend;
+use crate::render::{self, Light, RenderObject, RenderScene};
 
 /// Figures of one backend on one scene.
 #[derive(Debug, Clone, PartialEq)]
@@ -107,6 +114,7 @@ pub const SMALL_SCENE_TRIANGLES_PER_MESH: usize = 2000;
 /// Each welded vertex keeps the colour of its first original vertex; normals are recomputed
 /// from the faces; textures and uvs are dropped. A mesh with at most `target` triangles is
 /// returned as is. Deterministic.
+#[cfg(feature = "decimate")]
 pub fn decimate(mesh: &Mesh, target: usize) -> Mesh {
     if mesh.indices.len() <= target || mesh.positions.is_empty() {
         return mesh.clone();
@@ -270,6 +278,7 @@ pub fn bench_camera() -> Intrinsics {
 /// [`decimate`] to [`SMALL_SCENE_TRIANGLES_PER_MESH`] each), writing under `out` (one folder per
 /// backend and scene), with `jobs` threads for the to-disk mode, plus a serial profile of
 /// `frames.min(10)` frames.
+#[cfg(feature = "decimate")]
 pub fn bench_render(
     models_dir: Option<&Path>,
     camera: Intrinsics,
@@ -326,6 +335,7 @@ pub fn bench_render(
 }
 
 /// The frame of bench frame `k` (render + silhouettes), as the job's render thread makes it.
+#[cfg(feature = "decimate")]
 fn render_frame(
     r: &mut dyn render::Renderer,
     meshes: &[Mesh],
@@ -378,6 +388,7 @@ where
 }
 
 /// One backend on one scene: render-only, serial profile, to disk.
+#[cfg(feature = "decimate")]
 fn bench_one(
     r: &mut dyn render::Renderer,
     meshes: &[Mesh],
@@ -525,6 +536,7 @@ mod tests {
     use super::*;
 
     #[test]
+    #[cfg(feature = "decimate")]
     fn bench_runs_on_builtins_and_writes_every_frame() {
         let d = tempfile::tempdir().unwrap();
         let (meshes, _) = bench_models(Some(&d.path().join("none"))).unwrap();
@@ -564,6 +576,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg(feature = "decimate")]
     fn decimation_hits_the_target_and_keeps_the_bounds() {
         let m = crate::shapes::icosphere(0.05, 5);
         assert!(m.indices.len() > 10_000);

@@ -5,6 +5,7 @@
 use super::*;
 use crate::shapes;
 use crate::visibility::{compute_visibility, VisibilityOptions};
+use bico_dataset::test_skip::{skip, Need};
 use glam::{Mat3, Quat};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -301,6 +302,7 @@ fn assert_agreement(name: &str, a: &Agreement) {
 
 /// The bench's models decimated to ~2000 triangles (the 20k-triangle bench scene) and its
 /// first `n` scenes, as `bico bench render` draws them.
+#[cfg(feature = "decimate")]
 fn decimated_bench_scenes(n: usize) -> (Vec<Mesh>, Vec<RenderScene>) {
     let (full, _) = crate::job::bench::bench_models(None).unwrap();
     let small: Vec<Mesh> = full
@@ -322,7 +324,10 @@ fn gpu_or_skip() -> Option<WgpuRenderer> {
             Some(r)
         }
         Err(e) => {
-            eprintln!("skipped the wgpu side ({e}): install mesa-vulkan-drivers; CPU only");
+            skip(
+                Need::Wgpu,
+                &format!("the wgpu side ({e}): install mesa-vulkan-drivers; CPU only"),
+            );
             None
         }
     }
@@ -680,11 +685,8 @@ fn ycbv_camera() -> Intrinsics {
 /// Real LM-O frame 2/3 and YCB-V frame 50/10 at their GT poses: (name, scene, meshes). `None`
 /// (with a skip message) when `BICO_REAL_DATA` is unset.
 fn two_real_frames() -> Option<Vec<(&'static str, RenderScene, Vec<Mesh>)>> {
-    let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
-        eprintln!("skipped the real models: set BICO_REAL_DATA to the shared data folder");
-        return None;
-    };
-    let root = Path::new(&root);
+    let root = bico_dataset::real_data_dir()?;
+    let root = root.as_path();
     let frames = [
         ("lmo 3", "lmo", "000002", "3", lmo_camera()),
         ("ycbv 50/10", "ycbv", "000050", "10", ycbv_camera()),
@@ -701,11 +703,10 @@ fn two_real_frames() -> Option<Vec<(&'static str, RenderScene, Vec<Mesh>)>> {
 
 #[test]
 fn wgpu_matches_cpu_on_real_models() {
-    let Some(root) = std::env::var_os("BICO_REAL_DATA") else {
-        eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
+    let Some(root) = bico_dataset::real_data_dir() else {
         return;
     };
-    let root = Path::new(&root);
+    let root = root.as_path();
     let (lm_k, yc_k) = (lmo_camera(), ycbv_camera());
     let cases = [
         (
@@ -807,7 +808,10 @@ fn assert_paths_agree(gpu: &mut WgpuRenderer, name: &str, scene: &RenderScene) {
 fn wgpu_visibility_buffer_matches_forward() {
     let Some(mut gpu) = gpu_or_skip() else { return };
     if !gpu.set_visibility_buffer(true) {
-        eprintln!("skipped: the adapter has no visibility-buffer path (no PRIMITIVE_INDEX)");
+        skip(
+            Need::Platform,
+            "the adapter has no visibility-buffer path (no PRIMITIVE_INDEX)",
+        );
         return;
     }
     let meshes = shape_meshes();
@@ -880,11 +884,14 @@ fn wgpu_culling_changes_no_pixel() {
         gpu.set_meshes(&meshes).unwrap();
         check(&mut gpu, name, &scene);
     }
-    let (small, scenes) = decimated_bench_scenes(3);
-    gpu.set_meshes(&small).unwrap();
-    for (f, scene) in scenes.iter().enumerate() {
-        let c = check(&mut gpu, &format!("bench decimated {f}"), scene);
-        assert!(c > 0, "no decimated bench model was culled");
+    #[cfg(feature = "decimate")]
+    {
+        let (small, scenes) = decimated_bench_scenes(3);
+        gpu.set_meshes(&small).unwrap();
+        for (f, scene) in scenes.iter().enumerate() {
+            let c = check(&mut gpu, &format!("bench decimated {f}"), scene);
+            assert!(c > 0, "no decimated bench model was culled");
+        }
     }
 }
 
@@ -989,7 +996,6 @@ fn raster_matches_cpu_on_built_in_shapes() {
 #[test]
 fn raster_matches_cpu_on_real_models() {
     let Some(frames) = two_real_frames() else {
-        eprintln!("skipped: set BICO_REAL_DATA to the shared data folder");
         return;
     };
     let mut cpu = CpuRenderer::new();
@@ -1042,10 +1048,13 @@ fn raster_culling_threads_and_combined_call_change_nothing() {
     let mut scene = random_scene(k, meshes.len(), 4, 9);
     scene.objects[0].pose.t = Vec3::new(0.0, 0.0, 0.03);
     check(&mut r, "through the near plane", &scene);
-    let (small, scenes) = decimated_bench_scenes(2);
-    r.set_meshes(&small).unwrap();
-    for (f, scene) in scenes.iter().enumerate() {
-        check(&mut r, &format!("bench decimated {f}"), scene);
+    #[cfg(feature = "decimate")]
+    {
+        let (small, scenes) = decimated_bench_scenes(2);
+        r.set_meshes(&small).unwrap();
+        for (f, scene) in scenes.iter().enumerate() {
+            check(&mut r, &format!("bench decimated {f}"), scene);
+        }
     }
     if let Some(frames) = two_real_frames() {
         for (name, scene, meshes) in frames {

@@ -135,8 +135,6 @@ mod tests {
             assert!((s - want).abs() / want < 0.005, "{z}: {s}");
         }
         assert!((m.lateral_sigma_px(0.0) - 0.8).abs() < 1e-6);
-        // 0.8 px at f = 575, z = 1 m is about 1.4 mm.
-        assert!((0.8 / 575.0 - 0.00139f32).abs() < 1e-5);
         // Steep angles add noise; it grows towards 90°.
         assert!(m.axial_sigma_m(1.0, 1.3) > m.axial_sigma_m(1.0, 1.0));
         assert!(m.lateral_sigma_px(1.3) > m.lateral_sigma_px(0.5));

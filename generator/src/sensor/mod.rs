@@ -6,8 +6,8 @@
 //! [`NoiseChain`] applies several in order. RGB models are the same, with [`RgbNoise`],
 //! [`RgbNoiseModel`] and [`RgbNoiseChain`]. Each model has one `level` knob for sweeps:
 //! `0` = no effect (output bit-identical to the input), `1` = the literature default, `2` =
-//! twice as strong; each model documents what `level` scales. Formulas and constants follow
-//! `docs/dataset-and-generator-spec.md` section (d); each model cites its source.
+//! twice as strong; each model documents what `level` scales, and cites the publication its
+//! formulas and constants come from.
 //!
 //! Conventions: depth is planar z in metres with `0` meaning "no reading"; normals are
 //! camera-frame unit vectors turned towards the camera (as in [`crate::render::Frame`]); pixel
@@ -974,7 +974,10 @@ mod tests {
     #[test]
     fn avx2_and_baseline_paths_give_identical_bits() {
         if !simd::has_avx2() {
-            eprintln!("skipped: this CPU has no AVX2, so there is only the baseline path");
+            bico_dataset::test_skip::skip(
+                bico_dataset::test_skip::Need::Platform,
+                "this CPU has no AVX2, so there is only the baseline path",
+            );
             return;
         }
         let (w, h) = (203, 61);
