@@ -331,6 +331,25 @@ pub fn quat_wxyz_from_matrix(r: &DMat3) -> Result<[f64; 4], PoseError> {
     Ok([q.w, q.x, q.y, q.z])
 }
 
+/// The row-major rotation matrix of a unit quaternion `[w, x, y, z]` (w first), by the closed
+/// form. The quaternion is not normalised: a non-unit one gives a scaled, non-orthogonal matrix
+/// (callers that average such matrices project the mean to SO(3) themselves). See
+/// [`matrix_from_quat_wxyz`] for a checked conversion that normalises.
+pub fn unit_quat_wxyz_to_rows(q: [f64; 4]) -> [f64; 9] {
+    let [w, x, y, z] = q;
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
+}
+
 /// The rotation of a quaternion `[w, x, y, z]`; the quaternion is normalised first.
 pub fn matrix_from_quat_wxyz(q: &[f64; 4]) -> Result<DMat3, PoseError> {
     let v = DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
@@ -458,6 +477,9 @@ mod tests {
             prop_assert!(q[0] >= 0.0);
             let back = matrix_from_quat_wxyz(&q).unwrap();
             prop_assert!(close(&back, &r, 1e-10));
+            // The closed form of a unit quaternion is the same rotation.
+            let rows = mat3_from_row_major(&unit_quat_wxyz_to_rows(q));
+            prop_assert!(close(&rows, &r, 1e-10));
         }
 
         #[test]

@@ -6,7 +6,8 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use bico_estimator::net::{BicoNet, BicoNetConfig};
-use bico_estimator::train_step::{adam, train_step, Batch, BASE_LR};
+use bico_estimator::sample::Batch;
+use bico_estimator::train::step::{adam, train_step, BASE_LR};
 use burn::module::Module;
 use burn::tensor::Device;
 use criterion::{criterion_group, criterion_main, Criterion};

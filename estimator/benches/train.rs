@@ -6,8 +6,9 @@
 use std::time::{Duration, Instant};
 
 use bico_estimator::net::{BicoNet, BicoNetConfig};
+use bico_estimator::sample::Batch;
+use bico_estimator::train::step::{adam, train_step, BASE_LR};
 use bico_estimator::train::{fit, FitConfig, SyntheticData};
-use bico_estimator::train_step::{adam, train_step, Batch, BASE_LR};
 use burn::module::Module;
 use burn::tensor::Device;
 use criterion::{criterion_group, criterion_main, Criterion};

@@ -10,7 +10,7 @@
 use std::time::Instant;
 
 use bico_estimator::net::{gather_pixels, BicoNet, BicoNetConfig};
-use bico_estimator::train_step::Batch;
+use bico_estimator::sample::Batch;
 use burn::tensor::{Device, Tensor};
 
 fn sync<const D: usize>(t: &Tensor<D>) {

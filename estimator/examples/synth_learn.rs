@@ -7,9 +7,11 @@
 //!
 //! `cargo run --release -p bico-estimator --example synth_learn -- NET.json STEPS LR`
 //! (NET.json: a network configuration, e.g. a run's `run.json` `net` with `n_classes` 1).
+use bico_estimator::sample::Batch;
 use bico_estimator::train::data::ellipsoid_symmetries;
 use bico_estimator::train::init::seeded_network;
-use bico_estimator::train_step::{adam, train_step_accumulated, Batch, SymRule};
+use bico_estimator::train::step::{adam, train_step_accumulated};
+use bico_estimator::train::SymRule;
 use burn::module::Module;
 use burn::tensor::Device;
 

@@ -536,7 +536,8 @@ pub fn bench_train(
     steps: usize,
     seed: u64,
 ) -> Result<TrainBenchReport, String> {
-    use crate::train_step::{adam, train_step, Batch, BASE_LR};
+    use crate::sample::Batch;
+    use crate::train::step::{adam, train_step, BASE_LR};
     use burn::module::Module;
     use burn::tensor::Device;
 

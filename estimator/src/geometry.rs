@@ -122,7 +122,7 @@ pub enum NormalOrientation {
     /// learns this convention, so the training and inference code must use the same one.
     AsComputed,
     /// Flip each normal so that `n · (viewpoint − p) ≥ 0` (it faces the viewpoint). Use
-    /// `Vec3::ZERO` for camera-frame points and `−c̄` for centred points (spec §2.5).
+    /// `Vec3::ZERO` for camera-frame points and `−c̄` for centred points (docs/estimator.md §2.5).
     TowardsViewpoint(Vec3),
 }
 
@@ -159,7 +159,7 @@ pub struct NormalField {
 }
 
 /// The fallback normal for fewer than 3 neighbours or a degenerate covariance: +z, as Open3D
-/// (spec §2.5). The orientation step is applied to it like to any other normal.
+/// (docs/estimator.md §2.5). The orientation step is applied to it like to any other normal.
 pub const FALLBACK_NORMAL: Vec3 = Vec3::Z;
 
 /// PCA normals with Open3D's hybrid search: for each point, its at most `max_nn` nearest

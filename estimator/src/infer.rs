@@ -1,4 +1,4 @@
-//! The full inference pipeline (estimator-spec §6): sample → BiCo-Net forward → T_PR, BCM-S and
+//! The full inference pipeline (docs/estimator.md §6): sample → BiCo-Net forward → T_PR, BCM-S and
 //! BCM-M point-pair candidates → ensemble, with every ablation variant of the paper's Table 5,
 //! RANSAC on the same correspondences, and a network-free ICP baseline.
 //!

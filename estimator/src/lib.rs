@@ -1,11 +1,25 @@
-//! bico-estimator: BOP datasets in, poses out.
+//! bico-estimator: BiCo-Net (IJCAI 2022, "Regress Globally, Match Locally") on BOP datasets:
+//! instances in, poses out.
 //!
-//! The pose geometry ([`geometry`]: k-NN, normals, farthest-point sampling), the point-pair
-//! solver with its candidate filtering and ensemble ([`solver`]), and classical baselines
-//! ([`baseline`]: Kabsch, RANSAC, ICP), plus the solver benchmark ([`bench`]). Units are metres
-//! and radians; poses map model to camera (`x_cam = R x_model + t`). It depends on
-//! `bico-dataset` only, never on the generator, and it never panics on user data: bad input
-//! gives a typed [`SolverError`], never a NaN pose.
+//! The modules follow the data path, each importing only those before it (no import cycle):
+//!
+//! 1. [`geometry`]: k-NN, normals, farthest-point sampling.
+//! 2. [`sample`]: one instance of a BOP frame → crop, scene and model points, targets
+//!    ([`sample::InstanceSample`]), and the host [`sample::Batch`] of several.
+//! 3. [`solver`] and [`baseline`]: the point-pair pose solver with its candidate filtering and
+//!    ensemble; Kabsch, RANSAC and ICP.
+//! 4. [`net`]: the network (image, point and pose branches, BCM-S / BCM-M heads), its
+//!    configuration and checkpoints.
+//! 5. [`run`]: a trained run's folder (manifest, checkpoints, logs), read by inference and
+//!    written by training.
+//! 6. [`infer`]: a run (or none, for the baselines) applied to a split, per method variant.
+//! 7. [`train`]: losses ([`train::loss`]), the optimiser step ([`train::step`]), the schedule,
+//!    the symmetric-object rules, validation (which runs [`infer`]) and the trainer.
+//! 8. [`bench`]: the figures behind `bico bench solver | infer | train`.
+//!
+//! Units are metres and radians; poses map model to camera (`x_cam = R x_model + t`). It
+//! depends on `bico-dataset` only, never on the generator, and it never panics on user data:
+//! bad input gives a typed error, never a NaN pose.
 
 #![warn(missing_docs)]
 
@@ -16,13 +30,11 @@ pub mod bench;
 pub mod error;
 pub mod geometry;
 pub mod infer;
-pub mod loss;
 pub mod net;
 pub mod run;
 pub mod sample;
 pub mod solver;
 pub mod train;
-pub mod train_step;
 
 pub use error::SolverError;
 pub use solver::{solve_correspondences, OrientedPoint, SolveResult, SolverConfig};

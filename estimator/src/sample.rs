@@ -1,4 +1,4 @@
-//! A BOP instance → the network's inputs (estimator-spec §2): crop, chosen pixels, centred
+//! A BOP instance → the network's inputs (docs/estimator.md §2): crop, chosen pixels, centred
 //! points with normals, model points with normals and colours, loss points and targets, with
 //! optional training augmentation; [`collate`] stacks samples into a [`Batch`].
 //!
@@ -9,6 +9,7 @@
 //! data: a missing file or field is a [`SampleError`] that names it.
 
 pub mod augment;
+pub mod batch;
 pub mod crop;
 pub mod models;
 
@@ -23,10 +24,10 @@ use crate::dataset::bop::{BopError, Dataset};
 use crate::dataset::mesh::MeshError;
 use crate::dataset::Pose;
 use crate::geometry::{estimate_normals, NormalOrientation, NormalParams};
-use crate::train_step::Batch;
 use crate::SolverError;
 
 pub use augment::Augment;
+pub use batch::{Batch, BatchError, BatchInputs};
 pub use crop::{PixelBox, Window};
 pub use models::{CachedModel, ModelCache};
 
@@ -67,7 +68,7 @@ pub struct SampleConfig {
     pub normals: SceneNormals,
 }
 
-/// How the sign of each estimated scene normal is chosen (estimator-spec §2.5 and
+/// How the sign of each estimated scene normal is chosen (docs/estimator.md §2.5 and
 /// `docs/training.md`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -102,21 +103,6 @@ impl std::str::FromStr for SceneNormals {
             _ => Err(format!(
                 "scene normals `{s}`: expected towards_camera or as_computed"
             )),
-        }
-    }
-}
-
-impl SampleConfig {
-    /// The evaluation configuration matching a network: its N, M and fixed crop side, no
-    /// augmentation, at least 50 valid pixels (the reference's YCB threshold).
-    pub fn for_net(net: &crate::net::BicoNetConfig) -> Self {
-        Self {
-            n_points: net.n_points,
-            m_points: net.m_points,
-            crop: CropMode::Fixed(net.crop as u32),
-            augment: None,
-            min_valid_points: 50,
-            normals: SceneNormals::TowardsCamera,
         }
     }
 }
@@ -482,7 +468,7 @@ fn crop_mask(mask: &image::GrayImage, win: &Window) -> Vec<bool> {
 }
 
 /// Chooses N of `count` items: N uniformly without replacement in ascending order when
-/// there are more, else the wrap padding 0, 1, …, count−1, 0, 1, … (estimator-spec §2.4).
+/// there are more, else the wrap padding 0, 1, …, count−1, 0, 1, … (docs/estimator.md §2.4).
 pub fn choose_indices(count: usize, n: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
     if count == 0 {
         return Vec::new();
@@ -747,7 +733,7 @@ pub fn sample_instance(
 /// Interleaved 0–255 RGB [H·W·3] → planar [3, H, W], x/255 then ImageNet mean/std.
 ///
 /// Samples always carry this scale. The reference skips the /255 (its inputs reach ≈ 1136,
-/// spec §2.8): a network whose `ImageConfig::input_scale` is `Reference` (the default of new
+/// docs/estimator.md §2.8): a network whose `ImageConfig::input_scale` is `Reference` (the default of new
 /// configurations) maps this crop to that range itself, exactly; older checkpoints (`Unit`)
 /// take it as it is.
 pub fn normalise(rgb: &[f32], h: usize, w: usize) -> Vec<f32> {

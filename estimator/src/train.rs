@@ -22,22 +22,24 @@ pub mod data;
 pub mod fit;
 pub mod init;
 pub mod logs;
+pub mod loss;
 pub mod schedule;
+pub mod step;
 pub mod symmetry;
 pub mod validate;
 
 use std::path::PathBuf;
 
-pub use crate::train_step::SymRule;
 pub use bop::{train, NetSize, TrainConfig, ValSource};
 pub use data::{Item, SyntheticData, TrainData};
 pub use fit::{fit, EpochRecord, FitConfig, BEST_CKPT, LAST_CKPT, LOG_CSV, VAL_CSV};
 pub use schedule::{learning_rate, lr_multiplier, LrSchedule, ScheduleKind};
+pub use symmetry::SymRule;
 pub use validate::ValMetrics;
 
-use crate::loss::LossTerms;
 use crate::net::CheckpointError;
-use crate::train_step::BatchError;
+use crate::sample::BatchError;
+use loss::LossTerms;
 
 /// What the trainer reports while it runs (for a progress bar or the study's log).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -8,7 +8,7 @@ use std::str::FromStr;
 
 use crate::solver::AveragingMode;
 
-/// Which candidate sets make the pose (estimator-spec §1a ablation), or which baseline.
+/// Which candidate sets make the pose (docs/estimator.md §1a ablation), or which baseline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Method {
     /// `pose-reg`: the mean of the N PoseReg hypotheses T_PR only.

@@ -1,12 +1,14 @@
 //! The BiCo-Net layer-size configuration, saved inside every checkpoint.
 //!
-//! `paper()` reproduces the reference layer sizes of estimator-spec §3; `small()` keeps the same
+//! `paper()` reproduces the reference layer sizes of docs/estimator.md §3; `small()` keeps the same
 //! topology at reduced widths so that a training step fits this CPU. This module only describes
 //! sizes: it must never allocate tensors or depend on a backend.
 
 use serde::{Deserialize, Serialize};
 
-/// Which value range the image branch's first convolution sees (estimator-spec §2.8). Samples
+use crate::sample::{CropMode, SampleConfig, SceneNormals};
+
+/// Which value range the image branch's first convolution sees (docs/estimator.md §2.8). Samples
 /// always carry the crop as (x/255 − μ)/σ ([`crate::sample::normalise`]); the network maps it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -141,7 +143,7 @@ fn unit_geo_scale() -> f32 {
 pub const SMALL_GEO_SCALE: f32 = 30.0;
 
 impl BicoNetConfig {
-    /// The reference layer sizes (estimator-spec §3) for `n_classes` objects: about 36.36 M
+    /// The reference layer sizes (docs/estimator.md §3) for `n_classes` objects: about 36.36 M
     /// parameters at 21 classes.
     pub fn paper(n_classes: usize) -> Self {
         Self {
@@ -291,5 +293,21 @@ impl BicoNetConfig {
             return Err("every ResNet layer needs at least one block".into());
         }
         Ok(())
+    }
+}
+
+/// Kept beside the network configuration: the sampler reads no network type.
+impl SampleConfig {
+    /// The evaluation configuration matching a network: its N, M and fixed crop side, no
+    /// augmentation, at least 50 valid pixels (the reference's YCB threshold).
+    pub fn for_net(net: &BicoNetConfig) -> Self {
+        Self {
+            n_points: net.n_points,
+            m_points: net.m_points,
+            crop: CropMode::Fixed(net.crop as u32),
+            augment: None,
+            min_valid_points: 50,
+            normals: SceneNormals::TowardsCamera,
+        }
     }
 }

@@ -1,4 +1,4 @@
-//! The per-point output heads (estimator-spec §3.5): a 4-layer MLP per output, with C·n_classes
+//! The per-point output heads (docs/estimator.md §3.5): a 4-layer MLP per output, with C·n_classes
 //! outputs of which the instance's class is selected (channel index obj·C + c).
 //!
 //! Heads only map features to raw outputs; normalisation of quaternions and normals is done by

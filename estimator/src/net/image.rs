@@ -1,5 +1,5 @@
 //! The image branch: PSPNet on a batch-norm-free dilated ResNet-18, and the upsampling decoder
-//! to a per-pixel embedding (estimator-spec §3.1).
+//! to a per-pixel embedding (docs/estimator.md §3.1).
 //!
 //! Input is a normalised crop [B, 3, H, W] with H and W multiples of 8; output is
 //! [B, emb_dim, H, W]. This module computes features only: it must never gather points, touch

@@ -1,5 +1,5 @@
 //! BiCo-Net in burn: image branch, scene and model encoders, global features and the six
-//! per-point heads (estimator-spec §3), backend-agnostic (the device picks the backend at run
+//! per-point heads (docs/estimator.md §3), backend-agnostic (the device picks the backend at run
 //! time: `Device::flex()` on the CPU, `.autodiff()` for training).
 //!
 //! Everything here works in the centred camera frame of §2.5 (metres) and the model frame; it

@@ -1,5 +1,5 @@
 //! Per-point encoders (DenseFusion `PoseNetFeat` with conv5, BiCo-Net `ModelFeat`) and the pooled
-//! global features g^S, p^S, g^M (estimator-spec §3.2–§3.4).
+//! global features g^S, p^S, g^M (docs/estimator.md §3.2–§3.4).
 //!
 //! Every per-point layer is a `Linear` on [B, P, C] (the same function as a kernel-1 Conv1d, and
 //! 2.3× faster on flex). Global features are returned pooled, [B, 1, C], and broadcast by the

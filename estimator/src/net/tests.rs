@@ -4,8 +4,10 @@ use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::*;
-use crate::loss::{bico_loss, pose_loss, quat_to_matrix, LossTargets};
-use crate::train_step::{adam, forward_loss, train_step, train_step_accumulated, Batch, SymRule};
+use crate::sample::Batch;
+use crate::train::loss::{bico_loss, pose_loss, quat_to_matrix, LossTargets};
+use crate::train::step::{adam, forward_loss, train_step, train_step_accumulated};
+use crate::train::SymRule;
 
 /// The small topology at toy widths, for debug-mode tests.
 fn tiny() -> BicoNetConfig {

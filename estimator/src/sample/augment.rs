@@ -1,4 +1,4 @@
-//! Training-time augmentation of one crop (estimator-spec §2.7): colour jitter, bounding-box
+//! Training-time augmentation of one crop (docs/estimator.md §2.7): colour jitter, bounding-box
 //! noise, occluder pasting, background replacement, RGB and point noise.
 //!
 //! Every draw comes from the caller's seeded generator, in a fixed order, so the same seed

@@ -1,4 +1,4 @@
-//! The crop window of an instance (estimator-spec §2.3) and the pixel ↔ crop-index mapping.
+//! The crop window of an instance (docs/estimator.md §2.3) and the pixel ↔ crop-index mapping.
 //!
 //! `Paper` reproduces `get_bbox`: box sides rounded up to a multiple of 40 px, re-centred,
 //! shifted (not shrunk) into the image, no resize. `Fixed(s)` takes a square around the box and

@@ -1,5 +1,5 @@
 //! Per-object model data loaded once per run: a pool of surface points with normals and
-//! colours (the model encoder's input, estimator-spec §2.6), loss points, diameter and the
+//! colours (the model encoder's input, docs/estimator.md §2.6), loss points, diameter and the
 //! symmetric flag.
 //!
 //! Colours come from the mesh's vertex colours or its texture (at the nearest vertex's uv),
@@ -8,12 +8,15 @@
 
 use std::collections::BTreeMap;
 
-use glam::Vec3;
+use glam::{DMat3, Vec3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::dataset::bop::Dataset;
 use crate::dataset::mesh::Mesh;
+use crate::dataset::model::BOP_MAX_SYM_DISC_STEP;
+use crate::dataset::pose::Pose;
+use crate::dataset::Symmetries;
 use crate::geometry::KnnIndex;
 
 use super::SampleError;
@@ -44,8 +47,8 @@ pub struct CachedModel {
     /// models_info.json.
     pub symmetric: bool,
     /// The symmetry set of models_info.json for training and symmetric errors, identity first
-    /// ([`crate::train::symmetry::training_set`]); empty without symmetries.
-    pub symmetries: std::sync::Arc<Vec<crate::dataset::pose::Pose>>,
+    /// ([`training_set`]); empty without symmetries.
+    pub symmetries: std::sync::Arc<Vec<Pose>>,
 }
 
 /// The cached models of a run, by obj_id.
@@ -168,7 +171,7 @@ impl ModelCache {
                 symmetric,
                 seed,
             )?;
-            m.symmetries = std::sync::Arc::new(crate::train::symmetry::training_set(&sym));
+            m.symmetries = std::sync::Arc::new(training_set(&sym));
             models.insert(obj_id, m);
         }
         Ok(Self {
@@ -196,4 +199,30 @@ impl ModelCache {
     pub fn obj_ids(&self) -> Vec<u32> {
         self.models.keys().copied().collect()
     }
+}
+
+/// The symmetry set used for training and for symmetric rotation errors: identity first, then
+/// the discrete and discretised continuous symmetries at the BOP toolkit's default step
+/// (315 rotations per continuous axis, 1.14° apart). Empty for an object without symmetries.
+pub fn training_set(sym: &Symmetries) -> Vec<Pose> {
+    if sym.is_empty() {
+        return Vec::new();
+    }
+    let mut set = sym.transformations(BOP_MAX_SYM_DISC_STEP);
+    // `transformations` puts the identity first (step 0 of the identity's composition).
+    if let Some(i) = set.iter().position(is_identity) {
+        set.swap(0, i);
+    } else {
+        set.insert(0, Pose::IDENTITY);
+    }
+    set
+}
+
+/// Whether `p` is the identity (to 1e-9).
+pub fn is_identity(p: &Pose) -> bool {
+    (p.r - DMat3::IDENTITY)
+        .to_cols_array()
+        .iter()
+        .all(|v| v.abs() < 1e-9)
+        && p.t.length() < 1e-9
 }

@@ -1,4 +1,4 @@
-//! Candidate generation and filtering for one matching branch (spec §6.6): Φ over all pairs of
+//! Candidate generation and filtering for one matching branch (docs/estimator.md §6.6): Φ over all pairs of
 //! two FPS index sets, each candidate scored by the mean residual over all correspondences,
 //! the best fraction kept.
 //!

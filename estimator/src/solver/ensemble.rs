@@ -1,4 +1,4 @@
-//! The ensemble (spec §6.7): one pose from the union of candidate sets (T_PR ∪ T_BCM-S ∪
+//! The ensemble (docs/estimator.md §6.7): one pose from the union of candidate sets (T_PR ∪ T_BCM-S ∪
 //! T_BCM-M), with a choice of averaging, and the spread of the candidates around it.
 //!
 //! Accumulation is in f64. Only [`AveragingMode::Parity`] may return a rotation that is not in

@@ -1,4 +1,4 @@
-//! BiCo-Net's point-pair solver (spec §6): Φ from pairs of oriented correspondences, candidate
+//! BiCo-Net's point-pair solver (docs/estimator.md §6): Φ from pairs of oriented correspondences, candidate
 //! generation over FPS pairs, filtering by mean residual, and the ensemble.
 //!
 //! Two entry points: [`solve_correspondences`] for a user who has correspondences with normals
@@ -147,7 +147,7 @@ pub struct BicoResult {
     pub spread: Spread,
 }
 
-/// BiCo-Net inference (spec §6.6–6.7): both matching branches, each from two FPS runs of
+/// BiCo-Net inference (docs/estimator.md §6.6–6.7): both matching branches, each from two FPS runs of
 /// `cfg.z` points (BCM-S over the observed points, BCM-M over the CAD points), filtered, then
 /// the ensemble of T_PR ∪ T_BCM-S ∪ T_BCM-M averaged with `cfg.mode` (`Parity` reproduces
 /// the reference).

@@ -1,4 +1,4 @@
-//! The point-pair pose Φ of spec §6.3–6.5: one oriented reference point plus one second point
+//! The point-pair pose Φ of docs/estimator.md §6.3–6.5: one oriented reference point plus one second point
 //! on each side fixes a rigid transform.
 //!
 //! f32 throughout (it runs ~20,000 times per instance). The functions here are total: for any
@@ -10,7 +10,7 @@ use glam::{Mat3, Vec3};
 
 use crate::dataset::Pose32;
 
-/// The canonical-frame rotation R_g of a unit normal `n` (spec §6.3): the right-handed
+/// The canonical-frame rotation R_g of a unit normal `n` (docs/estimator.md §6.3): the right-handed
 /// Rodrigues rotation about `n × e_x = (0, n_z, −n_y)` by `arccos(n_x)`, which maps `n` to
 /// `+e_x`. When the axis is exactly zero (`n = ±e_x`), the axis `(0, 1, 0)` is used.
 ///
@@ -44,7 +44,7 @@ pub fn align_to_x(p: Vec3, n: Vec3) -> Pose32 {
     Pose32::new(r, -(r * p))
 }
 
-/// α (spec §6.4) from the canonical rotation `r_g` of the reference normal: with
+/// α (docs/estimator.md §6.4) from the canonical rotation `r_g` of the reference normal: with
 /// `(x', y', z') = R_g (p_i − p_r)`, `α = atan2(−z', y')`, the rotation about +x that brings the
 /// second point into the half-plane z = 0, y > 0. A second point on the normal's line gives
 /// `atan2(±0, ±0)` ∈ {0, ±π}, finite.
@@ -57,7 +57,7 @@ pub fn alpha_with(r_g: &Mat3, p_r: Vec3, p_i: Vec3) -> f32 {
     (-z).atan2(y)
 }
 
-/// α(p_r, n_r, p_i) of spec §6.4 (computes R_g of `n_r`).
+/// α(p_r, n_r, p_i) of docs/estimator.md §6.4 (computes R_g of `n_r`).
 pub fn alpha(p_r: Vec3, n_r: Vec3, p_i: Vec3) -> f32 {
     alpha_with(&canonical_rotation(n_r), p_r, p_i)
 }
@@ -99,7 +99,7 @@ pub fn pair_pose_with(
     Pose32::new(r, s_r - r * m_r)
 }
 
-/// The point-pair pose Φ (spec §6.5): `T = T_g(s_r, n_s)⁻¹ · R_x(Δα) · T_g(m_r, n_m)` with
+/// The point-pair pose Φ (docs/estimator.md §6.5): `T = T_g(s_r, n_s)⁻¹ · R_x(Δα) · T_g(m_r, n_m)` with
 /// `Δα = α_m − α_s` wrapped into [−π, π]. T maps model-side coordinates to scene-side ones,
 /// `x_s = R x_m + t` (metres). The second points' normals are not used.
 ///
@@ -130,7 +130,7 @@ pub fn perpendicular_distance(p_r: Vec3, n_r: Vec3, p_i: Vec3) -> f32 {
 /// The degenerate-pair rule: a pair is degenerate when, on either side, the second point lies
 /// within `min_lever` metres of the reference normal's line (this covers coincident points).
 /// Its α is then undefined and the rotation about the normal arbitrary. The reference does not
-/// test this (spec §6.6: such candidates are scored and usually ranked low); the solver keeps
+/// test this (docs/estimator.md §6.6: such candidates are scored and usually ranked low); the solver keeps
 /// them unless `drop_degenerate_pairs` is set.
 pub fn pair_is_degenerate(
     s_r: Vec3,

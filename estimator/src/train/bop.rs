@@ -13,13 +13,13 @@ use bico_dataset::bop::Dataset;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::symmetry::SymRule;
 use crate::net::BicoNetConfig;
 use crate::run::{read_manifest, save_manifest, RunManifest, MANIFEST_FILE};
 use crate::sample::{
     collate, list_instances, sample_instance, Augment, CropMode, InstanceRef, ModelCache,
     SampleConfig, SampleError, SceneNormals,
 };
-use crate::train_step::SymRule;
 
 use super::schedule::ScheduleKind;
 

@@ -6,7 +6,7 @@
 //! which threads load them never changes a result. This module must never shuffle, step the
 //! optimiser or write files: the loop in `fit` does.
 
-use crate::train_step::Batch;
+use crate::sample::Batch;
 
 use super::TrainError;
 

@@ -18,10 +18,12 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use super::loss::LossTerms;
+use super::step::{adam, train_step_accumulated, StepError};
+use super::symmetry::SymRule;
 use crate::infer::InferOptions;
-use crate::loss::LossTerms;
 use crate::net::{load_checkpoint, save_checkpoint, BicoNet, BicoNetConfig};
-use crate::train_step::{adam, train_step_accumulated, Batch, StepError, SymRule};
+use crate::sample::Batch;
 
 use super::data::{group_by_size, stack, Item, TrainData};
 use super::logs::{self, StepRow};
@@ -117,7 +119,7 @@ where
 }
 
 /// Stacks the groups into micro-batches, setting the ADD-S flag of symmetric objects from
-/// epoch 1 on (estimator-spec §4: epoch 0 is the warm-up with plain ADD and GT targets) under
+/// epoch 1 on (docs/estimator.md §4: epoch 0 is the warm-up with plain ADD and GT targets) under
 /// the paper's rule; under the nearest rule only symmetric objects without a symmetry set get
 /// it (they fall back to the paper's rule).
 fn micro_batches(items: &[Item], groups: &[Vec<usize>], epoch: usize, rule: SymRule) -> Vec<Batch> {

@@ -9,7 +9,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::loss::LossTerms;
+use super::loss::LossTerms;
 
 use super::validate::{Accuracy, ValMetrics};
 use super::TrainError;

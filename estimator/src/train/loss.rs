@@ -1,4 +1,4 @@
-//! BiCo-Net's training losses (estimator-spec §4): the per-point ADD / ADD-S pose loss, the
+//! BiCo-Net's training losses (docs/estimator.md §4): the per-point ADD / ADD-S pose loss, the
 //! BCM-S and BCM-M coordinate and normal terms, their weighted total, and the
 //! mean-predicted-pose reference used for symmetric objects after the first epoch.
 //!
@@ -129,7 +129,7 @@ impl LossTargets {
 }
 
 /// Rotation matrices of unit quaternions (w, x, y, z): [B, N, 4] → [B, N, 3, 3] (row-major,
-/// the formula of estimator-spec §3.5).
+/// the formula of docs/estimator.md §3.5).
 pub fn quat_to_matrix(q: Tensor<3>) -> Tensor<4> {
     let [b, n, _] = q.dims();
     let c = |i: usize| q.clone().narrow(2, i, 1);
@@ -242,7 +242,7 @@ fn nearest_indices(pred: Tensor<3>, target: Tensor<3>, adds: &[bool]) -> Tensor<
     nn.mask_where(mask, identity)
 }
 
-/// All loss terms of one batch (estimator-spec §4):
+/// All loss terms of one batch (docs/estimator.md §4):
 /// L = L_pose + L_S,xyz + 0.05·L_S,nrm + L_M,xyz + 0.05·L_M,nrm, with the correspondence
 /// targets built from `targets.reference` (or the GT pose):
 /// L_S,xyz = mean ‖m̂_i − R_refᵀ(p_i − t_ref)‖, L_S,nrm = mean ‖n̂_i − R_refᵀ n_i‖,

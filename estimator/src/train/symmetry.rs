@@ -15,39 +15,15 @@
 //! never contradict the geometry and need no warm-up. Everything here is host arithmetic on
 //! small point subsets; it must never touch tensors or files.
 
-use bico_dataset::model::BOP_MAX_SYM_DISC_STEP;
 use bico_dataset::pose::Pose;
-use bico_dataset::Symmetries;
 use glam::{DMat3, DVec3, Vec3};
+use serde::{Deserialize, Serialize};
+
+pub use crate::sample::models::training_set;
 
 /// At most this many points enter a choice (evenly strided): enough to tell equivalents apart,
 /// cheap for the 315 rotations of a continuous symmetry.
 pub const SELECT_POINTS: usize = 96;
-
-/// The symmetry set used for training and for symmetric rotation errors: identity first, then
-/// the discrete and discretised continuous symmetries at the BOP toolkit's default step
-/// (315 rotations per continuous axis, 1.14° apart). Empty for an object without symmetries.
-pub fn training_set(sym: &Symmetries) -> Vec<Pose> {
-    if sym.is_empty() {
-        return Vec::new();
-    }
-    let mut set = sym.transformations(BOP_MAX_SYM_DISC_STEP);
-    // `transformations` puts the identity first (step 0 of the identity's composition).
-    if let Some(i) = set.iter().position(is_identity) {
-        set.swap(0, i);
-    } else {
-        set.insert(0, Pose::IDENTITY);
-    }
-    set
-}
-
-fn is_identity(p: &Pose) -> bool {
-    (p.r - DMat3::IDENTITY)
-        .to_cols_array()
-        .iter()
-        .all(|v| v.abs() < 1e-9)
-        && p.t.length() < 1e-9
-}
 
 fn stride(len: usize) -> usize {
     len.div_ceil(SELECT_POINTS).max(1)
@@ -127,10 +103,53 @@ pub fn symmetric_rotation_error_deg(est: &DMat3, gt: &Pose, set: &[Pose]) -> f64
         .fold(f64::INFINITY, f64::min)
 }
 
+/// How symmetric objects are supervised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SymRule {
+    /// The paper's rule: plain ADD and GT targets in the first epoch, then the ADD-S pose loss
+    /// and the detached mean predicted pose (not projected) as the correspondence reference.
+    Mean,
+    /// Every branch against the ground-truth-equivalent pose nearest its current prediction,
+    /// from the object's symmetry set, from the first step on
+    /// ([`crate::train::symmetry`]). Objects flagged symmetric without a symmetry set fall
+    /// back to the paper's rule.
+    #[default]
+    Nearest,
+}
+
+impl SymRule {
+    /// The names accepted by [`std::str::FromStr`].
+    pub const NAMES: [&'static str; 2] = ["mean", "nearest"];
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            SymRule::Mean => "mean",
+            SymRule::Nearest => "nearest",
+        }
+    }
+}
+
+impl std::str::FromStr for SymRule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "mean" | "paper" => Ok(SymRule::Mean),
+            "nearest" => Ok(SymRule::Nearest),
+            other => Err(format!(
+                "unknown symmetric rule `{other}` (expected mean or nearest)"
+            )),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sample::models::is_identity;
     use bico_dataset::model::ContinuousSymmetry;
+    use bico_dataset::Symmetries;
     use proptest::prelude::*;
 
     fn cloud() -> Vec<Vec3> {

@@ -5,7 +5,7 @@
 //! one place where training calls inference).
 //!
 //! The pose is the **mean of the N per-point PoseReg hypotheses** (rotation matrices averaged
-//! element-wise as the ensemble of estimator-spec §6.7 does, then projected to SO(3); translation
+//! element-wise as the ensemble of docs/estimator.md §6.7 does, then projected to SO(3); translation
 //! t̄ = mean of p_i + Δ_i). BiCo-Net has no confidence output, so there is no
 //! highest-confidence choice.
 //! Errors are measured on the instance's K loss points in the centred camera frame (equivalent
@@ -14,14 +14,16 @@
 use bico_dataset::metrics::{
     adds_below_2cm, auc_ycb, median, AddsDirection, AddsIndex, YCB_AUC_MAX_M,
 };
-use bico_dataset::pose::{mat3_from_row_major, project_to_so3, rotation_error_bop, Pose};
+use bico_dataset::pose::{
+    mat3_from_row_major, project_to_so3, rotation_error_bop, unit_quat_wxyz_to_rows, Pose,
+};
 use burn::tensor::Device;
 use glam::{DMat3, DVec3, Vec3};
 
 use crate::infer::{infer_instance, InferOptions, Method, NetOutputs, Variant};
 use crate::net::BicoNet;
+use crate::sample::Batch;
 use crate::sample::{InstanceRef, InstanceSample};
-use crate::train_step::Batch;
 
 use super::symmetry::symmetric_rotation_error_deg;
 
@@ -200,18 +202,7 @@ pub fn mean_pose_reg(
     for i in 0..n {
         let q = &quat[(b * n + i) * 4..(b * n + i) * 4 + 4];
         let [w, x, y, z] = [q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64];
-        let rows = [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ];
-        r += mat3_from_row_major(&rows);
+        r += mat3_from_row_major(&unit_quat_wxyz_to_rows([w, x, y, z]));
         let d = &trans[(b * n + i) * 3..(b * n + i) * 3 + 3];
         let p = &scene[(b * n + i) * 6..(b * n + i) * 6 + 3];
         t += DVec3::new(
@@ -316,7 +307,7 @@ pub fn evaluate_batch(
     diameter: &[f64],
     full: Option<&InferOptions>,
     device: &Device,
-) -> Result<(Vec<InstanceErrors>, Vec<InstanceErrors>), crate::train_step::BatchError> {
+) -> Result<(Vec<InstanceErrors>, Vec<InstanceErrors>), crate::sample::BatchError> {
     let t = batch.to_tensors(device)?;
     let out = model.forward_classes(
         t.image,
