@@ -376,7 +376,8 @@ fn pretrained_round_trip(tmp: &Path, recipe: &Path, out: &Path, first: &serde_js
     let other = tmp.join("other_run");
     std::fs::create_dir_all(&other).unwrap();
     let mut manifest = read_json(&out.join("run/run.json"));
-    manifest["objects"] = serde_json::json!([1]);
+    // Two classes as the network has, but object 7 instead of the study's object 2.
+    manifest["objects"] = serde_json::json!([1, 7]);
     std::fs::write(other.join("run.json"), manifest.to_string()).unwrap();
     std::fs::copy(out.join("run/best.ckpt"), other.join("best.ckpt")).unwrap();
     let out4 = tmp.join("out_other");

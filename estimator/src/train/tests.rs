@@ -4,7 +4,7 @@ use std::cell::RefCell;
 use std::path::Path;
 
 use super::*;
-use crate::net::{load_checkpoint, BicoNet, BicoNetConfig};
+use crate::net::{load_checkpoint, BicoNetConfig};
 use burn::tensor::Device;
 
 /// The small topology at toy widths, without dropout (no use of burn's global RNG at all).
