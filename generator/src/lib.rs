@@ -8,6 +8,8 @@
 //! (sharded, resumable, deterministic whatever the thread count).
 //! It depends on `bico-dataset` only, never on the estimator.
 
+#![warn(missing_docs)]
+
 pub mod compose;
 pub mod job;
 pub mod library;

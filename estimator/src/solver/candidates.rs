@@ -204,6 +204,7 @@ fn residual_sum_avx2(r: &[f32; 9], t: &[f32; 3], s: &Soa, m: &Soa, bound: f32) -
 
 /// Residual sum with the widest kernel the CPU supports (identical results on every path).
 #[inline]
+#[allow(unsafe_code)] // calls the AVX2 instance behind a runtime check
 fn residual_sum(pose: &Pose32, s: &Soa, m: &Soa, bound: f32) -> Option<f32> {
     let rr = pose.r.transpose().to_cols_array(); // row-major
     let t = pose.t.to_array();

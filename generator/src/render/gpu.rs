@@ -748,6 +748,8 @@ impl WgpuRenderer {
         self.software
     }
 
+    /// Whether frames go through the visibility-buffer main pass (see
+    /// [`WgpuRenderer::set_visibility_buffer`]) rather than the forward pass.
     pub fn uses_visibility_buffer(&self) -> bool {
         self.use_vis
     }

@@ -474,6 +474,7 @@ pub(crate) fn off(level: f32) -> bool {
 /// fractions (written over `dx`, `dy`); the loads then run as a scalar loop. `dx`, `dy`, `out`
 /// have the row's length.
 #[inline(always)]
+#[allow(unsafe_code)] // the AVX2 gather loop, behind a runtime check
 pub(crate) fn sample_row(
     src: &DepthMap,
     v: usize,
@@ -583,6 +584,7 @@ pub(crate) fn sample_row(
 /// multiple of 8; 0 when the frame is too large for 32-bit gather offsets).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
+#[allow(unsafe_code)] // unaligned loads and gathers inside the slices' bounds
 fn sample_loads_avx2(
     d: &[f32],
     fx: &[f32],

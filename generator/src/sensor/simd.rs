@@ -20,6 +20,7 @@ static FORCE_BASELINE: AtomicBool = AtomicBool::new(false);
 /// `f` and everything it calls that is `#[inline(always)]` (or small enough to inline) are
 /// compiled into that instance; keep the hot helpers of a row loop `#[inline(always)]`.
 #[inline(always)]
+#[allow(unsafe_code)] // calls the AVX2 instance behind a runtime check
 pub(crate) fn widest<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
     {
