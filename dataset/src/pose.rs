@@ -151,6 +151,19 @@ impl Pose {
     /// The millimetres are divided by 1000 (correctly rounded, unlike a product with the inexact
     /// `1e-3`), so that [`Pose::to_bop`] gives back the very numbers [`Pose::to_bop`] wrote: a
     /// writer that reads a scene's JSON and rewrites it (a resumed generation run) keeps its bytes.
+    ///
+    /// ```
+    /// use bico_dataset::Pose;
+    ///
+    /// // One `scene_gt.json` entry: a quarter turn about z, half a metre ahead.
+    /// let r = [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+    /// let p = Pose::from_bop(&r, &[10.0, -20.0, 500.0]).unwrap();
+    /// assert!((p.t - glam::DVec3::new(0.01, -0.02, 0.5)).length() < 1e-12);
+    /// // x of the model points along y of the camera.
+    /// let y = p.rotate(glam::DVec3::X);
+    /// assert!((y - glam::DVec3::Y).length() < 1e-12);
+    /// assert_eq!(p.to_bop().1, [10.0, -20.0, 500.0]);
+    /// ```
     pub fn from_bop(r_row_major: &[f64; 9], t_mm: &[f64; 3]) -> Result<Pose, PoseError> {
         let r = mat3_from_row_major(r_row_major);
         let t = DVec3::from_array(*t_mm) / 1e3;

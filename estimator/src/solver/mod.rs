@@ -86,6 +86,31 @@ pub struct SolveResult {
 ///
 /// Errors: fewer than 3 correspondences, unequal lengths, NaN coordinates, zero/NaN normals,
 /// all points coincident on one side, a bad configuration.
+///
+/// # Example
+///
+/// Exact correspondences of an ellipsoid's points and normals give back its pose:
+///
+/// ```
+/// use bico_estimator::{solve_correspondences, OrientedPoint, SolverConfig};
+/// use glam::{Mat3, Vec3};
+///
+/// let r = Mat3::from_rotation_y(0.7) * Mat3::from_rotation_x(-0.4);
+/// let t = Vec3::new(0.05, -0.02, 0.6);
+/// let axes = Vec3::new(0.05, 0.04, 0.03);
+/// let (mut model, mut scene) = (Vec::new(), Vec::new());
+/// for i in 1..200 {
+///     let (a, b) = (i as f32 * 2.4, i as f32 / 200.0 * std::f32::consts::PI);
+///     let p = Vec3::new(b.sin() * a.cos(), b.sin() * a.sin(), b.cos()) * axes;
+///     let n = (p / (axes * axes)).normalize();
+///     model.push(OrientedPoint { p, n });
+///     scene.push(OrientedPoint { p: r * p + t, n: r * n });
+/// }
+/// let cfg = SolverConfig { z: 20, ..SolverConfig::default() };
+/// let sol = solve_correspondences(&scene, &model, &cfg).unwrap();
+/// assert!((sol.pose.t - t.as_dvec3()).length() < 1e-3);
+/// assert!(sol.best_score_m < 1e-3);
+/// ```
 pub fn solve_correspondences(
     scene: &[OrientedPoint],
     model: &[OrientedPoint],

@@ -23,6 +23,32 @@ struct CpuMesh {
 }
 
 /// The CPU ray-casting renderer.
+///
+/// # Example
+///
+/// A built-in sphere of radius 5 cm half a metre in front of the camera:
+///
+/// ```
+/// use bico_generator::dataset::{Intrinsics, Pose32};
+/// use bico_generator::render::{CpuRenderer, RenderObject, RenderScene, Renderer};
+/// use bico_generator::shapes::icosphere;
+/// use glam::{Mat3, Vec3};
+///
+/// let mut r = CpuRenderer::new();
+/// r.set_meshes(&[icosphere(0.05, 3)]).unwrap();
+/// let camera = Intrinsics::new(100.0, 100.0, 31.5, 23.5, 64, 48).unwrap();
+/// let mut scene = RenderScene::new(camera);
+/// scene.objects.push(RenderObject {
+///     mesh_index: 0,
+///     pose: Pose32::new(Mat3::IDENTITY, Vec3::new(0.0, 0.0, 0.5)),
+///     instance_id: 1,
+/// });
+/// let frame = r.render(&scene).unwrap();
+/// // The centre pixel sees the sphere's near side, 45 cm away (to the mesh's faceting).
+/// assert!((frame.depth.get(32, 24) - 0.45).abs() < 2e-3);
+/// assert_eq!(frame.instance[24 * 64 + 32], 1);
+/// assert_eq!(frame.depth.get(0, 0), 0.0);
+/// ```
 #[derive(Default)]
 pub struct CpuRenderer {
     meshes: Vec<CpuMesh>,
