@@ -17,7 +17,7 @@ fn batch_for(c: &BicoNetConfig, b: usize) -> Batch {
 }
 
 fn forward(model: &BicoNet, batch: &Batch, device: &Device) -> f32 {
-    let t = batch.to_inputs(device).unwrap();
+    let t = batch.to_tensors(device).unwrap();
     let out = model.forward_classes(
         t.image,
         t.choose,

@@ -6,22 +6,32 @@
 
 use bico_dataset::pose::Pose;
 use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use glam::{DVec3, Vec3};
 
 use super::loss::{bico_loss, LossTargets, LossTensors, LossTerms};
 use super::symmetry::SymRule;
 use crate::net::{BicoNet, BicoOutput};
-use crate::sample::{Batch, BatchError, BatchInputs};
+use crate::sample::{Batch, BatchError};
 
 /// The learning rate of the reference training (Adam, epochs 0–9).
 pub const BASE_LR: f64 = 1e-4;
 
-/// The batch converted to tensors on one device: the network's inputs and the loss targets.
+/// The batch converted to tensors on one device.
 #[derive(Debug, Clone)]
 pub struct BatchTensors {
-    /// What the network is fed ([`Batch::to_inputs`]).
-    pub inputs: BatchInputs,
+    /// [B, 3, H, W].
+    pub image: Tensor<4>,
+    /// [B, N].
+    pub choose: Tensor<2, Int>,
+    /// [B, N, 6].
+    pub scene_geo: Tensor<3>,
+    /// [B, M, 6].
+    pub model_geo: Tensor<3>,
+    /// [B, M, 3].
+    pub model_rgb: Tensor<3>,
+    /// [B].
+    pub classes: Tensor<1, Int>,
     /// Loss targets (reference pose = GT).
     pub targets: LossTargets,
 }
@@ -50,7 +60,15 @@ impl Batch {
             reference_s: None,
             reference_m: None,
         };
-        Ok(BatchTensors { inputs: x, targets })
+        Ok(BatchTensors {
+            image: x.image,
+            choose: x.choose,
+            scene_geo: x.scene_geo,
+            model_geo: x.model_geo,
+            model_rgb: x.model_rgb,
+            classes: x.classes,
+            targets,
+        })
     }
 }
 
@@ -69,14 +87,13 @@ pub fn forward_loss(
     host: &Batch,
     rule: SymRule,
 ) -> (BicoOutput, LossTensors) {
-    let x = &t.inputs;
     let out = model.forward_classes(
-        x.image.clone(),
-        x.choose.clone(),
-        x.scene_geo.clone(),
-        x.model_geo.clone(),
-        x.model_rgb.clone(),
-        x.classes.clone(),
+        t.image.clone(),
+        t.choose.clone(),
+        t.scene_geo.clone(),
+        t.model_geo.clone(),
+        t.model_rgb.clone(),
+        t.classes.clone(),
     );
     let mut targets = t.targets.clone();
     if rule == SymRule::Nearest && host.symmetries.iter().any(|s| s.len() > 1) {

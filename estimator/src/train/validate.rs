@@ -308,7 +308,7 @@ pub fn evaluate_batch(
     full: Option<&InferOptions>,
     device: &Device,
 ) -> Result<(Vec<InstanceErrors>, Vec<InstanceErrors>), crate::sample::BatchError> {
-    let t = batch.to_inputs(device)?;
+    let t = batch.to_tensors(device)?;
     let out = model.forward_classes(
         t.image,
         t.choose,
