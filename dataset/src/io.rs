@@ -1,5 +1,6 @@
 //! Small file helpers shared by every writer: atomic writes, so an interrupted run leaves only
-//! whole files behind, and the removal of the temporaries a killed writer left.
+//! whole files behind, and the removal of the temporaries a killed writer left; and the one
+//! reading of `/proc` every benchmark shares (the process's peak memory).
 
 use std::io::Write;
 use std::path::Path;
@@ -77,6 +78,15 @@ pub fn remove_temporaries(
         }
     }
     Ok(removed)
+}
+
+/// Peak resident memory of this process so far (VmHWM of `/proc/self/status`), in MiB; `None`
+/// where that file is unavailable (not Linux). Benchmarks print it; nothing decides on it.
+pub fn peak_rss_mib() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
 }
 
 #[cfg(test)]

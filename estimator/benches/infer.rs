@@ -32,17 +32,17 @@ fn bench(c: &mut Criterion) {
     let opts = InferOptions::default();
     let full = [Variant::new(Method::Full)];
     // Warm-up: lazy parameter initialisation.
-    let out = forward_sample(&net, &s, &dev);
+    let out = forward_sample(&net, &s, &dev).unwrap();
     let mut g = c.benchmark_group("infer");
     g.sample_size(20);
     g.bench_function("small_end_to_end_full", |b| {
         b.iter(|| {
-            let o = forward_sample(&net, &s, &dev);
+            let o = forward_sample(&net, &s, &dev).unwrap();
             black_box(infer_instance(&s, Some(&o), &full, &opts, 0.0))
         })
     });
     g.bench_function("small_forward", |b| {
-        b.iter(|| black_box(forward_sample(&net, &s, &dev)))
+        b.iter(|| black_box(forward_sample(&net, &s, &dev).unwrap()))
     });
     g.bench_function("branches_and_ensemble_n500", |b| {
         b.iter(|| black_box(infer_instance(&s, Some(&out), &full, &opts, 0.0)))
@@ -57,11 +57,11 @@ fn bench(c: &mut Criterion) {
         (paper.n_points, paper.m_points, paper.k_points),
         4,
     );
-    black_box(forward_sample(&pnet, &ps, &dev));
+    black_box(forward_sample(&pnet, &ps, &dev).unwrap());
     let mut g = c.benchmark_group("infer_paper");
     g.sample_size(10);
     g.bench_function("paper_forward_n1000_160px", |b| {
-        b.iter(|| black_box(forward_sample(&pnet, &ps, &dev)))
+        b.iter(|| black_box(forward_sample(&pnet, &ps, &dev).unwrap()))
     });
     g.finish();
 }

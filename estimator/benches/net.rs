@@ -17,15 +17,8 @@ fn batch_for(c: &BicoNetConfig, b: usize) -> Batch {
 }
 
 fn forward(model: &BicoNet, batch: &Batch, device: &Device) -> f32 {
-    let t = batch.to_tensors(device).unwrap();
-    let out = model.forward_classes(
-        t.image,
-        t.choose,
-        t.scene_geo,
-        t.model_geo,
-        t.model_rgb,
-        t.classes,
-    );
+    let x = batch.to_inputs(device).unwrap();
+    let out = model.forward_inputs(x);
     // Read back to force the computation.
     out.pose_quat.sum().into_scalar::<f32>() + out.bcm_m_coords.sum().into_scalar::<f32>()
 }

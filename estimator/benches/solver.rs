@@ -3,8 +3,8 @@
 //! BiCo-Net inference rule, and the RANSAC baseline. Seeded; measures only.
 
 use bico_estimator::baseline::{ransac, RansacConfig};
-use bico_estimator::bench::workload;
 use bico_estimator::geometry::{estimate_normals, farthest_point_sampling, FpsStart, NormalParams};
+use bico_estimator::solver::bench::workload;
 use bico_estimator::solver::{
     branch_candidates, solve_bico, AveragingMode, BicoPrediction, BranchConfig, OrientedPoint,
     SolverConfig,

@@ -5,5 +5,8 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let reps = args.next().and_then(|a| a.parse().ok()).unwrap_or(15);
     let seed = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
-    println!("{}", bico_estimator::bench::bench_solver(reps, seed));
+    println!(
+        "{}",
+        bico_estimator::solver::bench::bench_solver(reps, seed)
+    );
 }

@@ -35,7 +35,7 @@ fn stages(name: &str, c: &BicoNetConfig, reps: usize, dev: &Device) {
     let mut acc = vec![0.0f64; labels.len()];
     let mut whole = 0.0;
     for rep in 0..=reps {
-        let t = batch.to_tensors(dev).expect("synthetic batch");
+        let t = batch.to_inputs(dev).expect("synthetic batch");
         let mut times = Vec::with_capacity(labels.len());
         let mut lap = Instant::now();
         let mut mark = |times: &mut Vec<f64>| {

@@ -7,12 +7,13 @@
 //! centroid added back). A failed instance (no valid depth, a solver error) becomes a missing
 //! estimate, counted, never a NaN pose. This module never writes files.
 
+pub mod bench;
 pub mod variant;
 
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use burn::tensor::{Device, Int, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use glam::{Mat3, Quat, Vec3};
 
 use crate::baseline::{icp, ransac, IcpConfig, RansacConfig};
@@ -22,7 +23,8 @@ use crate::geometry::{farthest_point_sampling, FpsStart};
 use crate::net::BicoNet;
 use crate::run::RunManifest;
 use crate::sample::{
-    list_instances, sample_instance, InstanceSample, ModelCache, SampleConfig, SampleError,
+    list_instances, sample_instance, BatchError, InstanceSample, ModelCache, SampleConfig,
+    SampleError,
 };
 use crate::solver::{
     average_poses, branch_candidates, fps_seed, BranchConfig, BranchResult, OrientedPoint,
@@ -90,6 +92,14 @@ pub enum InferError {
     /// No variant requested.
     #[error("no variant requested")]
     NoVariant,
+    /// A sample's vectors do not match its sizes (a malformed sample; names the field).
+    #[error("{inst}: {source}")]
+    Batch {
+        /// The instance.
+        inst: String,
+        /// What is malformed.
+        source: BatchError,
+    },
 }
 
 /// The network's outputs for one instance as host vectors (centred camera frame / model frame,
@@ -114,27 +124,25 @@ fn host(t: Tensor<3>) -> Vec<f32> {
     t.into_data().try_into_vec::<f32>().unwrap_or_default()
 }
 
-/// Runs the network on one sample (batch of 1, its class) on `device`.
-pub fn forward_sample(net: &BicoNet, s: &InstanceSample, device: &Device) -> NetOutputs {
-    let (n, m, h, w) = (s.n_points(), s.m_points(), s.height, s.width);
-    let f3 =
-        |v: &[f32], d: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v.to_vec(), d), device);
-    let out = net.forward_classes(
-        Tensor::<4>::from_data(TensorData::new(s.image.clone(), [1, 3, h, w]), device),
-        Tensor::<2, Int>::from_data(TensorData::new(s.choose.clone(), [1, n]), device),
-        f3(&s.scene_geo, [1, n, 6]),
-        f3(&s.model_geo, [1, m, 6]),
-        f3(&s.model_rgb, [1, m, 3]),
-        Tensor::<1, Int>::from_data(TensorData::new(vec![s.class as i64], [1]), device),
-    );
-    NetOutputs {
+/// Runs the network on one sample (batch of 1, its class) on `device`; its inputs are uploaded
+/// by [`InstanceSample::to_inputs`], the conversion training batches use too.
+///
+/// # Errors
+/// A sample whose vectors do not match its sizes.
+pub fn forward_sample(
+    net: &BicoNet,
+    s: &InstanceSample,
+    device: &Device,
+) -> Result<NetOutputs, BatchError> {
+    let out = net.forward_inputs(s.to_inputs(device)?);
+    Ok(NetOutputs {
         bcm_s_coords: host(out.bcm_s_coords),
         bcm_s_normals: host(out.bcm_s_normals),
         bcm_m_coords: host(out.bcm_m_coords),
         bcm_m_normals: host(out.bcm_m_normals),
         pose_quat: host(out.pose_quat),
         pose_trans: host(out.pose_trans),
-    }
+    })
 }
 
 fn v3(v: &[f32], i: usize, stride: usize) -> Vec3 {
@@ -543,7 +551,12 @@ pub fn estimate_split(
             Err(e) => return Err(e.into()),
         };
         let net_out = match (needs_net, run) {
-            (true, Some((_, net))) => Some(forward_sample(net, &sample, &opts.device)),
+            (true, Some((_, net))) => Some(forward_sample(net, &sample, &opts.device).map_err(
+                |source| InferError::Batch {
+                    inst: sample.inst.to_string(),
+                    source,
+                },
+            )?),
             _ => None,
         };
         // The same instance and seed as without a network, so `icp` gives the same poses

@@ -15,7 +15,9 @@
 //! 6. [`infer`]: a run (or none, for the baselines) applied to a split, per method variant.
 //! 7. [`train`]: losses ([`train::loss`]), the optimiser step ([`train::step`]), the schedule,
 //!    the symmetric-object rules, validation (which runs [`infer`]) and the trainer.
-//! 8. [`bench`]: the figures behind `bico bench solver | infer | train`.
+//!
+//! The figures behind `bico bench solver | infer | train` are measured beside what they measure:
+//! [`solver::bench`], [`infer::bench`], [`train::bench`].
 //!
 //! Units are metres and radians; poses map model to camera (`x_cam = R x_model + t`). It
 //! depends on `bico-dataset` only, never on the generator, and it never panics on user data:
@@ -26,7 +28,6 @@
 pub use bico_dataset as dataset;
 
 pub mod baseline;
-pub mod bench;
 pub mod error;
 pub mod geometry;
 pub mod infer;

@@ -17,6 +17,7 @@
 //! This module must never read the test split for validation, never draw an unseeded random
 //! number, and never leave a partial file in the run folder.
 
+pub mod bench;
 pub mod bop;
 pub mod data;
 pub mod fit;

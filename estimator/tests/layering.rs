@@ -7,8 +7,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 /// The data path, upstream first. A module may use only modules before it.
-const ORDER: [&str; 10] = [
-    "error", "geometry", "sample", "solver", "baseline", "net", "run", "infer", "train", "bench",
+const ORDER: [&str; 9] = [
+    "error", "geometry", "sample", "solver", "baseline", "net", "run", "infer", "train",
 ];
 
 /// The text of `src` without its `#[cfg(test)] mod tests { .. }` blocks and comment lines.

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 /// `bico bench solver`.
 pub fn solver(reps: usize, seed: u64) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(reps > 0, "--reps must be at least 1");
-    let report = bico_estimator::bench::bench_solver(reps, seed);
+    let report = bico_estimator::solver::bench::bench_solver(reps, seed);
     println!("{report}");
     Ok(ExitCode::SUCCESS)
 }
@@ -25,7 +25,7 @@ pub fn infer(config: &str, reps: usize, seed: u64) -> anyhow::Result<ExitCode> {
     let c = net_config(config)?;
     println!(
         "{}",
-        bico_estimator::bench::bench_infer(&c, config, reps, seed)
+        bico_estimator::infer::bench::bench_infer(&c, config, reps, seed)
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -37,18 +37,10 @@ pub fn train(config: &str, batch: usize, steps: usize, seed: u64) -> anyhow::Res
         "--batch and --steps must be at least 1"
     );
     let c = net_config(config)?;
-    let r = bico_estimator::bench::bench_train(&c, config, batch, steps, seed)
+    let r = bico_estimator::train::bench::bench_train(&c, config, batch, steps, seed)
         .map_err(|e| anyhow::anyhow!("training step failed: {e}"))?;
     println!("{r}");
     Ok(ExitCode::SUCCESS)
-}
-
-/// Peak resident memory of this process (VmHWM), MiB, where /proc tells it.
-fn peak_rss_mib() -> Option<f64> {
-    let st = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = st.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
 }
 
 /// `bico bench train-loop`: the study's training loop on `frames` freshly generated frames of
@@ -104,7 +96,7 @@ fn train_loop_in(
         log.val.len(),
         instances as f64 / wall,
         log.step_instances_per_s,
-        peak_rss_mib().unwrap_or(f64::NAN)
+        bico_dataset::io::peak_rss_mib().unwrap_or(f64::NAN)
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -153,6 +153,36 @@ impl Dataset {
     /// Opens a dataset folder: reads `models/models_info.json`, `camera.json` and
     /// `dataset_info.json` when present, and lists the splits (folders other than `models*`
     /// that contain 6-digit scene folders) and their scenes. No scene file or image is read.
+    ///
+    /// # Examples
+    ///
+    /// A one-frame scene written by hand, then read back: the files hold millimetres, the
+    /// reader gives metres.
+    ///
+    /// ```
+    /// use bico_dataset::bop::Dataset;
+    ///
+    /// let root = tempfile::tempdir()?;
+    /// let scene = root.path().join("test/000001");
+    /// std::fs::create_dir_all(&scene)?;
+    /// std::fs::write(
+    ///     scene.join("scene_gt.json"),
+    ///     r#"{"0": [{"cam_R_m2c": [1, 0, 0, 0, 1, 0, 0, 0, 1], "cam_t_m2c": [10, -20, 700], "obj_id": 5}]}"#,
+    /// )?;
+    /// std::fs::write(
+    ///     scene.join("scene_camera.json"),
+    ///     r#"{"0": {"cam_K": [572.4, 0, 325.3, 0, 573.6, 242.0, 0, 0, 1], "depth_scale": 0.1}}"#,
+    /// )?;
+    ///
+    /// let ds = Dataset::open(root.path())?;
+    /// let scene = ds.split("test").and_then(|s| s.scene(1)).expect("scene 1 of split test");
+    /// assert_eq!(scene.frame_ids()?, &[0]);
+    /// let gt = &scene.gt(0)?[0];
+    /// assert_eq!(gt.obj_id, 5);
+    /// assert!((gt.pose.t.z - 0.7).abs() < 1e-12);
+    /// assert_eq!(scene.scene_camera(0)?.depth_scale, 0.1);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn open(root: &Path) -> Result<Dataset, BopError> {
         if !root.is_dir() {
             return Err(BopError::io(

@@ -35,7 +35,7 @@ fn every_variant_gives_a_finite_pose_from_a_random_small_net() {
     cfg.m_points = 128;
     let net = BicoNet::new(&cfg, &device);
     let s = InstanceSample::synthetic(&truth(), (32, 32), (128, 128, 64), 3);
-    let out = forward_sample(&net, &s, &device);
+    let out = forward_sample(&net, &s, &device).unwrap();
     assert_eq!(out.pose_quat.len(), 128 * 4);
     // A random network's BCM outputs span a tiny volume: let RANSAC accept small triangles.
     let base = InferOptions::default();

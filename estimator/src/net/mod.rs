@@ -16,6 +16,8 @@ pub mod resample;
 use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
+use crate::sample::BatchInputs;
+
 pub use checkpoint::{load_checkpoint, save_checkpoint, Checkpoint, CheckpointError};
 pub use config::{BicoNetConfig, EncoderConfig, ImageConfig, InputScale};
 use heads::{l2_normalise, Head};
@@ -124,6 +126,19 @@ impl BicoNet {
         let device = img.device();
         let classes = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64; b], [b]), &device);
         self.forward_classes(img, choose, scene_geo, model_geo, model_rgb, classes)
+    }
+
+    /// Forward pass on a batch's uploaded inputs ([`crate::sample::Batch::to_inputs`],
+    /// [`crate::sample::InstanceSample::to_inputs`]), each instance with its class.
+    pub fn forward_inputs(&self, x: BatchInputs) -> BicoOutput {
+        self.forward_classes(
+            x.image,
+            x.choose,
+            x.scene_geo,
+            x.model_geo,
+            x.model_rgb,
+            x.classes,
+        )
     }
 
     /// Forward pass selecting each instance's class in the heads: `classes` [B], 0-based,

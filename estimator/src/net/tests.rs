@@ -19,15 +19,7 @@ fn tiny_batch(c: &BicoNetConfig, b: usize, seed: u64) -> Batch {
 }
 
 fn run(model: &BicoNet, batch: &Batch, device: &Device) -> BicoOutput {
-    let t = batch.to_tensors(device).unwrap();
-    model.forward_classes(
-        t.image,
-        t.choose,
-        t.scene_geo,
-        t.model_geo,
-        t.model_rgb,
-        t.classes,
-    )
+    model.forward_inputs(batch.to_inputs(device).unwrap())
 }
 
 fn host(t: Tensor<3>) -> Vec<f32> {
@@ -583,7 +575,7 @@ fn forward_loss_is_finite_on_small_config() {
 /// first layer of conv5 and of each head (the formulation the factored code must equal).
 fn forward_concat(net: &BicoNet, batch: &Batch, device: &Device) -> BicoOutput {
     use super::points::spread;
-    let t = batch.to_tensors(device).unwrap();
+    let t = batch.to_inputs(device).unwrap();
     let col = gather_pixels(net.cnn.forward(t.image), t.choose);
     let f_s = net.feat.forward_concat(t.scene_geo, col);
     let f_m = net.modelfeat.forward_concat(t.model_geo, t.model_rgb);

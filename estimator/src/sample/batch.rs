@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
+use super::InstanceSample;
 use crate::dataset::pose::{unit_quat_wxyz_to_rows, Pose};
 
 /// A batch of B instances in host memory. Every vector is row-major with the stated shape;
@@ -81,16 +82,115 @@ pub struct BatchInputs {
     pub classes: Tensor<1, Int>,
 }
 
-impl Batch {
-    /// Checks every vector length against the sizes.
-    pub fn validate(&self) -> Result<(), BatchError> {
-        let (b, n, m, k) = (self.batch, self.n_points, self.m_points, self.k_points);
-        let checks: [(&'static str, usize, usize); 12] = [
+/// The host vectors the network reads, with their sizes: those of a [`Batch`] or of one
+/// [`InstanceSample`] (a batch of one). Both check and upload through it, so the network's
+/// inputs are converted in one place.
+struct HostInputs<'a> {
+    batch: usize,
+    height: usize,
+    width: usize,
+    n_points: usize,
+    m_points: usize,
+    image: &'a [f32],
+    choose: &'a [i64],
+    scene_geo: &'a [f32],
+    model_geo: &'a [f32],
+    model_rgb: &'a [f32],
+    classes: &'a [i64],
+}
+
+/// The first `(field, found, expected)` whose lengths differ, as an error.
+fn first_mismatch(checks: &[(&'static str, usize, usize)]) -> Result<(), BatchError> {
+    match checks.iter().find(|(_, found, expected)| found != expected) {
+        Some(&(field, found, expected)) => Err(BatchError {
+            field,
+            found,
+            expected,
+        }),
+        None => Ok(()),
+    }
+}
+
+impl HostInputs<'_> {
+    /// The input vectors' lengths against the sizes.
+    fn lengths(&self) -> [(&'static str, usize, usize); 5] {
+        let (b, n, m) = (self.batch, self.n_points, self.m_points);
+        [
             ("image", self.image.len(), b * 3 * self.height * self.width),
             ("choose", self.choose.len(), b * n),
             ("scene_geo", self.scene_geo.len(), b * n * 6),
             ("model_geo", self.model_geo.len(), b * m * 6),
             ("model_rgb", self.model_rgb.len(), b * m * 3),
+        ]
+    }
+
+    /// Every pixel index inside the crop.
+    fn check_choose(&self) -> Result<(), BatchError> {
+        let hw = (self.height * self.width) as i64;
+        match self.choose.iter().find(|&&c| c < 0 || c >= hw) {
+            Some(&bad) => Err(BatchError {
+                field: "choose",
+                found: bad.max(0) as usize,
+                expected: hw as usize,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Uploads the inputs to `device` (the caller has checked them).
+    fn upload(&self, device: &Device) -> BatchInputs {
+        let (b, n, m) = (self.batch, self.n_points, self.m_points);
+        let f3 = |v: &[f32], s: [usize; 3]| {
+            Tensor::<3>::from_data(TensorData::new(v.to_vec(), s), device)
+        };
+        BatchInputs {
+            image: Tensor::<4>::from_data(
+                TensorData::new(self.image.to_vec(), [b, 3, self.height, self.width]),
+                device,
+            ),
+            choose: Tensor::<2, Int>::from_data(
+                TensorData::new(self.choose.to_vec(), [b, n]),
+                device,
+            ),
+            scene_geo: f3(self.scene_geo, [b, n, 6]),
+            model_geo: f3(self.model_geo, [b, m, 6]),
+            model_rgb: f3(self.model_rgb, [b, m, 3]),
+            classes: Tensor::<1, Int>::from_data(
+                TensorData::new(self.classes.to_vec(), [b]),
+                device,
+            ),
+        }
+    }
+}
+
+impl Batch {
+    fn host_inputs(&self) -> HostInputs<'_> {
+        HostInputs {
+            batch: self.batch,
+            height: self.height,
+            width: self.width,
+            n_points: self.n_points,
+            m_points: self.m_points,
+            image: &self.image,
+            choose: &self.choose,
+            scene_geo: &self.scene_geo,
+            model_geo: &self.model_geo,
+            model_rgb: &self.model_rgb,
+            classes: &self.classes,
+        }
+    }
+
+    /// Checks every vector length against the sizes, and every pixel index against the crop.
+    pub fn validate(&self) -> Result<(), BatchError> {
+        let (b, k) = (self.batch, self.k_points);
+        let x = self.host_inputs();
+        let [image, choose, scene_geo, model_geo, model_rgb] = x.lengths();
+        first_mismatch(&[
+            image,
+            choose,
+            scene_geo,
+            model_geo,
+            model_rgb,
             ("loss_points", self.loss_points.len(), b * k * 3),
             ("gt_rot", self.gt_rot.len(), b * 9),
             ("gt_trans", self.gt_trans.len(), b * 3),
@@ -98,51 +198,38 @@ impl Batch {
             ("adds", self.adds.len(), b),
             ("symmetries", self.symmetries.len(), b),
             ("batch", b.min(1), 1),
-        ];
-        for (field, found, expected) in checks {
-            if found != expected {
-                return Err(BatchError {
-                    field,
-                    found,
-                    expected,
-                });
-            }
-        }
-        let hw = (self.height * self.width) as i64;
-        if let Some(&bad) = self.choose.iter().find(|&&c| c < 0 || c >= hw) {
-            return Err(BatchError {
-                field: "choose",
-                found: bad.max(0) as usize,
-                expected: hw as usize,
-            });
-        }
-        Ok(())
+        ])?;
+        x.check_choose()
     }
 
     /// Uploads the network's inputs to `device` (validating the batch first).
     pub fn to_inputs(&self, device: &Device) -> Result<BatchInputs, BatchError> {
         self.validate()?;
-        let (b, n, m) = (self.batch, self.n_points, self.m_points);
-        let f3 = |v: &[f32], s: [usize; 3]| {
-            Tensor::<3>::from_data(TensorData::new(v.to_vec(), s), device)
+        Ok(self.host_inputs().upload(device))
+    }
+}
+
+impl InstanceSample {
+    /// Uploads this sample's network inputs to `device` as a batch of one (its class),
+    /// checked and converted as [`Batch::to_inputs`] does.
+    pub fn to_inputs(&self, device: &Device) -> Result<BatchInputs, BatchError> {
+        let classes = [self.class as i64];
+        let x = HostInputs {
+            batch: 1,
+            height: self.height,
+            width: self.width,
+            n_points: self.n_points(),
+            m_points: self.m_points(),
+            image: &self.image,
+            choose: &self.choose,
+            scene_geo: &self.scene_geo,
+            model_geo: &self.model_geo,
+            model_rgb: &self.model_rgb,
+            classes: &classes,
         };
-        Ok(BatchInputs {
-            image: Tensor::<4>::from_data(
-                TensorData::new(self.image.clone(), [b, 3, self.height, self.width]),
-                device,
-            ),
-            choose: Tensor::<2, Int>::from_data(
-                TensorData::new(self.choose.clone(), [b, n]),
-                device,
-            ),
-            scene_geo: f3(&self.scene_geo, [b, n, 6]),
-            model_geo: f3(&self.model_geo, [b, m, 6]),
-            model_rgb: f3(&self.model_rgb, [b, m, 3]),
-            classes: Tensor::<1, Int>::from_data(
-                TensorData::new(self.classes.clone(), [b]),
-                device,
-            ),
-        })
+        first_mismatch(&x.lengths())?;
+        x.check_choose()?;
+        Ok(x.upload(device))
     }
 }
 

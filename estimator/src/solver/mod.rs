@@ -8,6 +8,7 @@
 //! starts) comes from `SolverConfig::seed`. Bad input gives a [`SolverError`], never a NaN
 //! pose; this module never touches files or the network.
 
+pub mod bench;
 pub mod candidates;
 pub mod ensemble;
 pub mod ppf;
@@ -220,7 +221,7 @@ pub(crate) mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    pub(crate) use crate::bench::{box_points as box_surface, gauss};
+    pub(crate) use super::bench::{box_points as box_surface, gauss};
 
     pub(crate) fn random_pose(rng: &mut ChaCha8Rng) -> Pose32 {
         let ax = Vec3::new(gauss(rng), gauss(rng), gauss(rng)).normalize();

@@ -6,39 +6,30 @@
 
 use bico_dataset::pose::Pose;
 use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Int, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
 use glam::{DVec3, Vec3};
 
 use super::loss::{bico_loss, LossTargets, LossTensors, LossTerms};
 use super::symmetry::SymRule;
 use crate::net::{BicoNet, BicoOutput};
-use crate::sample::{Batch, BatchError};
+use crate::sample::{Batch, BatchError, BatchInputs};
 
 /// The learning rate of the reference training (Adam, epochs 0–9).
 pub const BASE_LR: f64 = 1e-4;
 
-/// The batch converted to tensors on one device.
+/// The batch converted to tensors on one device: the network's inputs and the loss targets.
 #[derive(Debug, Clone)]
 pub struct BatchTensors {
-    /// [B, 3, H, W].
-    pub image: Tensor<4>,
-    /// [B, N].
-    pub choose: Tensor<2, Int>,
-    /// [B, N, 6].
-    pub scene_geo: Tensor<3>,
-    /// [B, M, 6].
-    pub model_geo: Tensor<3>,
-    /// [B, M, 3].
-    pub model_rgb: Tensor<3>,
-    /// [B].
-    pub classes: Tensor<1, Int>,
+    /// The network's inputs ([`Batch::to_inputs`]).
+    pub inputs: BatchInputs,
     /// Loss targets (reference pose = GT).
     pub targets: LossTargets,
 }
 
 impl Batch {
     /// Uploads the batch to `device` (validating it first): the network's inputs
-    /// ([`Batch::to_inputs`]) and the loss targets (reference pose = GT).
+    /// ([`Batch::to_inputs`]) and the loss targets (reference pose = GT). Callers that need no
+    /// targets (validation, inference) upload the inputs only.
     pub fn to_tensors(&self, device: &Device) -> Result<BatchTensors, BatchError> {
         let x = self.to_inputs(device)?;
         let (b, k) = (self.batch, self.k_points);
@@ -60,15 +51,7 @@ impl Batch {
             reference_s: None,
             reference_m: None,
         };
-        Ok(BatchTensors {
-            image: x.image,
-            choose: x.choose,
-            scene_geo: x.scene_geo,
-            model_geo: x.model_geo,
-            model_rgb: x.model_rgb,
-            classes: x.classes,
-            targets,
-        })
+        Ok(BatchTensors { inputs: x, targets })
     }
 }
 
@@ -87,14 +70,7 @@ pub fn forward_loss(
     host: &Batch,
     rule: SymRule,
 ) -> (BicoOutput, LossTensors) {
-    let out = model.forward_classes(
-        t.image.clone(),
-        t.choose.clone(),
-        t.scene_geo.clone(),
-        t.model_geo.clone(),
-        t.model_rgb.clone(),
-        t.classes.clone(),
-    );
+    let out = model.forward_inputs(t.inputs.clone());
     let mut targets = t.targets.clone();
     if rule == SymRule::Nearest && host.symmetries.iter().any(|s| s.len() > 1) {
         targets = nearest_targets(targets, &out, host);

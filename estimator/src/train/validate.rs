@@ -308,15 +308,7 @@ pub fn evaluate_batch(
     full: Option<&InferOptions>,
     device: &Device,
 ) -> Result<(Vec<InstanceErrors>, Vec<InstanceErrors>), crate::sample::BatchError> {
-    let t = batch.to_tensors(device)?;
-    let out = model.forward_classes(
-        t.image,
-        t.choose,
-        t.scene_geo,
-        t.model_geo,
-        t.model_rgb,
-        t.classes,
-    );
+    let out = model.forward_inputs(batch.to_inputs(device)?);
     let host = |x: burn::tensor::Tensor<3>| x.into_data().try_into_vec::<f32>().unwrap_or_default();
     let quat = host(out.pose_quat);
     let trans = host(out.pose_trans);
