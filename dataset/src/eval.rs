@@ -661,6 +661,55 @@ pub fn metric_points(ds: &crate::bop::Dataset, obj_id: u32) -> Result<Vec<glam::
 }
 
 /// Scores BOP19 estimates against the ground truth of `split` of a BOP dataset.
+///
+/// `symmetric` lists the objects scored with ADD-S inside ADD(-S); `None` takes them from the
+/// dataset ([`default_symmetric_ids`]).
+///
+/// ```
+/// use bico_dataset::bop::{self, Dataset};
+/// use bico_dataset::eval::score_bop;
+/// # use bico_dataset::bop::{DatasetWriter, FrameData, GtInstance, ModelInfo, ModelsInfo};
+/// # use bico_dataset::{Intrinsics, Mesh, Pose};
+/// # use glam::{DVec3, Vec3};
+/// # let tmp = tempfile::tempdir()?;
+/// # let root = tmp.path();
+/// # // The smallest dataset: one object (a 5 cm tetrahedron), one frame of split `test`, the
+/// # // object 0.5 m in front of the camera.
+/// # let mut w = DatasetWriter::create(root, "test")?;
+/// # let tetra = Mesh {
+/// #     positions: vec![Vec3::ZERO, Vec3::X * 0.05, Vec3::Y * 0.05, Vec3::Z * 0.05],
+/// #     indices: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+/// #     ..Default::default()
+/// # };
+/// # tetra.write_ply(&root.join("models/obj_000001.ply"), 1e-3)?;
+/// # let info = ModelInfo {
+/// #     diameter: 50.0 * 2f64.sqrt(),
+/// #     min_x: 0.0, min_y: 0.0, min_z: 0.0, size_x: 50.0, size_y: 50.0, size_z: 50.0,
+/// #     symmetries_discrete: None, symmetries_continuous: None,
+/// # };
+/// # w.write_models_info(&ModelsInfo::from([(1, info)]))?;
+/// # let gt = GtInstance { obj_id: 1, pose: Pose::from_translation(DVec3::new(0.0, 0.0, 0.5)) };
+/// # let frame = FrameData {
+/// #     camera: Intrinsics::new(40.0, 40.0, 8.0, 8.0, 16, 16)?,
+/// #     depth_scale: 1.0, cam_w2c: None, gt: vec![gt], gt_info: vec![],
+/// #     rgb: &image::RgbImage::new(16, 16), rgb_format: bop::RgbFormat::Png, depth: None,
+/// #     masks: vec![], masks_visib: vec![], bico: None,
+/// # };
+/// # w.write_frame(0, 0, frame)?;
+/// # w.finish()?;
+/// // A dataset whose test split has object 1 at 0.5 m in image 0 of scene 0, and a results CSV
+/// // (rotation row-major, translation in mm) estimating it 2 mm off along x.
+/// let ds = Dataset::open(root)?;
+/// let csv = root.join("mine_ds-test.csv");
+/// let line = "0,0,1,0.9,1 0 0 0 1 0 0 0 1,2 0 500,0.1";
+/// std::fs::write(&csv, format!("{}\n{line}\n", bop::results::RESULTS_HEADER))?;
+/// let estimates = bop::read_results(&csv)?;
+/// let report = score_bop(&ds, "test", &estimates, None)?;
+/// assert_eq!((report.overall.n, report.overall.n_matched), (1, 1));
+/// assert!((report.overall.median_te_m - 0.002).abs() < 1e-9);
+/// assert_eq!(report.overall.ad_lt_01d, 100.0); // 2 mm is under 0.1 × the 71 mm diameter
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn score_bop(
     ds: &crate::bop::Dataset,
     split: &str,

@@ -197,6 +197,26 @@ pub struct Mesh {
 impl Mesh {
     /// Loads a mesh, choosing the loader from the extension (case-insensitive): `.ply`, `.obj`,
     /// `.gltf`, `.glb`, `.stl`. `scale` is metres per file unit (`1e-3` for BOP models in mm).
+    ///
+    /// ```
+    /// use bico_dataset::Mesh;
+    ///
+    /// // One triangle in millimetres, as BOP models are, written as an ASCII PLY.
+    /// let dir = std::env::temp_dir().join(format!("bico-mesh-doc-{}", std::process::id()));
+    /// std::fs::create_dir_all(&dir)?;
+    /// let path = dir.join("obj_000001.ply");
+    /// std::fs::write(
+    ///     &path,
+    ///     "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+    ///      property float z\nelement face 1\nproperty list uchar int vertex_indices\n\
+    ///      end_header\n0 0 0\n100 0 0\n0 100 0\n3 0 1 2\n",
+    /// )?;
+    /// let mesh = Mesh::load(&path, 1e-3)?; // 1e-3 m per file unit: 100 mm is 0.1 m
+    /// assert_eq!(mesh.indices, vec![[0, 1, 2]]);
+    /// assert!((mesh.positions[1].x - 0.1).abs() < 1e-6);
+    /// std::fs::remove_dir_all(&dir)?;
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn load(path: &Path, scale: f32) -> Result<Mesh, MeshError> {
         let ext = path
             .extension()
