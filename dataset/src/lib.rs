@@ -17,6 +17,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod model;
 pub mod pose;
+pub mod simd;
 
 pub use camera::{DepthMap, Intrinsics};
 pub use mesh::Mesh;

@@ -210,8 +210,9 @@ fn residual_sum(pose: &Pose32, s: &Soa, m: &Soa, bound: f32) -> Option<f32> {
     let t = pose.t.to_array();
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
+        if crate::dataset::simd::avx2() {
+            // SAFETY: `crate::dataset::simd::avx2()` returned true just above, so the CPU supports
+            // AVX2, the only requirement of the `target_feature(enable = "avx2")` function.
             return unsafe { residual_sum_avx2(&rr, &t, s, m, bound) };
         }
     }
@@ -502,6 +503,48 @@ mod tests {
             .sum::<f64>()
             / 203.0;
         assert!((got - want).abs() < 1e-6 * want.max(1.0), "{got} vs {want}");
+    }
+
+    /// The AVX2 instance of the kernel gives the same bits as the baseline one: residual sums
+    /// (complete, and abandoned at a bound) over a length that is not a multiple of the block,
+    /// and a whole branch's kept candidates.
+    #[test]
+    fn avx2_and_baseline_paths_give_identical_bits() {
+        use crate::dataset::simd;
+        if !simd::cpu_has_avx2() {
+            crate::dataset::test_skip::skip(
+                crate::dataset::test_skip::Need::Platform,
+                "this CPU has no AVX2, so there is only the baseline path",
+            );
+            return;
+        }
+        let (scene, model) = data(2, 203, 0.3);
+        let prep = prepare(&scene, &model).unwrap();
+        let bits = |s: Option<f32>| s.map(f32::to_bits);
+        for k in 0..8 {
+            let pose = Pose32::new(
+                Mat3::from_rotation_z(0.4 * k as f32) * Mat3::from_rotation_x(0.1 * k as f32),
+                Vec3::new(0.02 * k as f32, -0.01, 0.6),
+            );
+            let total = residual_sum(&pose, &prep.scene, &prep.model, f32::INFINITY);
+            assert!(total.is_some_and(|t| t > 0.0));
+            for bound in [f32::INFINITY, total.unwrap(), 0.5 * total.unwrap()] {
+                let wide = residual_sum(&pose, &prep.scene, &prep.model, bound);
+                let base =
+                    simd::on_baseline(|| residual_sum(&pose, &prep.scene, &prep.model, bound));
+                assert_eq!(bits(wide), bits(base), "pose {k}, bound {bound}");
+            }
+        }
+        let a: Vec<u32> = (0..203).step_by(5).collect();
+        let b: Vec<u32> = (0..203).step_by(7).collect();
+        let cfg = BranchConfig::default();
+        let wide = branch_candidates(&scene, &model, &a, &b, &cfg).unwrap();
+        let base = simd::on_baseline(|| branch_candidates(&scene, &model, &a, &b, &cfg)).unwrap();
+        assert_eq!(wide.n_valid, base.n_valid);
+        assert_eq!(wide.kept.len(), base.kept.len());
+        for (w, b) in wide.kept.iter().zip(&base.kept) {
+            assert_eq!((w.pair, w.score.to_bits()), (b.pair, b.score.to_bits()));
+        }
     }
 
     proptest! {
