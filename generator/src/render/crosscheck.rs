@@ -1,12 +1,15 @@
-//! Test-only: the wgpu backend against the CPU oracle on built-in shapes and (with
-//! `BICO_REAL_DATA`) the real LM-O and YCB-V models, plus a minimal PLY reader that exists only
-//! for these tests (the dataset crate's loader replaces it). Never used outside `cfg(test)`.
+//! Test-only: the wgpu backend and the CPU rasterizer against the CPU oracle on built-in shapes
+//! and (with `BICO_REAL_DATA`) the real LM-O and YCB-V models at their GT poses, read through the
+//! dataset crate (`bico_dataset::bop`, `bico_dataset::mesh`: metres). Never used outside
+//! `cfg(test)`.
 
 use super::*;
 use crate::shapes;
 use crate::visibility::{compute_visibility, VisibilityOptions};
+use bico_dataset::bop::Dataset;
 use bico_dataset::test_skip::{skip, Need};
-use glam::{Mat3, Quat};
+use bico_dataset::{Intrinsics, Mesh, Pose32};
+use glam::{Mat3, Quat, Vec3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
@@ -534,138 +537,37 @@ fn gpu_prep(m: &Mesh) -> PreparedMesh {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Test-only PLY reader: ASCII (LM-O: x y z nx ny nz red green blue alpha, uchar/int faces) and
-// binary little-endian (YCB-V: float x y z nx ny nz, uchar count + int indices). Positions are
-// converted from mm to metres. Replaced by the dataset crate's loader once it exists.
+// Real frames: the models and GT poses of a BOP dataset, read (in metres) by the dataset crate.
 
-fn read_ply_test_only(path: &Path) -> Mesh {
-    let bytes = std::fs::read(path).unwrap();
-    let end = bytes
-        .windows(11)
-        .position(|w| w == b"end_header\n")
-        .expect("PLY header")
-        + 11;
-    let header = std::str::from_utf8(&bytes[..end]).unwrap();
-    let mut nv = 0usize;
-    let mut nf = 0usize;
-    let mut props: Vec<String> = Vec::new();
-    let mut in_vertex = false;
-    for line in header.lines() {
-        let w: Vec<&str> = line.split_whitespace().collect();
-        match w.as_slice() {
-            ["element", "vertex", n] => {
-                nv = n.parse().unwrap();
-                in_vertex = true;
-            }
-            ["element", "face", n] => {
-                nf = n.parse().unwrap();
-                in_vertex = false;
-            }
-            ["property", _, name] if in_vertex => props.push(name.to_string()),
-            _ => {}
-        }
-    }
-    let col = |n: &str| props.iter().position(|p| p == n);
-    let (ix, inx, ir) = (col("x").unwrap(), col("nx"), col("red"));
-    let mut m = Mesh::default();
-    let mut normals = Vec::new();
-    let mut colours = Vec::new();
-    if header.contains("format ascii") {
-        let text = std::str::from_utf8(&bytes[end..]).unwrap();
-        let mut lines = text.lines();
-        for _ in 0..nv {
-            let v: Vec<f32> = lines
-                .next()
-                .unwrap()
-                .split_whitespace()
-                .map(|s| s.parse().unwrap())
-                .collect();
-            m.positions
-                .push(Vec3::new(v[ix], v[ix + 1], v[ix + 2]) * 1e-3);
-            if let Some(n) = inx {
-                normals.push(Vec3::new(v[n], v[n + 1], v[n + 2]));
-            }
-            if let Some(r) = ir {
-                colours.push([v[r] as u8, v[r + 1] as u8, v[r + 2] as u8]);
-            }
-        }
-        for _ in 0..nf {
-            let f: Vec<u32> = lines
-                .next()
-                .unwrap()
-                .split_whitespace()
-                .map(|s| s.parse().unwrap())
-                .collect();
-            assert_eq!(f[0], 3, "triangles only");
-            m.indices.push([f[1], f[2], f[3]]);
-        }
-    } else {
-        assert!(header.contains("binary_little_endian"));
-        assert_eq!(props.len(), 6, "float x y z nx ny nz only");
-        let f32_at = |o: usize| f32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
-        let mut o = end;
-        for _ in 0..nv {
-            m.positions
-                .push(Vec3::new(f32_at(o), f32_at(o + 4), f32_at(o + 8)) * 1e-3);
-            normals.push(Vec3::new(f32_at(o + 12), f32_at(o + 16), f32_at(o + 20)));
-            o += 24;
-        }
-        for _ in 0..nf {
-            assert_eq!(bytes[o], 3, "triangles only");
-            let i = |k: usize| {
-                u32::from_le_bytes(bytes[o + 1 + 4 * k..o + 5 + 4 * k].try_into().unwrap())
-            };
-            m.indices.push([i(0), i(1), i(2)]);
-            o += 13;
-        }
-    }
-    m.normals = (!normals.is_empty()).then_some(normals);
-    m.colors = (!colours.is_empty()).then_some(colours);
-    m
+/// BOP model files are in millimetres: the metres per file unit [`Mesh::load_ply`] scales by.
+const BOP_MODEL_SCALE: f32 = 1e-3;
+
+/// The BOP dataset `name` (`lmo`, `ycbv`) of the shared data folder.
+fn real_dataset(root: &Path, name: &str) -> Dataset {
+    Dataset::open(&root.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
-/// (obj_id, pose) of one frame of a BOP scene_gt.json, poses in metres.
-fn read_gt_test_only(path: &Path, im_id: &str) -> Vec<(u32, Pose32)> {
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
-    v[im_id]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| {
-            let r: Vec<f64> = e["cam_R_m2c"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_f64().unwrap())
-                .collect();
-            let t: Vec<f64> = e["cam_t_m2c"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_f64().unwrap())
-                .collect();
-            let r: [f64; 9] = r.try_into().unwrap();
-            let t: [f64; 3] = t.try_into().unwrap();
-            let pose = bico_dataset::Pose::from_bop(&r, &t).unwrap().to_f32();
-            (e["obj_id"].as_u64().unwrap() as u32, pose)
-        })
-        .collect()
-}
-
-fn real_scene(models: &Path, gt: &Path, im_id: &str, k: Intrinsics) -> (RenderScene, Vec<Mesh>) {
-    let gt = read_gt_test_only(gt, im_id);
-    let mut ids: Vec<u32> = gt.iter().map(|g| g.0).collect();
+/// Frame `im_id` of test scene `scene_id` at its GT poses, seen through `k`: the scene (one
+/// object per GT instance, instance ids in GT order) and its meshes (one per object id).
+fn real_scene(ds: &Dataset, scene_id: u32, im_id: u32, k: Intrinsics) -> (RenderScene, Vec<Mesh>) {
+    let gt = ds
+        .split("test")
+        .and_then(|s| s.scene(scene_id))
+        .unwrap_or_else(|| panic!("no test scene {scene_id}"))
+        .gt(im_id)
+        .unwrap();
+    let mut ids: Vec<u32> = gt.iter().map(|g| g.obj_id).collect();
     ids.sort_unstable();
     ids.dedup();
     let meshes: Vec<Mesh> = ids
         .iter()
-        .map(|id| read_ply_test_only(&models.join(format!("obj_{id:06}.ply"))))
+        .map(|&id| Mesh::load_ply(&ds.model_path(id), BOP_MODEL_SCALE).unwrap())
         .collect();
     let mut scene = RenderScene::new(k);
-    for (i, (obj, pose)) in gt.iter().enumerate() {
+    for (i, g) in gt.iter().enumerate() {
         scene.objects.push(RenderObject {
-            mesh_index: ids.iter().position(|x| x == obj).unwrap(),
-            pose: *pose,
+            mesh_index: ids.iter().position(|&x| x == g.obj_id).unwrap(),
+            pose: g.pose.to_f32(),
             instance_id: i as u32 + 1,
         });
     }
@@ -686,15 +588,14 @@ fn ycbv_camera() -> Intrinsics {
 /// (with a skip message) when `BICO_REAL_DATA` is unset.
 fn two_real_frames() -> Option<Vec<(&'static str, RenderScene, Vec<Mesh>)>> {
     let root = bico_dataset::real_data_dir()?;
-    let root = root.as_path();
     let frames = [
-        ("lmo 3", "lmo", "000002", "3", lmo_camera()),
-        ("ycbv 50/10", "ycbv", "000050", "10", ycbv_camera()),
+        ("lmo 3", "lmo", 2, 3, lmo_camera()),
+        ("ycbv 50/10", "ycbv", 50, 10, ycbv_camera()),
     ]
     .into_iter()
-    .map(|(name, ds, scene_id, im, k)| {
-        let gt = root.join(format!("{ds}/test/{scene_id}/scene_gt.json"));
-        let (scene, meshes) = real_scene(&root.join(format!("{ds}/models")), &gt, im, k);
+    .map(|(name, ds, scene_id, im_id, k)| {
+        let ds = real_dataset(&root, ds);
+        let (scene, meshes) = real_scene(&ds, scene_id, im_id, k);
         (name, scene, meshes)
     })
     .collect();
@@ -706,42 +607,18 @@ fn wgpu_matches_cpu_on_real_models() {
     let Some(root) = bico_dataset::real_data_dir() else {
         return;
     };
-    let root = root.as_path();
+    let (lmo, ycbv) = (real_dataset(&root, "lmo"), real_dataset(&root, "ycbv"));
     let (lm_k, yc_k) = (lmo_camera(), ycbv_camera());
     let cases = [
-        (
-            "lmo 3",
-            root.join("lmo/models"),
-            root.join("lmo/test/000002/scene_gt.json"),
-            "3",
-            lm_k,
-        ),
-        (
-            "lmo 1144",
-            root.join("lmo/models"),
-            root.join("lmo/test/000002/scene_gt.json"),
-            "1144",
-            lm_k,
-        ),
-        (
-            "ycbv 2/1",
-            root.join("ycbv/models"),
-            root.join("ycbv/test/000002/scene_gt.json"),
-            "1",
-            yc_k,
-        ),
-        (
-            "ycbv 50/10",
-            root.join("ycbv/models"),
-            root.join("ycbv/test/000050/scene_gt.json"),
-            "10",
-            yc_k,
-        ),
+        ("lmo 3", &lmo, 2, 3, lm_k),
+        ("lmo 1144", &lmo, 2, 1144, lm_k),
+        ("ycbv 2/1", &ycbv, 2, 1, yc_k),
+        ("ycbv 50/10", &ycbv, 50, 10, yc_k),
     ];
     let mut cpu = CpuRenderer::new();
     let mut gpu = gpu_or_skip();
-    for (name, models, gt, im, k) in cases {
-        let (scene, meshes) = real_scene(&models, &gt, im, k);
+    for (name, ds, scene_id, im_id, k) in cases {
+        let (scene, meshes) = real_scene(ds, scene_id, im_id, k);
         cpu.set_meshes(&meshes).unwrap();
         let f = cpu.render(&scene).unwrap();
         assert!(f.instance.iter().any(|&i| i != 0), "{name}: nothing seen");

@@ -15,7 +15,7 @@
 //!   a closed, consistently oriented mesh wholly in front of the near plane skips its inward-
 //!   facing triangles, which can never be the nearest surface.
 //! - **Shading** is the CPU reference's own last step ([`super::surface_colour`]: [`super::shade`],
-//!   [`super::linear_to_srgb`], [`super::sample_texture`]); normals are exact f32.
+//!   [`super::linear_to_srgb`], [`super::shading::sample_texture`]); normals are exact f32.
 //! - **Silhouettes**: each object alone, depth only, over its region of the enlarged canvas.
 //!
 //! It is not the oracle: the ray caster ([`super::CpuRenderer`]) is, and the cross-checks hold
@@ -470,7 +470,24 @@ impl RasterRenderer {
             *clock = std::time::Instant::now();
             s
         };
-        let k = scene.camera;
+        let (z, keys) = scratch;
+        Self::draw_bands(&scene.camera, tris, z, keys);
+        let raster_s = lap(&mut clock);
+        let frame = Self::shade_seen(scene, placed, z, keys);
+        let shade_s = lap(&mut clock);
+        (
+            frame,
+            [
+                ("raster frame: bin + coverage + depth (bands)", raster_s),
+                ("raster frame: shade seen pixels (rows)", shade_s),
+            ],
+        )
+    }
+
+    /// The visibility buffer of the image seen through `k`: the triangles `tris` binned into
+    /// bands of [`BAND_ROWS`] rows and each band drawn, leaving per pixel the nearest planar z
+    /// in `z` and the `(object + 1, triangle)` that gave it in `keys` (`(0, 0)` where none).
+    fn draw_bands(k: &Intrinsics, tris: &[Vec<Tri>], z: &mut Vec<f32>, keys: &mut Vec<(u32, u32)>) {
         let (w, h) = (k.width as usize, k.height as usize);
         // Bin them into bands of rows, in scene and triangle order.
         let bands = k.height.div_ceil(BAND_ROWS) as usize;
@@ -481,7 +498,6 @@ impl RasterRenderer {
                 binned[b as usize].push(t);
             }
         }
-        let (z, keys) = scratch;
         z.clear();
         z.resize(w * h, f32::INFINITY);
         keys.clear();
@@ -496,7 +512,13 @@ impl RasterRenderer {
                 let y0 = b as i32 * BAND_ROWS as i32;
                 draw(tris.iter().copied(), (0, y0, w, rows), z, Some(keys));
             });
-        let raster_s = lap(&mut clock);
+    }
+
+    /// The frame of the visibility buffer `z`, `keys` ([`Self::draw_bands`]): each seen pixel
+    /// shaded once from the triangle it kept, the scene's background elsewhere.
+    fn shade_seen(scene: &RenderScene, placed: &[Placed], z: &[f32], keys: &[(u32, u32)]) -> Frame {
+        let k = scene.camera;
+        let (w, h) = (k.width as usize, k.height as usize);
         // Shade each seen pixel once.
         let bg = scene.background;
         let lights = ShadeLights::new(scene);
@@ -541,8 +563,7 @@ impl RasterRenderer {
         } else {
             rows.for_each(|(v, ((c, d), ids))| shade_row(v, c, d, ids, None));
         }
-        let shade_s = lap(&mut clock);
-        let frame = Frame {
+        Frame {
             rgb: image::RgbImage::from_raw(k.width, k.height, rgb).expect("w*h*3 bytes"),
             depth: DepthMap {
                 width: k.width,
@@ -551,14 +572,7 @@ impl RasterRenderer {
             },
             instance,
             normals: scene.normals.then_some(normals),
-        };
-        (
-            frame,
-            [
-                ("raster frame: bin + coverage + depth (bands)", raster_s),
-                ("raster frame: shade seen pixels (rows)", shade_s),
-            ],
-        )
+        }
     }
 
     /// The silhouettes of `placed` (the first objects of `scene`). An object wholly inside
