@@ -1,8 +1,23 @@
 //! The command line as clap sees it: flags only, no logic.
+//!
+//! One vocabulary across subcommands: a BOP dataset folder is `--data DIR`; `--out` is always
+//! a folder, and a flag that writes one file is named for it (`--csv`, `--json`); every closed
+//! set of values is a [`clap::ValueEnum`] parsed here once and mapped to the library's own type
+//! in one `From`. Older spellings stay accepted as hidden aliases.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// The exit statuses, shown under `bico --help` (and in the README's CLI section).
+const EXIT_STATUS: &str = "\
+Exit status:
+  0    success; also --help, --version, and a reader that closed the output pipe early
+       (`bico inspect --data DIR | head -1`)
+  1    `bico validate` found at least one error in the dataset (warnings alone give 0)
+  2    any other failure: a flag or value refused by the parser (with the usage), or a
+       command that failed (one `error: ...` message on stderr, with its causes)
+  101  a panic, i.e. a bug in bico (Rust's status for one)";
 
 /// bico: robust 6D object pose estimation from RGB-D images.
 ///
@@ -10,8 +25,17 @@ use clap::{Parser, Subcommand};
 /// trains and runs BiCo-Net and classical baselines, scores estimates with the published metrics,
 /// runs robustness studies against occlusion, noise and mask quality, and benchmarks each stage.
 /// Units are metres inside; BOP files keep their millimetres.
+///
+/// A BOP dataset folder is always `--data DIR`; `--out` is always a folder.
 #[derive(Debug, Parser)]
-#[command(name = "bico", version, about, long_about = None, propagate_version = true)]
+#[command(
+    name = "bico",
+    version,
+    about,
+    long_about = None,
+    propagate_version = true,
+    after_help = EXIT_STATUS
+)]
 pub struct Cli {
     /// More log output (-v info, -vv debug). BICO_LOG=<filter> overrides.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
@@ -21,18 +45,222 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// The renderer of `bico generate` and `bico bench render`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    /// wgpu when an adapter exists, else the CPU ray caster.
+    Auto,
+    /// wgpu (an error when no adapter exists); `gpu` means the same.
+    #[value(alias = "gpu")]
+    Wgpu,
+    /// The CPU ray-casting reference.
+    Cpu,
+    /// The CPU rasterizer: the fastest choice on a machine without a GPU.
+    Raster,
+}
+
+impl From<BackendArg> for bico_generator::render::Backend {
+    fn from(b: BackendArg) -> Self {
+        use bico_generator::render::Backend;
+        match b {
+            BackendArg::Auto => Backend::Auto,
+            BackendArg::Wgpu => Backend::Wgpu,
+            BackendArg::Cpu => Backend::Cpu,
+            BackendArg::Raster => Backend::Raster,
+        }
+    }
+}
+
+/// A named network size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum NetSizeArg {
+    /// CPU-sized widths, N = M = 500.
+    Small,
+    /// The reference layer sizes, N = M = 1000.
+    Paper,
+}
+
+impl NetSizeArg {
+    /// Its name on the command line (`small`, `paper`), as the benchmarks print it.
+    pub fn name(self) -> &'static str {
+        match self {
+            NetSizeArg::Small => "small",
+            NetSizeArg::Paper => "paper",
+        }
+    }
+}
+
+impl From<NetSizeArg> for bico_estimator::train::NetSize {
+    fn from(n: NetSizeArg) -> Self {
+        use bico_estimator::train::NetSize;
+        match n {
+            NetSizeArg::Small => NetSize::Small,
+            NetSizeArg::Paper => NetSize::Paper,
+        }
+    }
+}
+
+/// `bico train --config`: a named size or a network configuration JSON file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum NetSpec {
+    /// `small` or `paper`.
+    Named(NetSizeArg),
+    /// Any other value: the path of a JSON network configuration (read by the handler).
+    File(PathBuf),
+}
+
+fn parse_net_spec(s: &str) -> Result<NetSpec, std::convert::Infallible> {
+    Ok(match NetSizeArg::from_str(s, false) {
+        Ok(n) => NetSpec::Named(n),
+        Err(_) => NetSpec::File(PathBuf::from(s)),
+    })
+}
+
+/// `bico train --crop`: a fixed square side or the reference's native-size boxes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CropArg {
+    /// `paper`: boxes rounded up to multiples of 40 px at native size.
+    Paper,
+    /// A fixed square side in pixels (a positive multiple of 8).
+    Side(u32),
+}
+
+fn parse_crop(s: &str) -> Result<CropArg, String> {
+    if s == "paper" {
+        return Ok(CropArg::Paper);
+    }
+    let side: u32 = s
+        .parse()
+        .map_err(|_| "expected a pixel size or `paper`".to_string())?;
+    if side == 0 || !side.is_multiple_of(8) {
+        return Err(format!("{side}: must be a positive multiple of 8"));
+    }
+    Ok(CropArg::Side(side))
+}
+
+/// The learning-rate schedule after the warm-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ScheduleArg {
+    /// Constant, then a cosine decay over the last 40 % of the steps.
+    Short,
+    /// x0.3, x0.1, x0.03, x0.01 at the reference's epochs 10, 20, 30, 40.
+    Paper,
+    /// The reference's five parts squeezed into --epochs.
+    Scaled,
+}
+
+impl From<ScheduleArg> for bico_estimator::train::schedule::ScheduleKind {
+    fn from(s: ScheduleArg) -> Self {
+        use bico_estimator::train::schedule::ScheduleKind;
+        match s {
+            ScheduleArg::Short => ScheduleKind::Short,
+            ScheduleArg::Paper => ScheduleKind::Paper,
+            ScheduleArg::Scaled => ScheduleKind::Scaled,
+        }
+    }
+}
+
+/// How symmetric objects are supervised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SymRuleArg {
+    /// Each branch against the GT-equivalent pose nearest its prediction (models_info
+    /// symmetries).
+    Nearest,
+    /// The paper's mean-predicted-pose rule.
+    Mean,
+}
+
+impl From<SymRuleArg> for bico_estimator::train::symmetry::SymRule {
+    fn from(s: SymRuleArg) -> Self {
+        use bico_estimator::train::symmetry::SymRule;
+        match s {
+            SymRuleArg::Nearest => SymRule::Nearest,
+            SymRuleArg::Mean => SymRule::Mean,
+        }
+    }
+}
+
+/// The scoring protocol of `bico score`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Protocol {
+    /// The YCB-Video toolbox's ADD(-S) figures.
+    Ycbv,
+    /// The BOP Challenge 2019 average recalls.
+    #[value(name = "bop19")]
+    Bop19,
+}
+
+/// A BOP dataset folder given as `--data DIR`, or (the older spelling, hidden) as the
+/// positional argument.
+#[derive(Debug, Clone, Args)]
+pub struct DataDir {
+    /// Root folder of the BOP dataset (the one holding models/ and the split folders).
+    #[arg(
+        long = "data",
+        alias = "dataset",
+        value_name = "DIR",
+        required_unless_present = "data_positional",
+        conflicts_with = "data_positional"
+    )]
+    data: Option<PathBuf>,
+    /// The dataset folder as a positional argument (older spelling of --data).
+    #[arg(value_name = "DIR", hide = true)]
+    data_positional: Option<PathBuf>,
+}
+
+impl DataDir {
+    /// The folder, whichever spelling gave it (clap requires exactly one).
+    pub fn path(&self) -> &Path {
+        self.data
+            .as_deref()
+            .or(self.data_positional.as_deref())
+            .unwrap_or(Path::new("."))
+    }
+}
+
+/// The flags of every command that runs the estimator over a split of a dataset
+/// (`bico estimate`, `bico evaluate`).
+#[derive(Debug, Clone, Args)]
+pub struct EstimatorArgs {
+    /// Training run folder (run.json + best.ckpt); not needed for `--variant icp`.
+    #[arg(long, value_name = "RUN")]
+    pub model: Option<PathBuf>,
+    /// Root folder of the BOP dataset.
+    #[arg(long = "data", alias = "dataset", value_name = "DIR")]
+    pub data: PathBuf,
+    /// Split to run on.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Variant(s) to run (repeatable; default: full).
+    #[arg(long = "variant", value_name = "VARIANT")]
+    pub variants: Vec<bico_estimator::infer::Variant>,
+    /// FPS points per set Z of the point-pair branches.
+    #[arg(long, default_value_t = 100)]
+    pub z: usize,
+    /// Seed of sampling and FPS.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// The modes of `bico study`, shown under `bico study --help`.
+const STUDY_MODES: &str = "\
+Modes (one per call: --recipe, --report-only and --compare exclude one another; --real-data
+is read by run and export only):
+  run          --recipe FILE --out DIR [--real-data DIR]
+               generate, train, evaluate, score, report into DIR (finished stages skipped)
+  export       --recipe FILE --out DIR --export-bop DIR [--real-data DIR]
+               run only the generate stages into --out, write the test splits as BOP datasets
+  report-only  --report-only DIR
+               rewrite DIR/report/ from DIR/results.json
+  compare      --compare A B [--out DIR]
+               two studies side by side; with --out also DIR/compare.md and DIR/compare.json";
+
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Summarise a BOP dataset: splits, scenes, frames, objects, instances, visible fractions.
     ///
-    /// Example: bico inspect ../shared/data/ycbv
-    Inspect {
-        /// Root folder of the dataset (the one holding models/ and the split folders).
-        dir: PathBuf,
-        /// Print the summary as JSON instead of a table.
-        #[arg(long)]
-        json: bool,
-    },
+    /// Example: bico inspect --data ../shared/data/ycbv
+    Inspect(InspectArgs),
     /// Check a dataset against the BOP format; lists every problem with file and field.
     ///
     /// Exit status 0 when there is no error (warnings allowed), 1 when there is any.
@@ -42,14 +270,8 @@ pub enum Command {
     /// cam_K) must be finite, with positive focal lengths and the principal point inside the
     /// image.
     ///
-    /// Example: bico validate ../shared/data/lmo
-    Validate {
-        /// Root folder of the dataset.
-        dir: PathBuf,
-        /// Read image headers only and do not load the models (faster; misses truncated files).
-        #[arg(long)]
-        quick: bool,
-    },
+    /// Example: bico validate --data ../shared/data/lmo
+    Validate(ValidateArgs),
     /// Score a BOP19 results CSV against the ground truth.
     ///
     /// --protocol ycbv (default): the YCB-Video toolbox convention (PoseCNN, RSS 2018). Per
@@ -70,42 +292,14 @@ pub enum Command {
     /// matching per error threshold, recall per threshold, and AR_VSD (bico's rasterizer
     /// renders the depth), AR_MSSD, AR_MSPD and AR, per object and overall. See docs/scoring.md.
     ///
-    /// Example: bico score --dataset ../shared/data/ycbv --results est_ycbv-test.csv --json scores.json
-    Score {
-        /// Root folder of the dataset with the ground truth.
-        #[arg(long)]
-        dataset: PathBuf,
-        /// BOP19 results CSV (scene_id,im_id,obj_id,score,R,t,time).
-        #[arg(long)]
-        results: PathBuf,
-        /// Split to score against.
-        #[arg(long, default_value = "test")]
-        split: String,
-        /// ycbv (YCB-Video toolbox ADD(-S) figures) or bop19 (BOP Challenge average recalls).
-        #[arg(long, default_value = "ycbv", value_parser = ["ycbv", "bop19"])]
-        protocol: String,
-        /// bop19 only: minimum visib_fract of a GT instance to be a target.
-        #[arg(long, default_value_t = 0.1)]
-        visib_gt_min: f64,
-        /// ycbv only: object ids scored with ADD-S inside ADD(-S). Default: from
-        /// dataset_info.json where present (PoseCNN list for YCB-V), otherwise the objects with
-        /// symmetries in models_info.json.
-        #[arg(long, value_delimiter = ',')]
-        symmetric: Option<Vec<u32>>,
-        /// Also write every number as JSON here.
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// ycbv only: score the other estimates when some have no ground truth (they are still
-        /// named on stderr and listed under `unscored` in --json) instead of refusing the file.
-        #[arg(long)]
-        ignore_unscorable: bool,
-        /// bop19 only, for the toolkit comparison script: write every VSD depth render here.
-        #[arg(long, hide = true)]
-        dump_renders: Option<PathBuf>,
-    },
+    /// Example: bico score --data ../shared/data/ycbv --results est_ycbv-test.csv --json scores.json
+    Score(ScoreArgs),
     /// The robustness study: generate, train, evaluate every variant on the occlusion and noise
     /// sweeps, then write DIR/results.json and the report DIR/report/ (tables with bootstrap
     /// intervals, plots, overlay pictures). Finished stages are skipped on a rerun.
+    ///
+    /// Four modes, chosen by flags (listed at the end): run (--recipe, --out), export
+    /// (--export-bop), report-only (--report-only) and compare (--compare).
     ///
     /// Bring your own estimator: `--export-bop DIR` writes every test split as a BOP dataset
     /// (DIR/<split id>/, each with a README, test_targets_bop19.json, a BOP19 results-CSV
@@ -119,29 +313,8 @@ pub enum Command {
     ///          bico study --report-only study-out
     ///          bico study --compare study-a study-b --out cmp
     ///          bico study --recipe scenes/study-quick.toml --out study-out --export-bop bop-export
-    Study {
-        /// The study recipe (TOML).
-        #[arg(long, required_unless_present_any = ["report_only", "compare"])]
-        recipe: Option<PathBuf>,
-        /// Output folder (for --compare: where compare.md and compare.json go; default: print only).
-        #[arg(long, required_unless_present_any = ["report_only", "compare"])]
-        out: Option<PathBuf>,
-        /// Only rewrite DIR/report/ from DIR/results.json.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["recipe", "compare"])]
-        report_only: Option<PathBuf>,
-        /// Put two studies side by side (each a study folder or its results.json).
-        #[arg(long, num_args = 2, value_names = ["A", "B"], conflicts_with = "recipe")]
-        compare: Option<Vec<PathBuf>>,
-        /// Export the study's test splits as BOP datasets into DIR (one folder per split, with
-        /// a README of the layout and a results-CSV template) and stop: only the generate
-        /// stages run (or are reused from --out).
-        #[arg(long, value_name = "DIR", requires = "recipe", conflicts_with_all = ["report_only", "compare"])]
-        export_bop: Option<PathBuf>,
-        /// Folder of real BOP datasets for the recipe's [real] sim-to-real section (default:
-        /// $BICO_REAL_DATA; without either, that section is skipped with a message).
-        #[arg(long, value_name = "DIR")]
-        real_data: Option<PathBuf>,
-    },
+    #[command(after_help = STUDY_MODES)]
+    Study(StudyArgs),
     /// Generate a synthetic BOP dataset from a recipe (scenes/*.toml).
     ///
     /// Deterministic: the same recipe and seed give the same bytes for any --jobs and --shard.
@@ -149,35 +322,7 @@ pub enum Command {
     /// frames. Prints which renderer backend ran.
     ///
     /// Example: bico generate --recipe scenes/tabletop.toml --out out/tabletop --frames 50 --preview
-    Generate {
-        /// The recipe (TOML).
-        #[arg(long)]
-        recipe: PathBuf,
-        /// Output dataset folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Override the recipe's frame count.
-        #[arg(long)]
-        frames: Option<u32>,
-        /// Override the recipe's seed.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Render only shard I of N (0-based): a contiguous range of scene ids. Merge shards by
-        /// copying their folders into one.
-        #[arg(long, default_value = "0/1")]
-        shard: String,
-        /// Renderer: wgpu, cpu (the ray-casting reference), raster (the CPU rasterizer: the
-        /// fastest choice on a machine without a GPU), or auto (wgpu when an adapter exists,
-        /// else cpu).
-        #[arg(long, default_value = "auto")]
-        backend: String,
-        /// Threads: one renders, the others add noise, encode and write.
-        #[arg(long, default_value_t = 2)]
-        jobs: usize,
-        /// Also write a contact sheet of the first frames to OUT/preview.png.
-        #[arg(long)]
-        preview: bool,
-    },
+    Generate(GenerateArgs),
     /// Train BiCo-Net on a BOP dataset; resumes when RUN already holds a run.
     ///
     /// Writes RUN/run.json, RUN/best.ckpt (best validation ADD(-S) AUC of the PoseReg pose),
@@ -194,62 +339,168 @@ pub enum Command {
     /// ransac-m, icp (no --model needed), each with an optional :parity, :proper, :quaternion or
     /// :robust averaging. Several variants write one CSV each, results_<variant>.csv.
     ///
-    /// Example: bico estimate --model runs/lm --data ../shared/data/lm --out est.csv --variant full --variant pose-reg
-    Estimate {
-        /// Training run folder (run.json + best.ckpt); not needed for `--variant icp`.
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// Root folder of the BOP dataset.
-        #[arg(long)]
-        data: PathBuf,
-        /// Split to estimate.
-        #[arg(long, default_value = "test")]
-        split: String,
-        /// Output CSV (with several variants: its stem + _<variant>).
-        #[arg(long)]
-        out: PathBuf,
-        /// Variant(s) to run (repeatable).
-        #[arg(long = "variant")]
-        variants: Vec<bico_estimator::infer::Variant>,
-        /// FPS points per set Z of the point-pair branches.
-        #[arg(long, default_value_t = 100)]
-        z: usize,
-        /// Seed of sampling and FPS.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-    },
+    /// Example: bico estimate --model runs/lm --data ../shared/data/lm --csv est.csv --variant full --variant pose-reg
+    Estimate(EstimateArgs),
     /// Estimate, then score like `bico score`: per object, pooled, per visible-fraction bin, and
     /// the number of failed instances (no valid depth, solver failure, unknown object).
     ///
     /// Example: bico evaluate --data ../shared/data/lm --variant icp
-    Evaluate {
-        /// Training run folder; not needed for `--variant icp`.
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// Root folder of the BOP dataset.
-        #[arg(long)]
-        data: PathBuf,
-        /// Split to evaluate.
-        #[arg(long, default_value = "test")]
-        split: String,
-        /// Variant(s) to run (repeatable).
-        #[arg(long = "variant")]
-        variants: Vec<bico_estimator::infer::Variant>,
-        /// FPS points per set Z.
-        #[arg(long, default_value_t = 100)]
-        z: usize,
-        /// Seed of sampling and FPS.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Also write every score as JSON here (one object per variant).
-        #[arg(long)]
-        json: Option<PathBuf>,
-    },
+    Evaluate(EvaluateArgs),
     /// Speed benchmarks of the hot paths.
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
     },
+}
+
+/// Flags of `bico inspect`.
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    #[command(flatten)]
+    pub data: DataDir,
+    /// Print the summary as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Flags of `bico validate`.
+#[derive(Debug, Args)]
+pub struct ValidateArgs {
+    #[command(flatten)]
+    pub data: DataDir,
+    /// Read image headers only and do not load the models (faster; misses truncated files).
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// Flags of `bico score`.
+#[derive(Debug, Args)]
+pub struct ScoreArgs {
+    /// Root folder of the dataset with the ground truth.
+    #[arg(long = "data", alias = "dataset", value_name = "DIR")]
+    pub data: PathBuf,
+    /// BOP19 results CSV (scene_id,im_id,obj_id,score,R,t,time).
+    #[arg(long, value_name = "FILE")]
+    pub results: PathBuf,
+    /// Split to score against.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// ycbv (YCB-Video toolbox ADD(-S) figures) or bop19 (BOP Challenge average recalls).
+    #[arg(long, value_enum, default_value = "ycbv")]
+    pub protocol: Protocol,
+    /// bop19 only: minimum visib_fract of a GT instance to be a target.
+    #[arg(long, default_value_t = 0.1)]
+    pub visib_gt_min: f64,
+    /// ycbv only: object ids scored with ADD-S inside ADD(-S). Default: from
+    /// dataset_info.json where present (PoseCNN list for YCB-V), otherwise the objects with
+    /// symmetries in models_info.json.
+    #[arg(long, value_delimiter = ',')]
+    pub symmetric: Option<Vec<u32>>,
+    /// Also write every number as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// ycbv only: score the other estimates when some have no ground truth (they are still
+    /// named on stderr and listed under `unscored` in --json) instead of refusing the file.
+    #[arg(long)]
+    pub ignore_unscorable: bool,
+    /// bop19 only, for the toolkit comparison script: write every VSD depth render into DIR.
+    #[arg(long, value_name = "DIR", hide = true)]
+    pub dump_renders: Option<PathBuf>,
+}
+
+/// Flags of `bico study`: one mode per call (see [`STUDY_MODES`]). The modes stay flags (an
+/// [`clap::ArgGroup`] `mode` of --report-only, --compare and --export-bop, at most one) rather
+/// than subcommands, so that every committed script and results README keeps running unchanged.
+#[derive(Debug, Args)]
+#[command(group(
+    clap::ArgGroup::new("mode")
+        .args(["report_only", "compare", "export_bop"])
+        .multiple(false)
+))]
+pub struct StudyArgs {
+    /// run, export: the study recipe (TOML).
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present_any = ["report_only", "compare"],
+        conflicts_with_all = ["report_only", "compare"]
+    )]
+    pub recipe: Option<PathBuf>,
+    /// run, export: the study folder. compare: where compare.md and compare.json go (default:
+    /// print only).
+    #[arg(
+        long,
+        value_name = "DIR",
+        required_unless_present_any = ["report_only", "compare"]
+    )]
+    pub out: Option<PathBuf>,
+    /// report-only: rewrite DIR/report/ from DIR/results.json.
+    #[arg(long, value_name = "DIR")]
+    pub report_only: Option<PathBuf>,
+    /// compare: put two studies side by side (each a study folder or its results.json).
+    #[arg(long, num_args = 2, value_names = ["A", "B"])]
+    pub compare: Option<Vec<PathBuf>>,
+    /// export: write the study's test splits as BOP datasets into DIR (one folder per split,
+    /// with a README of the layout and a results-CSV template) and stop: only the generate
+    /// stages run (or are reused from --out).
+    #[arg(long, value_name = "DIR", requires = "recipe")]
+    pub export_bop: Option<PathBuf>,
+    /// run, export: folder of real BOP datasets for the recipe's [real] sim-to-real section
+    /// (default: $BICO_REAL_DATA; without either, that section is skipped with a message).
+    #[arg(long, value_name = "DIR")]
+    pub real_data: Option<PathBuf>,
+}
+
+/// Flags of `bico generate`.
+#[derive(Debug, Clone, Args)]
+pub struct GenerateArgs {
+    /// The recipe (TOML).
+    #[arg(long, value_name = "FILE")]
+    pub recipe: PathBuf,
+    /// Output dataset folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Override the recipe's frame count.
+    #[arg(long)]
+    pub frames: Option<u32>,
+    /// Override the recipe's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Render only shard I of N (0-based): a contiguous range of scene ids. Merge shards by
+    /// copying their folders into one.
+    #[arg(long, value_name = "I/N", default_value = "0/1")]
+    pub shard: bico_generator::job::Shard,
+    /// Renderer: wgpu, cpu (the ray-casting reference), raster (the CPU rasterizer: the
+    /// fastest choice on a machine without a GPU), or auto (wgpu when an adapter exists,
+    /// else cpu).
+    #[arg(long, value_enum, ignore_case = true, default_value = "auto")]
+    pub backend: BackendArg,
+    /// Threads: one renders, the others add noise, encode and write.
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
+    /// Also write a contact sheet of the first frames to OUT/preview.png.
+    #[arg(long)]
+    pub preview: bool,
+}
+
+/// Flags of `bico estimate`.
+#[derive(Debug, Args)]
+pub struct EstimateArgs {
+    #[command(flatten)]
+    pub run: EstimatorArgs,
+    /// Output BOP19 results CSV (with several variants: its stem + _<variant> each).
+    #[arg(long, alias = "out", value_name = "FILE")]
+    pub csv: PathBuf,
+}
+
+/// Flags of `bico evaluate`.
+#[derive(Debug, Args)]
+pub struct EvaluateArgs {
+    #[command(flatten)]
+    pub run: EstimatorArgs,
+    /// Also write every score as JSON to this file (one object per variant).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -261,7 +512,7 @@ pub enum BenchWhat {
     /// Example: BICO_REAL_DATA=../shared/data bico bench render --frames 50
     Render {
         /// Folder with obj_*.ply models in mm (default: $BICO_REAL_DATA/{lmo,ycbv}/models).
-        #[arg(long)]
+        #[arg(long, value_name = "DIR")]
         models: Option<PathBuf>,
         /// Frames per mode and backend.
         #[arg(long, default_value_t = 30)]
@@ -269,9 +520,15 @@ pub enum BenchWhat {
         /// Threads for the to-disk mode.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
-        /// Backends: wgpu, raster, cpu (comma-separated).
-        #[arg(long, value_delimiter = ',', default_value = "wgpu,raster,cpu")]
-        backends: Vec<String>,
+        /// Backends: wgpu, raster, cpu, auto (comma-separated).
+        #[arg(
+            long,
+            value_enum,
+            ignore_case = true,
+            value_delimiter = ',',
+            default_value = "wgpu,raster,cpu"
+        )]
+        backends: Vec<BackendArg>,
     },
     /// The point-pair solver: Z = 100, N = M = 1000, both branches, filtering and ensemble.
     ///
@@ -292,9 +549,9 @@ pub enum BenchWhat {
     ///
     /// Example: bico bench infer --config paper --reps 5
     Infer {
-        /// Network size: small or paper.
-        #[arg(long, default_value = "small", value_parser = ["small", "paper"])]
-        config: String,
+        /// Network size.
+        #[arg(long, value_enum, default_value = "small")]
+        config: NetSizeArg,
         /// Repetitions (medians are reported).
         #[arg(long, default_value_t = 10)]
         reps: usize,
@@ -307,9 +564,9 @@ pub enum BenchWhat {
     ///
     /// Example: bico bench train --config small --batch 8 --steps 5
     Train {
-        /// Network size: small or paper.
-        #[arg(long, default_value = "small", value_parser = ["small", "paper"])]
-        config: String,
+        /// Network size.
+        #[arg(long, value_enum, default_value = "small")]
+        config: NetSizeArg,
         /// Instances per step.
         #[arg(long, default_value_t = 8)]
         batch: usize,
@@ -340,11 +597,11 @@ pub enum BenchWhat {
     /// Example: bico bench study-score --study study-quick-out
     StudyScore {
         /// A study output folder (`bico study --out`) whose evaluate stages are complete.
-        #[arg(long)]
+        #[arg(long, value_name = "DIR")]
         study: PathBuf,
         /// Folder of the real BOP datasets for the `[real]` section (default: $BICO_REAL_DATA;
         /// without either that section is left out).
-        #[arg(long)]
+        #[arg(long, value_name = "DIR")]
         real_data: Option<PathBuf>,
     },
     /// The study's own training loop (instance sampling from disk, symmetric objects, the
@@ -388,7 +645,7 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 0.01)]
         goal_m: f64,
         /// Work folder to keep (default: a temporary folder, deleted at the end).
-        #[arg(long)]
+        #[arg(long, value_name = "DIR")]
         work: Option<PathBuf>,
         /// Seed of the frames and of training.
         #[arg(long, default_value_t = 3)]
@@ -400,15 +657,15 @@ pub enum BenchWhat {
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     /// Root folder of the BOP dataset.
-    #[arg(long)]
+    #[arg(long = "data", alias = "dataset", value_name = "DIR")]
     pub data: PathBuf,
     /// Network size: small (CPU-sized widths), paper (the reference layer sizes), or the path
     /// of a JSON file with every field of a network configuration (as in a run's `run.json`
     /// `net`; its `n_classes` is replaced by the run's object count).
-    #[arg(long, default_value = "small")]
-    pub config: String,
+    #[arg(long, value_name = "small|paper|FILE", default_value = "small", value_parser = parse_net_spec)]
+    pub config: NetSpec,
     /// Run folder (created; an existing run is resumed from last.ckpt).
-    #[arg(long)]
+    #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Total epochs (the schedule's warm-up, plateau and decay are laid over all of them).
     #[arg(long, default_value_t = 50)]
@@ -436,8 +693,8 @@ pub struct TrainArgs {
     pub objects: Option<Vec<u32>>,
     /// Crop: a fixed square side in pixels (multiple of 8, e.g. 64 or 96) or "paper"
     /// (boxes rounded up to multiples of 40 px at native size, one instance per micro-batch).
-    #[arg(long, default_value = "96")]
-    pub crop: String,
+    #[arg(long, value_name = "PX|paper", default_value = "96", value_parser = parse_crop)]
+    pub crop: CropArg,
     /// At most this many validation instances per epoch (0 = all).
     #[arg(long, default_value_t = 64)]
     pub max_val: usize,
@@ -453,16 +710,248 @@ pub struct TrainArgs {
     /// Schedule after the warm-up: short (constant, then a cosine decay over the last 40 % of
     /// the steps), paper (x0.3, x0.1, x0.03, x0.01 at the reference's epochs 10, 20, 30, 40),
     /// scaled (the reference's five parts squeezed into --epochs).
-    #[arg(long, default_value = "short", value_parser = ["short", "paper", "scaled"])]
-    pub schedule: String,
+    #[arg(long, value_enum, default_value = "short")]
+    pub schedule: ScheduleArg,
     /// Symmetric objects: nearest (each branch against the GT-equivalent pose nearest its
     /// prediction, from models_info symmetries) or mean (the paper's mean-predicted-pose rule).
-    #[arg(long, default_value = "nearest", value_parser = ["nearest", "mean"])]
-    pub sym_rule: String,
+    #[arg(long, value_enum, default_value = "nearest")]
+    pub sym_rule: SymRuleArg,
     /// Validate every this many optimiser steps as well as at each epoch's end (0: epoch ends).
     #[arg(long, default_value_t = 0)]
     pub val_every: usize,
     /// Validate PoseReg only (skip the point-pair branches and the ensemble).
     #[arg(long)]
     pub no_val_full: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Result<Command, clap::Error> {
+        let mut v = vec!["bico"];
+        v.extend_from_slice(args);
+        Cli::try_parse_from(v).map(|c| c.command)
+    }
+
+    /// The Debug text of the command of `args`; the hidden positional of inspect and validate
+    /// is folded into `--data` first, so that both spellings compare equal.
+    fn parsed(args: &[&str]) -> String {
+        let c = parse(args).unwrap_or_else(|e| panic!("{args:?}: {e}"));
+        match c {
+            Command::Inspect(a) => format!("inspect {:?} json {}", a.data.path(), a.json),
+            Command::Validate(a) => format!("validate {:?} quick {}", a.data.path(), a.quick),
+            other => format!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn old_spellings_parse_to_the_same_command() {
+        let same = [
+            (
+                &["inspect", "ds", "--json"][..],
+                &["inspect", "--data", "ds", "--json"][..],
+            ),
+            (
+                &["validate", "--quick", "ds"],
+                &["validate", "--quick", "--data", "ds"],
+            ),
+            (
+                &["validate", "--dataset", "ds"],
+                &["validate", "--data", "ds"],
+            ),
+            (
+                &["score", "--dataset", "ds", "--results", "r.csv"],
+                &["score", "--data", "ds", "--results", "r.csv"],
+            ),
+            (
+                &[
+                    "estimate",
+                    "--data",
+                    "ds",
+                    "--out",
+                    "e.csv",
+                    "--variant",
+                    "icp",
+                ],
+                &[
+                    "estimate",
+                    "--data",
+                    "ds",
+                    "--csv",
+                    "e.csv",
+                    "--variant",
+                    "icp",
+                ],
+            ),
+            (
+                &["evaluate", "--dataset", "ds", "--variant", "icp"],
+                &["evaluate", "--data", "ds", "--variant", "icp"],
+            ),
+            (
+                &["train", "--dataset", "ds", "--out", "run"],
+                &["train", "--data", "ds", "--out", "run"],
+            ),
+            (
+                &[
+                    "generate",
+                    "--recipe",
+                    "r.toml",
+                    "--out",
+                    "o",
+                    "--backend",
+                    "gpu",
+                ],
+                &[
+                    "generate",
+                    "--recipe",
+                    "r.toml",
+                    "--out",
+                    "o",
+                    "--backend",
+                    "wgpu",
+                ],
+            ),
+            (
+                &[
+                    "generate",
+                    "--recipe",
+                    "r.toml",
+                    "--out",
+                    "o",
+                    "--backend",
+                    "RASTER",
+                ],
+                &[
+                    "generate",
+                    "--recipe",
+                    "r.toml",
+                    "--out",
+                    "o",
+                    "--backend",
+                    "raster",
+                ],
+            ),
+        ];
+        for (old, new) in same {
+            assert_eq!(parsed(old), parsed(new), "{old:?} vs {new:?}");
+        }
+    }
+
+    #[test]
+    fn defaults_are_the_old_ones() {
+        let Command::Score(s) = parse(&["score", "--data", "d", "--results", "r"]).unwrap() else {
+            panic!("not score")
+        };
+        assert_eq!(s.protocol, Protocol::Ycbv);
+        let Command::Generate(g) = parse(&["generate", "--recipe", "r", "--out", "o"]).unwrap()
+        else {
+            panic!("not generate")
+        };
+        assert_eq!(g.backend, BackendArg::Auto);
+        assert_eq!(g.shard, bico_generator::job::Shard::default());
+        let Command::Bench {
+            what: BenchWhat::Render { backends, .. },
+        } = parse(&["bench", "render"]).unwrap()
+        else {
+            panic!("not bench render")
+        };
+        assert_eq!(
+            backends,
+            [BackendArg::Wgpu, BackendArg::Raster, BackendArg::Cpu]
+        );
+        let Command::Train(t) = parse(&["train", "--data", "d", "--out", "o"]).unwrap() else {
+            panic!("not train")
+        };
+        assert_eq!(t.config, NetSpec::Named(NetSizeArg::Small));
+        assert_eq!(t.crop, CropArg::Side(96));
+        assert_eq!(t.schedule, ScheduleArg::Short);
+        assert_eq!(t.sym_rule, SymRuleArg::Nearest);
+        let Command::Train(t) = parse(&[
+            "train", "--data", "d", "--out", "o", "--config", "net.json", "--crop", "paper",
+        ])
+        .unwrap() else {
+            panic!("not train")
+        };
+        assert_eq!(t.config, NetSpec::File("net.json".into()));
+        assert_eq!(t.crop, CropArg::Paper);
+    }
+
+    #[test]
+    fn a_value_outside_a_closed_set_is_refused_with_the_valid_ones() {
+        let cases = [
+            (
+                &[
+                    "score",
+                    "--data",
+                    "d",
+                    "--results",
+                    "r",
+                    "--protocol",
+                    "bop20",
+                ][..],
+                "[possible values: ycbv, bop19]",
+            ),
+            (
+                &[
+                    "generate",
+                    "--recipe",
+                    "r",
+                    "--out",
+                    "o",
+                    "--backend",
+                    "vulkan",
+                ],
+                "[possible values: auto, wgpu, cpu, raster]",
+            ),
+            (
+                &["bench", "infer", "--config", "huge"],
+                "[possible values: small, paper]",
+            ),
+            (
+                &["train", "--data", "d", "--out", "o", "--schedule", "cosine"],
+                "[possible values: short, paper, scaled]",
+            ),
+            (
+                &["train", "--data", "d", "--out", "o", "--sym-rule", "paper"],
+                "[possible values: nearest, mean]",
+            ),
+        ];
+        for (args, listed) in cases {
+            let e = parse(args).expect_err("accepted");
+            assert_eq!(e.kind(), clap::error::ErrorKind::InvalidValue, "{args:?}");
+            let text = e.to_string();
+            assert!(text.contains(listed), "{args:?}: {text}");
+        }
+    }
+
+    #[test]
+    fn study_modes_do_not_mix() {
+        for bad in [
+            &["study", "--report-only", "a", "--compare", "a", "b"][..],
+            &["study", "--recipe", "r", "--out", "o", "--report-only", "a"],
+            &["study", "--recipe", "r", "--compare", "a", "b"],
+            &["study", "--report-only", "a", "--export-bop", "x"],
+            &["study", "--export-bop", "x", "--out", "o"],
+            &["study", "--out", "o"],
+            &["study"],
+        ] {
+            assert!(parse(bad).is_err(), "{bad:?} accepted");
+        }
+        for good in [
+            &["study", "--recipe", "r", "--out", "o"][..],
+            &["study", "--recipe", "r", "--out", "o", "--export-bop", "x"],
+            &["study", "--report-only", "a"],
+            &["study", "--compare", "a", "b"],
+            &["study", "--compare", "a", "b", "--out", "c"],
+        ] {
+            parse(good).unwrap_or_else(|e| panic!("{good:?}: {e}"));
+        }
+    }
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
 }

@@ -37,7 +37,7 @@ fn check(dataset: &Path, split: &str, results: &Path, want: &serde_json::Value, 
     let json = dir.path().join("bop19.json");
     let out = bico()
         .args(["score", "--protocol", "bop19", "--split", split])
-        .arg("--dataset")
+        .arg("--data")
         .arg(dataset)
         .arg("--results")
         .arg(results)

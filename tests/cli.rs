@@ -1,4 +1,5 @@
-//! Command-line behaviour that needs the built binary: a closed output pipe.
+//! Command-line behaviour that needs the built binary: a closed output pipe, the old flag
+//! spellings, refused enum values, the documented exit statuses.
 
 use std::process::{Command, Stdio};
 
@@ -16,4 +17,65 @@ fn a_closed_stdout_pipe_ends_the_process_quietly() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(out.status.code(), Some(0), "{stderr}");
+}
+
+fn bico(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_bico"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn an_old_spelling_runs_the_same_command_as_the_new_one() {
+    // An empty folder is no BOP dataset: validate lists the same problems and exit status for
+    // the former positional as for --data; score fails the same way with --dataset as --data.
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().to_str().unwrap();
+    let csv = dir.path().join("missing.csv");
+    let csv = csv.to_str().unwrap();
+    for (old, new) in [
+        (vec!["validate", ds], vec!["validate", "--data", ds]),
+        (
+            vec!["score", "--dataset", ds, "--results", csv],
+            vec!["score", "--data", ds, "--results", csv],
+        ),
+    ] {
+        let (o, n) = (bico(&old), bico(&new));
+        assert_eq!(o.status.code(), n.status.code(), "{old:?} vs {new:?}");
+        assert_eq!(o.stdout, n.stdout, "{old:?} vs {new:?}");
+        assert_eq!(o.stderr, n.stderr, "{old:?} vs {new:?}");
+        assert_ne!(n.status.code(), Some(0), "{new:?} accepted an empty folder");
+    }
+}
+
+#[test]
+fn an_unknown_enum_value_is_refused_with_the_valid_ones() {
+    let o = bico(&[
+        "generate",
+        "--recipe",
+        "r.toml",
+        "--out",
+        "o",
+        "--backend",
+        "vulkan",
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("invalid value 'vulkan' for '--backend <BACKEND>'")
+            && stderr.contains("[possible values: auto, wgpu, cpu, raster]"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn the_help_documents_the_exit_statuses() {
+    let o = bico(&["--help"]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("Exit status:") && text.contains("101"),
+        "{text}"
+    );
 }

@@ -229,7 +229,7 @@ fn generate_onto_a_full_disk_fails_clearly_keeps_its_frames_and_resumes() {
         assert!(v == &got[k], "resumed dataset: {} differs", k.display());
     }
     let v = Command::new(bico)
-        .arg("validate")
+        .args(["validate", "--data"])
         .arg(&fin)
         .output()
         .unwrap();

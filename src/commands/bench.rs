@@ -2,6 +2,8 @@
 
 use std::process::ExitCode;
 
+use crate::cli::{BackendArg, NetSizeArg};
+
 /// `bico bench solver`.
 pub fn solver(reps: usize, seed: u64) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(reps > 0, "--reps must be at least 1");
@@ -10,34 +12,39 @@ pub fn solver(reps: usize, seed: u64) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn net_config(name: &str) -> anyhow::Result<bico_estimator::net::BicoNetConfig> {
+/// The benchmarks' network of one class for a named size.
+fn net_config(size: NetSizeArg) -> bico_estimator::net::BicoNetConfig {
     use bico_estimator::net::BicoNetConfig;
-    match name {
-        "small" => Ok(BicoNetConfig::small(1)),
-        "paper" => Ok(BicoNetConfig::paper(1)),
-        other => anyhow::bail!("--config {other}: expected small or paper"),
+    match size {
+        NetSizeArg::Small => BicoNetConfig::small(1),
+        NetSizeArg::Paper => BicoNetConfig::paper(1),
     }
 }
 
 /// `bico bench infer`: ms per instance of the forward, the solver and both, and peak RSS.
-pub fn infer(config: &str, reps: usize, seed: u64) -> anyhow::Result<ExitCode> {
+pub fn infer(config: NetSizeArg, reps: usize, seed: u64) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(reps > 0, "--reps must be at least 1");
-    let c = net_config(config)?;
+    let c = net_config(config);
     println!(
         "{}",
-        bico_estimator::bench::bench_infer(&c, config, reps, seed)
+        bico_estimator::bench::bench_infer(&c, config.name(), reps, seed)
     );
     Ok(ExitCode::SUCCESS)
 }
 
 /// `bico bench train`: ms per Adam step, training instances/s and peak RSS.
-pub fn train(config: &str, batch: usize, steps: usize, seed: u64) -> anyhow::Result<ExitCode> {
+pub fn train(
+    config: NetSizeArg,
+    batch: usize,
+    steps: usize,
+    seed: u64,
+) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
         batch > 0 && steps > 0,
         "--batch and --steps must be at least 1"
     );
-    let c = net_config(config)?;
-    let r = bico_estimator::bench::bench_train(&c, config, batch, steps, seed)
+    let c = net_config(config);
+    let r = bico_estimator::bench::bench_train(&c, config.name(), batch, steps, seed)
         .map_err(|e| anyhow::anyhow!("training step failed: {e}"))?;
     println!("{r}");
     Ok(ExitCode::SUCCESS)
@@ -178,14 +185,12 @@ pub fn render(
     models: Option<&std::path::Path>,
     frames: usize,
     jobs: usize,
-    backends: &[String],
+    backends: &[BackendArg],
 ) -> anyhow::Result<ExitCode> {
     use bico_generator::job::bench;
     anyhow::ensure!(frames > 0, "--frames must be at least 1");
-    let backends = backends
-        .iter()
-        .map(|b| super::generate::parse_backend(b))
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let backends: Vec<bico_generator::render::Backend> =
+        backends.iter().map(|&b| b.into()).collect();
     let (_, from) = bench::bench_models(models)?;
     if from.starts_with("built-in") {
         eprintln!("note: no real models found; falling back to {from}");

@@ -7,7 +7,7 @@ use anyhow::Context;
 use bico_dataset::bop::{self, Dataset};
 use bico_dataset::eval;
 
-/// `bico inspect DIR`.
+/// `bico inspect --data DIR`.
 pub fn inspect(dir: &Path, json: bool) -> anyhow::Result<ExitCode> {
     let ds = Dataset::open(dir).with_context(|| format!("opening {}", dir.display()))?;
     let summary = bop::inspect::summarize(&ds)?;
@@ -19,7 +19,7 @@ pub fn inspect(dir: &Path, json: bool) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `bico validate DIR [--quick]`: exit 1 when any problem is an error. `quick` reads image
+/// `bico validate --data DIR [--quick]`: exit 1 when any problem is an error. `quick` reads image
 /// headers only and does not load the models.
 pub fn validate(dir: &Path, quick: bool) -> anyhow::Result<ExitCode> {
     let opts = bop::validate::ValidateOptions {
@@ -39,7 +39,7 @@ pub fn validate(dir: &Path, quick: bool) -> anyhow::Result<ExitCode> {
     }
     println!("{}: {errors} errors, {warnings} warnings", dir.display());
     Ok(if errors > 0 {
-        ExitCode::from(1)
+        ExitCode::from(super::EXIT_INVALID)
     } else {
         ExitCode::SUCCESS
     })
@@ -100,7 +100,7 @@ pub fn score(
         }
         if !ignore_unscorable {
             anyhow::bail!(
-                "{msg}\n(wrong --split or --dataset? --ignore-unscorable scores the others and \
+                "{msg}\n(wrong --split or --data? --ignore-unscorable scores the others and \
                  lists these under `unscored` in --json)"
             );
         }

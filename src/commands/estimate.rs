@@ -10,24 +10,10 @@ use bico_dataset::eval;
 use bico_estimator::infer::{estimate_split, InferOptions, SplitEstimates, Variant};
 use bico_estimator::run::load_run;
 
-/// Settings shared by both subcommands.
-pub struct EstimateArgs<'a> {
-    /// Run folder (needed unless every variant is `icp`).
-    pub model: Option<&'a Path>,
-    /// Dataset root.
-    pub data: &'a Path,
-    /// Split.
-    pub split: &'a str,
-    /// Variants (default `full`).
-    pub variants: &'a [Variant],
-    /// FPS points per set.
-    pub z: usize,
-    /// Seed.
-    pub seed: u64,
-}
+use crate::cli::EstimatorArgs;
 
-fn run_estimates(a: &EstimateArgs<'_>) -> anyhow::Result<(Dataset, SplitEstimates)> {
-    let ds = Dataset::open(a.data).with_context(|| format!("opening {}", a.data.display()))?;
+fn run_estimates(a: &EstimatorArgs) -> anyhow::Result<(Dataset, SplitEstimates)> {
+    let ds = Dataset::open(&a.data).with_context(|| format!("opening {}", a.data.display()))?;
     let variants: Vec<Variant> = if a.variants.is_empty() {
         vec![Variant::default()]
     } else {
@@ -39,7 +25,7 @@ fn run_estimates(a: &EstimateArgs<'_>) -> anyhow::Result<(Dataset, SplitEstimate
         ..InferOptions::default()
     };
     let needs_net = variants.iter().any(|v| v.method.needs_net());
-    let run = match (a.model, needs_net) {
+    let run = match (a.model.as_deref(), needs_net) {
         (Some(dir), true) => Some(
             load_run(dir, &opts.device)
                 .with_context(|| format!("loading run {}", dir.display()))?,
@@ -58,7 +44,7 @@ fn run_estimates(a: &EstimateArgs<'_>) -> anyhow::Result<(Dataset, SplitEstimate
     );
     let res = estimate_split(
         &ds,
-        a.split,
+        &a.split,
         run.as_ref().map(|(m, n)| (m, n)),
         &variants,
         &opts,
@@ -89,7 +75,7 @@ fn print_failures(res: &SplitEstimates) {
     }
 }
 
-/// The CSV path of `variant`: `out` itself for a single variant, else `out`'s stem with
+/// The CSV path of `variant`: `out` (the `--csv` flag) itself for a single variant, else `out`'s stem with
 /// `_<variant>` appended (`results.csv` → `results_full.csv`).
 pub fn csv_path(out: &Path, variant: &Variant, several: bool) -> PathBuf {
     if !several {
@@ -107,7 +93,7 @@ pub fn csv_path(out: &Path, variant: &Variant, several: bool) -> PathBuf {
 }
 
 /// `bico estimate`.
-pub fn estimate(a: &EstimateArgs<'_>, out: &Path) -> anyhow::Result<ExitCode> {
+pub fn estimate(a: &EstimatorArgs, out: &Path) -> anyhow::Result<ExitCode> {
     let (_, res) = run_estimates(a)?;
     let several = res.variants.len() > 1;
     for v in &res.variants {
@@ -121,11 +107,11 @@ pub fn estimate(a: &EstimateArgs<'_>, out: &Path) -> anyhow::Result<ExitCode> {
 }
 
 /// `bico evaluate`: estimate, then score every variant per object and per visibility bin.
-pub fn evaluate(a: &EstimateArgs<'_>, json: Option<&Path>) -> anyhow::Result<ExitCode> {
+pub fn evaluate(a: &EstimatorArgs, json: Option<&Path>) -> anyhow::Result<ExitCode> {
     let (ds, res) = run_estimates(a)?;
     let mut all = serde_json::Map::new();
     for v in &res.variants {
-        let report = eval::score_bop(&ds, a.split, &v.estimates, None)?;
+        let report = eval::score_bop(&ds, &a.split, &v.estimates, None)?;
         println!("== variant {} ==", v.variant);
         print!("{report}");
         if !report.per_visib_bin.is_empty() {

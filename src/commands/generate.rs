@@ -1,36 +1,12 @@
 //! `bico generate`: run a generation recipe into a BOP dataset folder, with a progress bar.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use bico_generator::job::{self, JobOptions, Shard};
+use bico_generator::job::{self, JobOptions};
 use bico_generator::recipe::Recipe;
-use bico_generator::render::Backend;
 
-/// The flags of `bico generate`.
-#[derive(Debug, Clone)]
-pub struct GenerateArgs {
-    pub recipe: PathBuf,
-    pub out: PathBuf,
-    pub frames: Option<u32>,
-    pub seed: Option<u64>,
-    pub shard: String,
-    pub backend: String,
-    pub jobs: usize,
-    pub preview: bool,
-}
-
-/// `wgpu`, `cpu`, `raster` or `auto`.
-pub fn parse_backend(s: &str) -> anyhow::Result<Backend> {
-    match s.trim().to_ascii_lowercase().as_str() {
-        "wgpu" | "gpu" => Ok(Backend::Wgpu),
-        "cpu" => Ok(Backend::Cpu),
-        "raster" => Ok(Backend::Raster),
-        "auto" => Ok(Backend::Auto),
-        other => anyhow::bail!("unknown backend `{other}` (expected wgpu, cpu, raster or auto)"),
-    }
-}
+use crate::cli::GenerateArgs;
 
 /// `bico generate --recipe FILE --out DIR ...`.
 pub fn generate(a: &GenerateArgs) -> anyhow::Result<ExitCode> {
@@ -41,11 +17,11 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<ExitCode> {
     if let Some(s) = a.seed {
         recipe.seed = s;
     }
-    let shard: Shard = a.shard.parse()?;
+    let shard = a.shard;
     anyhow::ensure!(a.jobs > 0, "--jobs must be at least 1");
     let opts = JobOptions {
         shard,
-        backend: parse_backend(&a.backend)?,
+        backend: a.backend.into(),
         jobs: a.jobs,
         ..JobOptions::new(&a.out)
     };

@@ -12,116 +12,45 @@ pub(crate) mod train;
 
 use std::process::ExitCode;
 
-use crate::cli::{BenchWhat, Command};
+use crate::cli::{BenchWhat, Command, Protocol};
+
+/// Exit status of `bico validate` when the dataset has at least one error.
+pub const EXIT_INVALID: u8 = 1;
+
+/// Exit status of any failed command (the error is printed on stderr); clap's own usage errors
+/// exit with the same status.
+pub const EXIT_ERROR: u8 = 2;
 
 /// Runs a parsed command.
 pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
     match cmd {
-        Command::Inspect { dir, json } => dataset::inspect(&dir, json),
-        Command::Validate { dir, quick } => dataset::validate(&dir, quick),
-        Command::Score {
-            dataset,
-            results,
-            split,
-            protocol,
-            visib_gt_min,
-            symmetric,
-            json,
-            dump_renders,
-            ignore_unscorable,
-        } => match protocol.as_str() {
-            "bop19" => score_bop19::score(
-                &dataset,
-                &results,
-                &split,
+        Command::Inspect(a) => dataset::inspect(a.data.path(), a.json),
+        Command::Validate(a) => dataset::validate(a.data.path(), a.quick),
+        Command::Score(a) => match a.protocol {
+            Protocol::Bop19 => score_bop19::score(
+                &a.data,
+                &a.results,
+                &a.split,
                 &score_bop19::Bop19Options {
-                    visib_gt_min,
-                    dump_renders: dump_renders.as_deref(),
+                    visib_gt_min: a.visib_gt_min,
+                    dump_renders: a.dump_renders.as_deref(),
                 },
-                json.as_deref(),
+                a.json.as_deref(),
             ),
-            _ => dataset::score(
-                &dataset,
-                &results,
-                &split,
-                symmetric.as_deref(),
-                json.as_deref(),
-                ignore_unscorable,
+            Protocol::Ycbv => dataset::score(
+                &a.data,
+                &a.results,
+                &a.split,
+                a.symmetric.as_deref(),
+                a.json.as_deref(),
+                a.ignore_unscorable,
             ),
         },
-        Command::Study {
-            recipe,
-            out,
-            report_only,
-            compare,
-            export_bop,
-            real_data,
-        } => study::run(
-            recipe.as_deref(),
-            out.as_deref(),
-            report_only.as_deref(),
-            compare.as_deref(),
-            export_bop.as_deref(),
-            real_data.as_deref(),
-        ),
-        Command::Generate {
-            recipe,
-            out,
-            frames,
-            seed,
-            shard,
-            backend,
-            jobs,
-            preview,
-        } => generate::generate(&generate::GenerateArgs {
-            recipe,
-            out,
-            frames,
-            seed,
-            shard,
-            backend,
-            jobs,
-            preview,
-        }),
-        Command::Train(args) => train::run(&args),
-        Command::Estimate {
-            model,
-            data,
-            split,
-            out,
-            variants,
-            z,
-            seed,
-        } => estimate::estimate(
-            &estimate::EstimateArgs {
-                model: model.as_deref(),
-                data: &data,
-                split: &split,
-                variants: &variants,
-                z,
-                seed,
-            },
-            &out,
-        ),
-        Command::Evaluate {
-            model,
-            data,
-            split,
-            variants,
-            z,
-            seed,
-            json,
-        } => estimate::evaluate(
-            &estimate::EstimateArgs {
-                model: model.as_deref(),
-                data: &data,
-                split: &split,
-                variants: &variants,
-                z,
-                seed,
-            },
-            json.as_deref(),
-        ),
+        Command::Study(a) => study::run(&a),
+        Command::Generate(a) => generate::generate(&a),
+        Command::Train(a) => train::run(&a),
+        Command::Estimate(a) => estimate::estimate(&a.run, &a.csv),
+        Command::Evaluate(a) => estimate::evaluate(&a.run, a.json.as_deref()),
         Command::Bench { what } => match what {
             BenchWhat::Render {
                 models,
@@ -153,13 +82,13 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
                 work,
                 seed,
             }),
-            BenchWhat::Infer { config, reps, seed } => bench::infer(&config, reps, seed),
+            BenchWhat::Infer { config, reps, seed } => bench::infer(config, reps, seed),
             BenchWhat::Train {
                 config,
                 batch,
                 steps,
                 seed,
-            } => bench::train(&config, batch, steps, seed),
+            } => bench::train(config, batch, steps, seed),
             BenchWhat::TrainLoop {
                 recipe,
                 frames,

@@ -6,7 +6,7 @@ use anyhow::{bail, Context};
 use bico_estimator::train::{train, NetSize, TrainConfig, TrainEvent, ValSource};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::cli::TrainArgs;
+use crate::cli::{CropArg, NetSpec, TrainArgs};
 
 /// Builds the library configuration from the flags.
 pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
@@ -23,24 +23,16 @@ pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
         (None, None) => ValSource::Fraction(0.1),
     };
     c.objects = a.objects.clone();
-    c.crop = if a.crop == "paper" {
-        None
-    } else {
-        let s: u32 = a
-            .crop
-            .parse()
-            .with_context(|| format!("--crop {}: expected a pixel size or `paper`", a.crop))?;
-        if s == 0 || !s.is_multiple_of(8) {
-            bail!("--crop {s}: must be a positive multiple of 8");
-        }
-        Some(s)
+    c.crop = match a.crop {
+        CropArg::Paper => None,
+        CropArg::Side(s) => Some(s),
     };
     c.max_val = a.max_val;
     c.augment = !a.no_augment;
     c.base_lr = a.lr;
     c.warmup_steps = a.warmup_steps;
-    c.schedule = a.schedule.parse().map_err(anyhow::Error::msg)?;
-    c.sym_rule = a.sym_rule.parse().map_err(anyhow::Error::msg)?;
+    c.schedule = a.schedule.into();
+    c.sym_rule = a.sym_rule.into();
     c.val_every = a.val_every;
     c.val_full = !a.no_val_full;
     if !(c.base_lr.is_finite() && c.base_lr > 0.0 && c.base_lr <= 1.0) {
@@ -49,16 +41,15 @@ pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
     Ok(c)
 }
 
-/// `small`, `paper`, or a JSON network configuration file.
-pub fn net_size(spec: &str) -> anyhow::Result<NetSize> {
+/// `small`, `paper`, or a JSON network configuration file (read and checked here).
+pub fn net_size(spec: &NetSpec) -> anyhow::Result<NetSize> {
     match spec {
-        "small" => Ok(NetSize::Small),
-        "paper" => Ok(NetSize::Paper),
-        path => {
-            let p = std::path::Path::new(path);
+        NetSpec::Named(n) => Ok((*n).into()),
+        NetSpec::File(p) => {
             if !p.is_file() {
                 bail!(
-                    "--config {path}: expected small, paper or a network configuration JSON file"
+                    "--config {}: expected small, paper or a network configuration JSON file",
+                    p.display()
                 );
             }
             let text = std::fs::read_to_string(p)
