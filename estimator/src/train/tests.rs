@@ -217,7 +217,15 @@ fn bad_options_are_refused() {
 /// Four ellipsoid instances, marked symmetric, validated on themselves under `rule`: the
 /// PoseReg ADD-S must fall well below the untrained network's, and best.ckpt must be the best
 /// validated epoch.
-fn overfits_symmetric_instances(rule: SymRule) {
+/// The overfit check of `rule`, run alone in a child process (`name` is the calling test):
+/// whether 60 steps reach the bound depends on the initial weights, and those are the seed's
+/// only where no other test draws from burn's process-wide RNG at the same time (see `init`).
+fn overfits_symmetric_instances(name: &str, rule: SymRule) {
+    if child().is_none() {
+        let out = tempfile::tempdir().unwrap();
+        in_child(name, "overfit", out.path());
+        return;
+    }
     const EPOCHS: usize = 60;
     let dir = tempfile::tempdir().unwrap();
     let mut d = data(4, 4);
@@ -256,12 +264,18 @@ fn overfits_symmetric_instances(rule: SymRule) {
 
 #[test]
 fn overfits_a_few_symmetric_instances_with_the_nearest_rule() {
-    overfits_symmetric_instances(SymRule::Nearest);
+    overfits_symmetric_instances(
+        "train::tests::overfits_a_few_symmetric_instances_with_the_nearest_rule",
+        SymRule::Nearest,
+    );
 }
 
 #[test]
 fn overfits_a_few_symmetric_instances_with_the_paper_rule() {
-    overfits_symmetric_instances(SymRule::Mean);
+    overfits_symmetric_instances(
+        "train::tests::overfits_a_few_symmetric_instances_with_the_paper_rule",
+        SymRule::Mean,
+    );
 }
 
 #[test]
