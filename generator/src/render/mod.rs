@@ -12,7 +12,7 @@
 //! - Depth is **planar z in metres** (never the ray distance), 0 for background.
 //! - Instance ids are 1-based; 0 is background.
 //! - Shading is Blinn-Phong in linear light, written as 8-bit sRGB (the formula is in
-//!   [`shade`], mirrored line by line in `shader.wgsl`).
+//!   [`shade`], mirrored line by line in `shaders/shader.wgsl`).
 //!
 //! This module never writes files and never decides what a scene contains: callers build the
 //! [`RenderScene`]; the BOP writer turns [`Frame`]s into files.
