@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dataset::bop::{BopError, Dataset};
 use crate::dataset::mesh::MeshError;
-use crate::dataset::Pose;
+use crate::dataset::{DepthMap, Intrinsics, Pose};
 use crate::geometry::{estimate_normals, NormalOrientation, NormalParams};
 use crate::SolverError;
 
@@ -482,20 +482,22 @@ pub fn choose_indices(count: usize, n: usize, rng: &mut ChaCha8Rng) -> Vec<usize
     }
 }
 
-/// Builds the network inputs of `inst` (class index `class`) with `cfg`, drawing every random
-/// choice from `seed`. See the module docs; errors name the file or the instance.
-pub fn sample_instance(
+/// The files of one instance's frame, read and checked against the camera's size.
+struct FrameData {
+    k: Intrinsics,
+    depth: DepthMap,
+    mask: image::GrayImage,
+    rgb: image::RgbImage,
+    gt: Pose,
+}
+
+/// Reads `inst`'s ground-truth pose, intrinsics, depth, visible mask (else the amodal one) and
+/// RGB, and checks that every image has the camera's size.
+fn read_frame(
     ds: &Dataset,
     inst: &InstanceRef,
-    class: usize,
-    models: &ModelCache,
     cfg: &SampleConfig,
-    seed: u64,
-) -> Result<InstanceSample, SampleError> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let model = models.get(inst.obj_id).ok_or(SampleError::UnknownObject {
-        obj_id: inst.obj_id,
-    })?;
+) -> Result<FrameData, SampleError> {
     let sc = ds
         .split(&inst.split)
         .ok_or_else(|| SampleError::NoSplit {
@@ -556,124 +558,155 @@ pub fn sample_instance(
             });
         }
     }
-    let aug = cfg.augment.as_ref();
+    Ok(FrameData {
+        k,
+        depth,
+        mask,
+        rgb,
+        gt,
+    })
+}
 
-    // Box from the mask (what a detector would give), noised when augmenting.
+/// The valid pixels (inside the mask, finite positive depth) of the crop window, row-major.
+fn valid_pixels(f: &FrameData, win: &crop::Window) -> Vec<ValidPixel> {
+    let (w, h) = (f.k.width as i64, f.k.height as i64);
+    let mut valid = Vec::new();
+    let (v0, v1) = (win.top.max(0), (win.top + win.src_h).min(h));
+    let (u0, u1) = (win.left.max(0), (win.left + win.src_w).min(w));
+    for v in v0..v1 {
+        for u in u0..u1 {
+            let (uu, vv) = (u as u32, v as u32);
+            if f.mask.get_pixel(uu, vv)[0] == 0 {
+                continue;
+            }
+            let z = f.depth.get(uu, vv);
+            if z.is_finite() && z > 0.0 {
+                if let Some(idx) = win.index_of(u, v) {
+                    valid.push(ValidPixel {
+                        u: uu,
+                        v: vv,
+                        idx,
+                        z,
+                    });
+                }
+            }
+        }
+    }
+    valid
+}
+
+/// The crop window from the mask's box (what a detector would give), jittered when
+/// augmenting, and its valid pixels.
+fn crop_window(
+    f: &FrameData,
+    inst: &InstanceRef,
+    cfg: &SampleConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<(crop::Window, Vec<ValidPixel>), SampleError> {
+    let (w, h) = (f.k.width, f.k.height);
     let need = cfg.min_valid_points.max(1);
-    let Some(box0) = crop::mask_box(mask.as_raw(), w as usize) else {
+    let Some(box0) = crop::mask_box(f.mask.as_raw(), w as usize) else {
         return Err(SampleError::NoValidDepth {
             inst: inst.clone(),
             found: 0,
             need,
         });
     };
-    // Valid pixels inside the crop window, row-major.
-    let valid_in = |win: &crop::Window| {
-        let mut valid = Vec::new();
-        let (v0, v1) = (win.top.max(0), (win.top + win.src_h).min(h as i64));
-        let (u0, u1) = (win.left.max(0), (win.left + win.src_w).min(w as i64));
-        for v in v0..v1 {
-            for u in u0..u1 {
-                let (uu, vv) = (u as u32, v as u32);
-                if mask.get_pixel(uu, vv)[0] == 0 {
-                    continue;
-                }
-                let z = depth.get(uu, vv);
-                if z.is_finite() && z > 0.0 {
-                    if let Some(idx) = win.index_of(u, v) {
-                        valid.push(ValidPixel {
-                            u: uu,
-                            v: vv,
-                            idx,
-                            z,
-                        });
-                    }
-                }
-            }
-        }
-        valid
-    };
     let mut bbox = box0;
-    if let Some(a) = aug {
-        bbox = augment::jitter_box(bbox, a.box_noise_px, &mut rng);
+    if let Some(a) = &cfg.augment {
+        bbox = augment::jitter_box(bbox, a.box_noise_px, rng);
     }
     let mut win = crop::window(&cfg.crop, bbox, w, h);
-    let mut valid = valid_in(&win);
+    let mut valid = valid_pixels(f, &win);
     if valid.len() < need && bbox != box0 {
         // The box noise pushed the window off a small object: an instance that is usable
         // without the noise is never thrown away (the same seed still gives the same sample).
         win = crop::window(&cfg.crop, box0, w, h);
-        valid = valid_in(&win);
+        valid = valid_pixels(f, &win);
     }
+    Ok((win, valid))
+}
 
-    // Image crop and the augmentations that edit it.
-    let mut img = crop_rgb(&rgb, &win, (0.0, 0.0));
-    if let Some(a) = aug {
-        if rng.random::<f32>() < a.background_prob {
-            let mask_c = crop_mask(&mask, &win);
-            let off = (
-                rng.random_range(-(w as f32)..w as f32) * 0.5,
-                rng.random_range(-(h as f32)..h as f32) * 0.5,
-            );
-            let other = crop_rgb(&rgb, &win, off);
-            for (i, &m) in mask_c.iter().enumerate() {
-                if !m {
+/// A random offset of up to half the image size, for pasting another part of the frame.
+fn paste_offset(w: u32, h: u32, rng: &mut ChaCha8Rng) -> (f32, f32) {
+    (
+        rng.random_range(-(w as f32)..w as f32) * 0.5,
+        rng.random_range(-(h as f32)..h as f32) * 0.5,
+    )
+}
+
+/// The augmentations that edit the crop `img`: another part of the frame as background, a
+/// pasted occluder (kept only if enough of the object stays visible; its pixels leave
+/// `valid`), colour jitter and pixel noise.
+fn augment_crop(
+    f: &FrameData,
+    win: &crop::Window,
+    a: &Augment,
+    need: usize,
+    img: &mut [f32],
+    valid: &mut Vec<ValidPixel>,
+    rng: &mut ChaCha8Rng,
+) {
+    let (w, h) = (f.k.width, f.k.height);
+    if rng.random::<f32>() < a.background_prob {
+        let mask_c = crop_mask(&f.mask, win);
+        let off = paste_offset(w, h, rng);
+        let other = crop_rgb(&f.rgb, win, off);
+        for (i, &m) in mask_c.iter().enumerate() {
+            if !m {
+                img[3 * i..3 * i + 3].copy_from_slice(&other[3 * i..3 * i + 3]);
+            }
+        }
+    }
+    if rng.random::<f32>() < a.occluder_prob {
+        let rect = augment::occluder_rect(win.out_h, win.out_w, a.occluder_max_fraction, rng);
+        let off = paste_offset(w, h, rng);
+        let kept: Vec<ValidPixel> = valid
+            .iter()
+            .copied()
+            .filter(|p| !rect.contains(p.idx / win.out_w, p.idx % win.out_w))
+            .collect();
+        // As the reference: keep the occluder only if enough of the object stays visible.
+        if kept.len() >= need {
+            let other = crop_rgb(&f.rgb, win, off);
+            for r in rect.r0..rect.r1 {
+                for c in rect.c0..rect.c1 {
+                    let i = r * win.out_w + c;
                     img[3 * i..3 * i + 3].copy_from_slice(&other[3 * i..3 * i + 3]);
                 }
             }
+            *valid = kept;
         }
-        if rng.random::<f32>() < a.occluder_prob {
-            let rect =
-                augment::occluder_rect(win.out_h, win.out_w, a.occluder_max_fraction, &mut rng);
-            let off = (
-                rng.random_range(-(w as f32)..w as f32) * 0.5,
-                rng.random_range(-(h as f32)..h as f32) * 0.5,
-            );
-            let kept: Vec<ValidPixel> = valid
-                .iter()
-                .copied()
-                .filter(|p| !rect.contains(p.idx / win.out_w, p.idx % win.out_w))
-                .collect();
-            // As the reference: keep the occluder only if enough of the object stays visible.
-            if kept.len() >= need {
-                let other = crop_rgb(&rgb, &win, off);
-                for r in rect.r0..rect.r1 {
-                    for c in rect.c0..rect.c1 {
-                        let i = r * win.out_w + c;
-                        img[3 * i..3 * i + 3].copy_from_slice(&other[3 * i..3 * i + 3]);
-                    }
-                }
-                valid = kept;
-            }
-        }
-        augment::colour_jitter(&mut img, a, &mut rng);
-        augment::pixel_noise(&mut img, a.pixel_noise, &mut rng);
     }
-    if valid.len() < need {
-        return Err(SampleError::NoValidDepth {
-            inst: inst.clone(),
-            found: valid.len(),
-            need,
-        });
-    }
+    augment::colour_jitter(img, a, rng);
+    augment::pixel_noise(img, a.pixel_noise, rng);
+}
 
-    // N points, back-projected with the full-image intrinsics, centred.
-    let chosen = choose_indices(valid.len(), cfg.n_points, &mut rng);
+/// N of the valid pixels back-projected with the full-image intrinsics (noised when
+/// augmenting) and centred: their centroid, the [N, 6] xyz + normal rows and the crop indices.
+fn scene_points(
+    f: &FrameData,
+    valid: &[ValidPixel],
+    inst: &InstanceRef,
+    cfg: &SampleConfig,
+    rng: &mut ChaCha8Rng,
+) -> Result<(DVec3, Vec<f32>, Vec<i64>), SampleError> {
+    let chosen = choose_indices(valid.len(), cfg.n_points, rng);
     let mut pts: Vec<DVec3> = chosen
         .iter()
         .map(|&i| {
             let p = valid[i];
-            k.back_project(p.u as f64, p.v as f64, p.z as f64)
+            f.k.back_project(p.u as f64, p.v as f64, p.z as f64)
         })
         .collect();
-    if let Some(a) = aug {
+    if let Some(a) = &cfg.augment {
         if a.point_noise_m > 0.0 {
             for p in &mut pts {
                 let s = a.point_noise_m as f64;
                 *p += DVec3::new(
-                    augment::gauss(&mut rng) as f64,
-                    augment::gauss(&mut rng) as f64,
-                    augment::gauss(&mut rng) as f64,
+                    augment::gauss(rng) as f64,
+                    augment::gauss(rng) as f64,
+                    augment::gauss(rng) as f64,
                 ) * s;
             }
         }
@@ -693,17 +726,53 @@ pub fn sample_instance(
         scene_geo.extend_from_slice(&[p.x, p.y, p.z, n.x, n.y, n.z]);
     }
     let choose: Vec<i64> = chosen.iter().map(|&i| valid[i].idx as i64).collect();
+    Ok((centroid, scene_geo, choose))
+}
 
-    // M model points from the pool, without replacement.
-    let pool = model.points.len();
-    let mi = choose_indices(pool, cfg.m_points, &mut rng);
-    let mut model_geo = Vec::with_capacity(cfg.m_points * 6);
-    let mut model_rgb = Vec::with_capacity(cfg.m_points * 3);
+/// M model points drawn from the pool without replacement: the [M, 6] xyz + normal rows and
+/// the [M, 3] colours.
+fn model_points(model: &CachedModel, m: usize, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<f32>) {
+    let mi = choose_indices(model.points.len(), m, rng);
+    let mut model_geo = Vec::with_capacity(m * 6);
+    let mut model_rgb = Vec::with_capacity(m * 3);
     for &i in &mi {
         let (p, n) = (model.points[i], model.normals[i]);
         model_geo.extend_from_slice(&[p.x, p.y, p.z, n.x, n.y, n.z]);
         model_rgb.extend_from_slice(&model.colours[i]);
     }
+    (model_geo, model_rgb)
+}
+
+/// Builds the network inputs of `inst` (class index `class`) with `cfg`, drawing every random
+/// choice from `seed`. See the module docs; errors name the file or the instance.
+pub fn sample_instance(
+    ds: &Dataset,
+    inst: &InstanceRef,
+    class: usize,
+    models: &ModelCache,
+    cfg: &SampleConfig,
+    seed: u64,
+) -> Result<InstanceSample, SampleError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let model = models.get(inst.obj_id).ok_or(SampleError::UnknownObject {
+        obj_id: inst.obj_id,
+    })?;
+    let frame = read_frame(ds, inst, cfg)?;
+    let need = cfg.min_valid_points.max(1);
+    let (win, mut valid) = crop_window(&frame, inst, cfg, &mut rng)?;
+    let mut img = crop_rgb(&frame.rgb, &win, (0.0, 0.0));
+    if let Some(a) = &cfg.augment {
+        augment_crop(&frame, &win, a, need, &mut img, &mut valid, &mut rng);
+    }
+    if valid.len() < need {
+        return Err(SampleError::NoValidDepth {
+            inst: inst.clone(),
+            found: valid.len(),
+            need,
+        });
+    }
+    let (centroid, scene_geo, choose) = scene_points(&frame, &valid, inst, cfg, &mut rng)?;
+    let (model_geo, model_rgb) = model_points(model, cfg.m_points, &mut rng);
     let loss_points: Vec<f32> = model
         .loss_points
         .iter()
@@ -722,7 +791,7 @@ pub fn sample_instance(
         model_geo,
         model_rgb,
         loss_points,
-        gt: Some(gt),
+        gt: Some(frame.gt),
         symmetric: model.symmetric,
         symmetries: model.symmetries.clone(),
         diameter: model.diameter,
