@@ -1,5 +1,8 @@
 //! The `bico` command-line tool: parse, call a library function, report.
 
+// No unwrap outside tests: every failure reaches the user as an error message, never a panic.
+#![cfg_attr(not(test), deny(clippy::unwrap_used))]
+
 mod cli;
 mod commands;
 mod report;

@@ -8,6 +8,8 @@
 //! This crate depends on no other crate of bico.
 
 #![warn(missing_docs)]
+// Library code never unwraps: a failure is a typed error (tests may unwrap).
+#![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
 pub mod bop;
 pub mod camera;

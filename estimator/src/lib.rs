@@ -24,6 +24,8 @@
 //! bad input gives a typed error, never a NaN pose.
 
 #![warn(missing_docs)]
+// Library code never unwraps: a failure is a typed error (tests may unwrap).
+#![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
 pub use bico_dataset as dataset;
 

@@ -9,6 +9,8 @@
 //! It depends on `bico-dataset` only, never on the estimator.
 
 #![warn(missing_docs)]
+// Library code never unwraps: a failure is a typed error (tests may unwrap).
+#![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
 pub mod compose;
 pub mod job;
