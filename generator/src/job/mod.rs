@@ -41,7 +41,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Mutex};
 
 use bico_dataset::bop::{self, CameraJson, DatasetInfo, DatasetWriter, GtInstance};
-use bico_dataset::{Mesh, Symmetries};
+use bico_dataset::{Intrinsics, Mesh, Symmetries};
 
 pub use frame::{frame_seed, mix_seed, write_exr};
 use frame::{FrameCtx, Rendered};
@@ -479,6 +479,99 @@ pub fn run(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<JobSummary, JobError> {
     let t0 = std::time::Instant::now();
+    let Setup {
+        objects,
+        cam,
+        composer,
+        all_meshes,
+        mut renderer,
+        backend,
+        identity,
+    } = setup(recipe, recipe_file, opts)?;
+
+    // The folder is checked before anything is written into it: a refused run changes nothing.
+    let splits = recipe.splits();
+    let scenes = opts.shard.scenes(recipe.scene_count());
+    let shard_name = format!("shard-{}-of-{}", opts.shard.index, opts.shard.count);
+    let manifest = open_output(&opts.out, &shard_name, &identity, &splits, &scenes)?;
+    write_dataset_files(recipe, &opts.out, &objects)?;
+
+    let FramePlan {
+        fps,
+        frames,
+        todo,
+        skipped,
+        remaining,
+    } = plan_frames(recipe, &scenes, &manifest);
+    let writers = create_writers(&opts.out, &splits)?;
+    let ctx = frame_ctx(recipe, cam, &splits, all_meshes);
+    let book = Mutex::new(Book {
+        manifest,
+        pending: Vec::new(),
+        remaining,
+        written: 0,
+        clamped: 0,
+        total: frames.len() as u64,
+        fps,
+        last_commit: std::time::Instant::now(),
+    });
+    let (first_err, stats) = render_frames(
+        recipe,
+        opts,
+        &composer,
+        renderer.as_mut(),
+        &ctx,
+        &writers,
+        &book,
+        &todo,
+        progress,
+    )?;
+    let interrupted = opts.stop_after.is_some_and(|n| n < todo.len());
+    let mut book = book.into_inner().map_err(|_| JobError::Poisoned)?;
+    if interrupted && first_err.is_none() {
+        // Simulated kill: nothing more is flushed or recorded.
+        std::mem::forget(writers);
+        return Ok(summary(
+            backend, splits, scenes, &frames, skipped, &book, &stats, t0, true,
+        ));
+    }
+    // Flush what was written (also after an error: those frames are whole and recorded).
+    let flush_err = finish_writers(writers);
+    if flush_err.is_none() {
+        let p = std::mem::take(&mut book.pending);
+        book.manifest.append(&p)?;
+        book.manifest.compact()?;
+    }
+    if let Some(e) = first_err.or(flush_err) {
+        return Err(e);
+    }
+    Ok(summary(
+        backend, splits, scenes, &frames, skipped, &book, &stats, t0, false,
+    ))
+}
+
+/// What a run builds before it touches the output folder: the objects, the camera, the
+/// composer, the meshes it renders, the renderer holding them, and the resume identity.
+struct Setup {
+    /// The recipe's objects: id, mesh and symmetries.
+    objects: Vec<(u32, Mesh, Symmetries)>,
+    /// The recipe's camera intrinsics.
+    cam: Intrinsics,
+    /// The composer placing the objects, distractors and occluders.
+    composer: Composer,
+    /// Every mesh the composer places (the objects first), as given to the renderer.
+    all_meshes: Vec<Mesh>,
+    /// The renderer, its meshes set.
+    renderer: Box<dyn Renderer>,
+    /// The renderer's backend name.
+    backend: String,
+    /// The resume identity of this run's shard.
+    identity: Identity,
+}
+
+/// Validates `recipe`, loads and checks its objects, and builds the composer, the renderer
+/// (with every mesh set) and the resume identity.
+fn setup(recipe: &Recipe, recipe_file: &Path, opts: &JobOptions) -> Result<Setup, JobError> {
     recipe.validate(recipe_file)?;
     let objects = load_objects(recipe)?;
     let meshes: Vec<Mesh> = objects.iter().map(|o| o.1.clone()).collect();
@@ -507,28 +600,60 @@ pub fn run(
         &object_meshes,
         &all_meshes[objects.len()..],
     )?;
+    Ok(Setup {
+        objects,
+        cam,
+        composer,
+        all_meshes,
+        renderer,
+        backend,
+        identity,
+    })
+}
 
-    // The folder is checked before anything is written into it: a refused run changes nothing.
-    let splits = recipe.splits();
-    let scenes = opts.shard.scenes(recipe.scene_count());
-    let shard_name = format!("shard-{}-of-{}", opts.shard.index, opts.shard.count);
-    std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
-    let shared = check_folder(&opts.out, &shard_name, &identity, &splits)?;
-    let manifest = Manifest::open(&opts.out, &shard_name, &identity)?;
+/// Creates the output folder `out`, checks it ([`check_folder`]), opens this shard's manifest
+/// (warning when the folder predates the identity check) and removes the temporaries of an
+/// interrupted run ([`remove_stale_temporaries`]).
+fn open_output(
+    out: &Path,
+    shard_name: &str,
+    identity: &Identity,
+    splits: &[SplitLevel],
+    scenes: &Range<u32>,
+) -> Result<Manifest, JobError> {
+    std::fs::create_dir_all(out).map_err(io_err(out))?;
+    let shared = check_folder(out, shard_name, identity, splits)?;
+    let manifest = Manifest::open(out, shard_name, identity)?;
     if manifest.predates_identity() {
         tracing::warn!(
             "{}: this folder predates the resume identity check: only its recipe and shard were compared; \
              its backend and mesh contents were not recorded, so resume it only with the same ones",
-            manifest::header_path(&opts.out, &shard_name).display()
+            manifest::header_path(out, shard_name).display()
         );
     }
-    let removed = remove_stale_temporaries(&opts.out, &splits, scenes.clone(), shared)?;
+    let removed = remove_stale_temporaries(out, splits, scenes.clone(), shared)?;
     if removed > 0 {
         tracing::info!("removed {removed} temporary files of an interrupted run");
     }
-    write_dataset_files(recipe, &opts.out, &objects)?;
+    Ok(manifest)
+}
 
-    // Frames of this shard, minus those finished earlier.
+/// The frames of a shard and those of them still to render.
+struct FramePlan {
+    /// Frames per scene.
+    fps: u64,
+    /// Every global frame index of the shard, in order.
+    frames: Vec<u64>,
+    /// The frames not finished earlier, in order.
+    todo: Vec<u64>,
+    /// How many frames were finished earlier.
+    skipped: u64,
+    /// Frames to render per scene id.
+    remaining: BTreeMap<u32, u32>,
+}
+
+/// Frames of the shard's `scenes`, minus those `manifest` lists as finished earlier.
+fn plan_frames(recipe: &Recipe, scenes: &Range<u32>, manifest: &Manifest) -> FramePlan {
     let fps = recipe.frames_per_scene as u64;
     let frames: Vec<u64> =
         (scenes.start as u64 * fps..(scenes.end as u64 * fps).min(recipe.frames as u64)).collect();
@@ -542,34 +667,63 @@ pub fn run(
     for &k in &todo {
         *remaining.entry((k / fps) as u32).or_insert(0u32) += 1;
     }
+    FramePlan {
+        fps,
+        frames,
+        todo,
+        skipped,
+        remaining,
+    }
+}
 
-    let writers: Vec<Mutex<DatasetWriter>> = splits
+/// One dataset writer per output split, flushed only when [`Book`] commits.
+fn create_writers(
+    out: &Path,
+    splits: &[SplitLevel],
+) -> Result<Vec<Mutex<DatasetWriter>>, JobError> {
+    splits
         .iter()
         .map(|s| {
-            let mut w = DatasetWriter::create(&opts.out, &s.split)?;
+            let mut w = DatasetWriter::create(out, &s.split)?;
             w.set_flush_every(usize::MAX);
             Ok(Mutex::new(w))
         })
-        .collect::<Result<_, JobError>>()?;
-    let ctx = FrameCtx {
+        .collect::<Result<_, JobError>>()
+}
+
+/// What the workers need of `recipe` to finish a frame into every split.
+fn frame_ctx(
+    recipe: &Recipe,
+    cam: Intrinsics,
+    splits: &[SplitLevel],
+    meshes: Vec<Mesh>,
+) -> FrameCtx {
+    FrameCtx {
         camera: cam,
         images: recipe.images.clone(),
         rule: recipe.visibility.rule,
         delta_m: recipe.visibility.delta_m as f32,
         chains: splits.iter().map(|s| recipe.chains(s.level)).collect(),
         seed: recipe.seed,
-        meshes: all_meshes,
-    };
-    let book = Mutex::new(Book {
-        manifest,
-        pending: Vec::new(),
-        remaining,
-        written: 0,
-        clamped: 0,
-        total: frames.len() as u64,
-        fps,
-        last_commit: std::time::Instant::now(),
-    });
+        meshes,
+    }
+}
+
+/// Renders the first `opts.stop_after` frames of `todo` (all without it) through [`pipeline`]
+/// on `opts.jobs` threads, writing and recording each in `book`. Returns the pipeline's first
+/// error and the render counts; fails only when the thread pool cannot be built.
+#[allow(clippy::too_many_arguments)]
+fn render_frames(
+    recipe: &Recipe,
+    opts: &JobOptions,
+    composer: &Composer,
+    renderer: &mut dyn Renderer,
+    ctx: &FrameCtx,
+    writers: &[Mutex<DatasetWriter>],
+    book: &Mutex<Book>,
+    todo: &[u64],
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<(Option<JobError>, RenderStats), JobError> {
     let needs_normals = !recipe.sensor.depth.is_empty();
     let mut stats = RenderStats::default();
     let limit = opts.stop_after.unwrap_or(usize::MAX);
@@ -580,12 +734,12 @@ pub fn run(
         .map_err(|e| JobError::Compose(format!("thread pool: {e}")))?;
 
     let process = |item: Rendered| -> Result<(), JobError> {
-        let clamped = pool.install(|| frame::write_frame(&ctx, &item, &writers))?;
+        let clamped = pool.install(|| frame::write_frame(ctx, &item, writers))?;
         let p = book.lock().map_err(|_| JobError::Poisoned)?.finished(
             item.k,
             item.scene_id,
             clamped,
-            &writers,
+            writers,
         )?;
         progress(p);
         Ok(())
@@ -594,9 +748,9 @@ pub fn run(
         pool.install(|| {
             render_frame(
                 recipe,
-                &composer,
-                renderer.as_mut(),
-                &ctx,
+                composer,
+                &mut *renderer,
+                ctx,
                 k,
                 needs_normals,
                 &mut stats,
@@ -610,16 +764,11 @@ pub fn run(
         &mut render_one,
         &process,
     );
-    let interrupted = opts.stop_after.is_some_and(|n| n < todo.len());
-    let mut book = book.into_inner().map_err(|_| JobError::Poisoned)?;
-    if interrupted && first_err.is_none() {
-        // Simulated kill: nothing more is flushed or recorded.
-        std::mem::forget(writers);
-        return Ok(summary(
-            backend, splits, scenes, &frames, skipped, &book, &stats, t0, true,
-        ));
-    }
-    // Flush what was written (also after an error: those frames are whole and recorded).
+    Ok((first_err, stats))
+}
+
+/// Finishes (flushes) every writer, also after a failed one; returns the first error.
+fn finish_writers(writers: Vec<Mutex<DatasetWriter>>) -> Option<JobError> {
     let mut flush_err = None;
     for w in writers {
         match w.into_inner() {
@@ -633,17 +782,7 @@ pub fn run(
             }
         }
     }
-    if flush_err.is_none() {
-        let p = std::mem::take(&mut book.pending);
-        book.manifest.append(&p)?;
-        book.manifest.compact()?;
-    }
-    if let Some(e) = first_err.or(flush_err) {
-        return Err(e);
-    }
-    Ok(summary(
-        backend, splits, scenes, &frames, skipped, &book, &stats, t0, false,
-    ))
+    flush_err
 }
 
 /// Renders `todo` in order on the calling thread and processes each frame: inline when
@@ -714,6 +853,7 @@ pub(crate) fn pipeline(
     })
 }
 
+/// The run's [`JobSummary`] from its shard, frame plan, book and render counts.
 #[allow(clippy::too_many_arguments)]
 fn summary(
     backend: String,
