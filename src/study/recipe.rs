@@ -493,14 +493,30 @@ impl StudyRecipe {
     }
 
     /// Checks every value; the error names the key.
+    ///
+    /// The sections are checked in recipe order ([`Self::validate_study`] first,
+    /// [`Self::validate_evaluate`] last); the first bad value is the error.
     pub fn validate(&self, path: &Path) -> Result<(), RecipeError> {
-        let bad = |key: &str, message: String| {
-            Err(RecipeError::Invalid {
-                path: path.to_path_buf(),
-                key: key.to_string(),
-                message,
-            })
+        let check = || -> Result<(), Invalid> {
+            self.validate_study()?;
+            self.validate_train_data()?;
+            self.validate_occlusion()?;
+            self.validate_real()?;
+            self.validate_noise()?;
+            self.validate_masks()?;
+            self.validate_train()?;
+            self.validate_evaluate()
         };
+        check().map_err(|(key, message)| RecipeError::Invalid {
+            path: path.to_path_buf(),
+            key,
+            message,
+        })
+    }
+
+    /// `[study]`: the name, the objects (built-in, each once), the image size and the number
+    /// of bootstrap samples.
+    fn validate_study(&self) -> Result<(), Invalid> {
         if self.study.name.trim().is_empty() {
             return bad("study.name", "must not be empty".into());
         }
@@ -538,9 +554,19 @@ impl StudyRecipe {
                 ),
             );
         }
+        Ok(())
+    }
+
+    /// `[train_data]`: the frame count.
+    fn validate_train_data(&self) -> Result<(), Invalid> {
         if self.train_data.frames == 0 {
             return bad("train_data.frames", "must be at least 1".into());
         }
+        Ok(())
+    }
+
+    /// `[occlusion]`: the visible-fraction bins and the frames per bin.
+    fn validate_occlusion(&self) -> Result<(), Invalid> {
         if self.occlusion.bins.is_empty() {
             return bad("occlusion.bins", "needs at least one bin".into());
         }
@@ -555,34 +581,47 @@ impl StudyRecipe {
         if self.occlusion.frames_per_bin == 0 {
             return bad("occlusion.frames_per_bin", "must be at least 1".into());
         }
-        if let Some(r) = &self.real {
-            if r.datasets.is_empty() {
-                return bad("real.datasets", "needs at least one dataset folder".into());
+        Ok(())
+    }
+
+    /// `[real]`, when present: the dataset folders (plain names, each once), the frame count
+    /// and the epochs.
+    fn validate_real(&self) -> Result<(), Invalid> {
+        let Some(r) = &self.real else {
+            return Ok(());
+        };
+        if r.datasets.is_empty() {
+            return bad("real.datasets", "needs at least one dataset folder".into());
+        }
+        for (i, d) in r.datasets.iter().enumerate() {
+            let plain = !d.is_empty()
+                && d.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+            if !plain {
+                return bad(
+                    &format!("real.datasets[{i}]"),
+                    format!("{d:?} must be a plain folder name (letters, digits, _ and -)"),
+                );
             }
-            for (i, d) in r.datasets.iter().enumerate() {
-                let plain = !d.is_empty()
-                    && d.chars()
-                        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-                if !plain {
-                    return bad(
-                        &format!("real.datasets[{i}]"),
-                        format!("{d:?} must be a plain folder name (letters, digits, _ and -)"),
-                    );
-                }
-                if r.datasets[..i].contains(d) {
-                    return bad(
-                        &format!("real.datasets[{i}]"),
-                        format!("{d:?} is listed twice"),
-                    );
-                }
-            }
-            if r.frames == 0 {
-                return bad("real.frames", "must be at least 1".into());
-            }
-            if r.epochs == Some(0) {
-                return bad("real.epochs", "must be at least 1".into());
+            if r.datasets[..i].contains(d) {
+                return bad(
+                    &format!("real.datasets[{i}]"),
+                    format!("{d:?} is listed twice"),
+                );
             }
         }
+        if r.frames == 0 {
+            return bad("real.frames", "must be at least 1".into());
+        }
+        if r.epochs == Some(0) {
+            return bad("real.epochs", "must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// `[noise]`: the recipe and frame count a non-empty sweep list needs, then every sweep
+    /// (a unique name, levels >= 0, a valid inline model).
+    fn validate_noise(&self) -> Result<(), Invalid> {
         if !self.noise.sweeps.is_empty() {
             if self.noise.recipe.is_none() {
                 return bad(
@@ -621,49 +660,48 @@ impl StudyRecipe {
                 return bad(&format!("{k}.model.{}", e.field), e.problem);
             }
         }
-        if let Some(m) = &self.masks {
-            if m.recipe.is_none() && self.noise.recipe.is_none() {
+        Ok(())
+    }
+
+    /// `[masks]`, when present: a scene recipe (its own or noise's), the frame count and every
+    /// effective sweep (a unique name, levels valid for its kind).
+    fn validate_masks(&self) -> Result<(), Invalid> {
+        let Some(m) = &self.masks else {
+            return Ok(());
+        };
+        if m.recipe.is_none() && self.noise.recipe.is_none() {
+            return bad(
+                "masks.recipe",
+                "required when the recipe has no noise.recipe".into(),
+            );
+        }
+        if m.frames == 0 {
+            return bad("masks.frames", "must be at least 1".into());
+        }
+        let sweeps = m.effective_sweeps();
+        for (i, sw) in sweeps.iter().enumerate() {
+            let k = format!("masks.sweeps[{i}]");
+            let name = sw.name();
+            if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
                 return bad(
-                    "masks.recipe",
-                    "required when the recipe has no noise.recipe".into(),
+                    &format!("{k}.name"),
+                    format!("{name:?} must be [A-Za-z0-9_]+"),
                 );
             }
-            if m.frames == 0 {
-                return bad("masks.frames", "must be at least 1".into());
+            if sweeps[..i].iter().any(|o| o.name() == name) {
+                return bad(
+                    &format!("{k}.name"),
+                    format!("{name:?} is used twice (give each sweep of a kind a name)"),
+                );
             }
-            let sweeps = m.effective_sweeps();
-            for (i, sw) in sweeps.iter().enumerate() {
-                let k = format!("masks.sweeps[{i}]");
-                let name = sw.name();
-                if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
-                    return bad(
-                        &format!("{k}.name"),
-                        format!("{name:?} must be [A-Za-z0-9_]+"),
-                    );
-                }
-                if sweeps[..i].iter().any(|o| o.name() == name) {
-                    return bad(
-                        &format!("{k}.name"),
-                        format!("{name:?} is used twice (give each sweep of a kind a name)"),
-                    );
-                }
-                for (j, l) in sw.levels().iter().enumerate() {
-                    let key = format!("{k}.levels[{j}]");
-                    if !l.is_finite() || *l < 0.0 {
-                        return bad(&key, format!("{l} is not a level >= 0"));
-                    }
-                    if sw.kind.in_pixels() && (l.fract() != 0.0 || *l > 64.0) {
-                        return bad(
-                            &key,
-                            format!("{l}: {} levels are whole pixels in 0..=64", sw.kind.key()),
-                        );
-                    }
-                    if !sw.kind.in_pixels() && *l >= 1.0 {
-                        return bad(&key, format!("{l}: a fraction of the mask must be < 1"));
-                    }
-                }
-            }
+            validate_mask_levels(sw, &k)?;
         }
+        Ok(())
+    }
+
+    /// `[train]`: the network config, epochs, points, geometry scale, crop, batch and
+    /// learning rate.
+    fn validate_train(&self) -> Result<(), Invalid> {
         if !matches!(self.train.config.as_str(), "small" | "paper") {
             return bad(
                 "train.config",
@@ -698,6 +736,19 @@ impl StudyRecipe {
                 format!("{} is not a learning rate in (0, 1]", self.train.lr),
             );
         }
+        Ok(())
+    }
+
+    /// `[evaluate]`: the variants, then the external estimators, then the overlay variant
+    /// (which must be one of either).
+    fn validate_evaluate(&self) -> Result<(), Invalid> {
+        self.validate_variants()?;
+        self.validate_externals()?;
+        self.validate_overlay_variant()
+    }
+
+    /// `evaluate.variants`: at least one, each known and listed once.
+    fn validate_variants(&self) -> Result<(), Invalid> {
         if self.evaluate.variants.is_empty() {
             return bad("evaluate.variants", "needs at least one variant".into());
         }
@@ -715,6 +766,12 @@ impl StudyRecipe {
                 );
             }
         }
+        Ok(())
+    }
+
+    /// `evaluate.external`: each a plain name no variant (nor earlier external) has, and a path
+    /// with `{split}` exactly once.
+    fn validate_externals(&self) -> Result<(), Invalid> {
         for (i, e) in self.evaluate.external.iter().enumerate() {
             let k = format!("evaluate.external[{i}]");
             let plain = !e.name.is_empty()
@@ -748,6 +805,11 @@ impl StudyRecipe {
                 );
             }
         }
+        Ok(())
+    }
+
+    /// `evaluate.overlay_variant`: one of the variants or externals.
+    fn validate_overlay_variant(&self) -> Result<(), Invalid> {
         let overlay_ok = self
             .evaluate
             .variants
@@ -768,6 +830,36 @@ impl StudyRecipe {
         }
         Ok(())
     }
+}
+
+/// A bad recipe value found by [`StudyRecipe::validate`]'s section checks: its key and what is
+/// wrong with it (`validate` adds the file to make the [`RecipeError::Invalid`]).
+type Invalid = (String, String);
+
+/// The error `Err(Invalid)` for `key`.
+fn bad(key: &str, message: String) -> Result<(), Invalid> {
+    Err((key.to_string(), message))
+}
+
+/// The levels of mask sweep `sw` (key `k`): each finite and >= 0, and whole pixels in 0..=64 for
+/// a kind in pixels or a fraction below 1 otherwise.
+fn validate_mask_levels(sw: &MaskSweep, k: &str) -> Result<(), Invalid> {
+    for (j, l) in sw.levels().iter().enumerate() {
+        let key = format!("{k}.levels[{j}]");
+        if !l.is_finite() || *l < 0.0 {
+            return bad(&key, format!("{l} is not a level >= 0"));
+        }
+        if sw.kind.in_pixels() && (l.fract() != 0.0 || *l > 64.0) {
+            return bad(
+                &key,
+                format!("{l}: {} levels are whole pixels in 0..=64", sw.kind.key()),
+            );
+        }
+        if !sw.kind.in_pixels() && *l >= 1.0 {
+            return bad(&key, format!("{l}: a fraction of the mask must be < 1"));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

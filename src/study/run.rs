@@ -413,17 +413,58 @@ pub fn collect(
     bins: &[TestBin],
     paths: &StudyPaths,
 ) -> anyhow::Result<StudyResults> {
-    let b_n = s.study.bootstrap_samples;
     let seeds = s.seeds();
     let seed_of = |k: &str| seeds.iter().find(|x| x.0 == k).map_or(0, |x| x.1);
-    let boot = seed_of("bootstrap");
-    let random_seed = derive_seed(s.eval_seed(), "random");
+    let (variants, externals) = study_variants(s);
+    let c = Collect {
+        s,
+        bins,
+        paths,
+        variants,
+        b_n: s.study.bootstrap_samples,
+        boot: seed_of("bootstrap"),
+    };
+
+    let datasets = open_datasets(bins)?;
+    check_external_splits(s, bins)?;
+    let scored = c.score_splits(&datasets)?;
+    let split_of = |tb: &TestBin| &scored[&(tb.dir.clone(), tb.split.clone())];
+    let jobs = grid(bins.len(), c.variants.len());
+    let mut cells = c.bin_cells(&jobs, &split_of);
+    c.add_overlays(&jobs, &mut cells, &datasets, &split_of)?;
+    let (mut sweeps, boots) = c.group_sweeps(cells);
+    c.add_pooled(&mut sweeps, &boots);
+    let pairs = comparison_pairs(&c.variants, &externals);
+    let paired = c.paired_tests(&sweeps, &pairs);
+    Ok(StudyResults {
+        schema: SCHEMA_VERSION,
+        name: s.study.name.clone(),
+        git_rev: git_revision(),
+        recipe: serde_json::to_value(s)?,
+        seeds,
+        stages: Vec::new(),
+        variants: c.variants,
+        bootstrap_samples: c.b_n,
+        sweeps,
+        paired,
+        real_skipped: None,
+        training: None,
+    })
+}
+
+/// The study's variants in result order (the recipe's, its externals, then the two random
+/// baselines), and the externals' names alone.
+fn study_variants(s: &StudyRecipe) -> (Vec<String>, Vec<String>) {
     let mut variants = s.evaluate.variants.clone();
     let externals: Vec<String> = s.evaluate.external.iter().map(|e| e.name.clone()).collect();
     variants.extend(externals.iter().cloned());
     variants.push(RANDOM_VARIANT.to_string());
     variants.push(RANDOM_SCENE_VARIANT.to_string());
+    (variants, externals)
+}
 
+/// Every dataset a bin reads, opened once.
+fn open_datasets(bins: &[TestBin]) -> anyhow::Result<BTreeMap<PathBuf, Dataset>> {
     let mut datasets: BTreeMap<PathBuf, Dataset> = BTreeMap::new();
     for tb in bins {
         if !datasets.contains_key(&tb.dir) {
@@ -432,6 +473,11 @@ pub fn collect(
             datasets.insert(tb.dir.clone(), ds);
         }
     }
+    Ok(datasets)
+}
+
+/// Refuses an external estimator that names a split the study does not have.
+fn check_external_splits(s: &StudyRecipe, bins: &[TestBin]) -> anyhow::Result<()> {
     let known: std::collections::BTreeSet<String> = external::study_splits(bins)
         .into_iter()
         .map(|x| x.2)
@@ -439,230 +485,274 @@ pub fn collect(
     for e in &s.evaluate.external {
         external::check_unknown_splits(e, &known)?;
     }
-    // Every split's rows, per variant (in `variants` order), and the overlay variant's estimates.
-    let mut scored: BTreeMap<(PathBuf, String), SplitScores> = BTreeMap::new();
-    let mut scorer = Scorer::new();
-    for (dir, ds) in &datasets {
-        for tb in bins.iter().filter(|b| b.dir == *dir) {
-            let key = (dir.clone(), tb.split.clone());
-            if scored.contains_key(&key) {
-                continue;
-            }
-            let gts = scorer
-                .split(ds, &tb.split)
-                .with_context(|| format!("scoring split {} of {}", tb.split, dir.display()))?;
-            let scorer = &scorer;
-            let per_variant: Vec<(Vec<InstanceResult>, Option<Vec<bop::Estimate>>)> = variants
-                .par_iter()
-                .map(|v| -> anyhow::Result<_> {
-                    let ests = if v == RANDOM_VARIANT {
-                        random_estimates(ds, &tb.split, random_seed)?
-                    } else if v == RANDOM_SCENE_VARIANT {
-                        random_scene_estimates(ds, &tb.split, random_seed)?
-                    } else if let Some(e) = s.evaluate.external.iter().find(|e| e.name == *v) {
-                        let f = external::results_file(e, &external::split_id(dir, &tb.split));
-                        external::read_external(&f, ds, &tb.split, v)?
-                    } else {
-                        let f = paths.estimates(dir, &tb.split).join(format!("{v}.csv"));
-                        bop::read_results(&f).with_context(|| format!("reading {}", f.display()))?
-                    };
-                    let rows = scorer.rows(&gts, &ests).with_context(|| {
-                        format!("scoring {v} on split {} of {}", tb.split, dir.display())
-                    })?;
-                    let keep = (*v == s.evaluate.overlay_variant).then_some(ests);
-                    Ok((rows, keep))
-                })
-                .collect::<anyhow::Result<_>>()?;
-            let overlay_ests = per_variant.iter().find_map(|p| p.1.clone());
-            scored.insert(
-                key,
-                SplitScores {
-                    rows: per_variant.into_iter().map(|p| p.0).collect(),
-                    overlay_ests,
-                },
-            );
-        }
-    }
-    eprintln!(
-        "study: score: {} splits x {} variants matched, {} metric indices built",
-        scored.len(),
-        variants.len(),
-        scorer.indices_built()
-    );
-    let split_of = |tb: &TestBin| &scored[&(tb.dir.clone(), tb.split.clone())];
+    Ok(())
+}
 
-    // One cell per (bin, variant), in parallel.
-    let jobs: Vec<(usize, usize)> = (0..bins.len())
-        .flat_map(|bi| (0..variants.len()).map(move |vi| (bi, vi)))
-        .collect();
-    let mut cells: Vec<(Cell, CellResamples)> = jobs
-        .par_iter()
-        .map(|&(bi, vi)| {
-            let tb = &bins[bi];
-            let bin_seed = derive_seed(boot, &format!("{}/{}", tb.sweep, tb.label));
-            // The rows' visible fractions are the split's (finite JSON numbers), so filtering
-            // them here keeps the instances a filter on the raw errors kept.
-            let rows: Vec<InstanceResult> = split_of(tb).rows[vi]
-                .iter()
-                .filter(|r| tb.filter.contains(r.visib_fract))
-                .cloned()
-                .collect();
-            make_cell_with_resamples(&variants[vi], rows, b_n, bin_seed)
-        })
-        .collect();
-    // The overlay pictures of the overlay variant's cells.
-    let overlay_jobs: Vec<usize> = jobs
-        .iter()
-        .enumerate()
-        .filter(|(_, &(_, vi))| variants[vi] == s.evaluate.overlay_variant)
-        .map(|(k, _)| k)
-        .collect();
-    let overlays: Vec<(usize, Vec<Overlay>)> = overlay_jobs
-        .par_iter()
-        .map(|&k| -> anyhow::Result<_> {
-            let (bi, vi) = jobs[k];
-            let (tb, v) = (&bins[bi], &variants[vi]);
-            let stem = format!(
-                "{}_{}_{v}",
-                tb.sweep,
-                tb.label.replace(|c: char| !c.is_ascii_alphanumeric(), "")
-            );
-            let ests = split_of(tb).overlay_ests.as_deref().unwrap_or_default();
-            let o = write_overlays(
-                &datasets[&tb.dir],
-                &tb.split,
-                &cells[k].0.instances,
-                ests,
-                &paths.report,
-                &stem,
-                v,
-            )?;
-            Ok((k, o))
-        })
-        .collect::<anyhow::Result<_>>()?;
-    for (k, o) in overlays {
-        cells[k].0.overlays = o;
-    }
+/// Every (outer, variant) index pair, outer-major: the order of the cells of a bin list (or
+/// of the pooled cells of a sweep list) with `n_variants` variants each.
+fn grid(n_outer: usize, n_variants: usize) -> Vec<(usize, usize)> {
+    (0..n_outer)
+        .flat_map(|o| (0..n_variants).map(move |vi| (o, vi)))
+        .collect()
+}
 
-    let mut sweeps: Vec<Sweep> = Vec::new();
-    let mut boots: Vec<Vec<Vec<CellResamples>>> = Vec::new();
-    let mut cells = cells.into_iter();
-    for tb in bins {
-        let (bin_cells, bin_boots): (Vec<Cell>, Vec<CellResamples>) =
-            cells.by_ref().take(variants.len()).unzip();
-        let bin = BinResult {
-            label: tb.label.clone(),
-            x: tb.x,
-            split: tb.split.clone(),
-            cells: bin_cells,
-            mask_iou: tb.mask_iou,
-        };
-        match sweeps.iter().position(|sw| sw.name == tb.sweep) {
-            Some(i) => {
-                sweeps[i].bins.push(bin);
-                boots[i].push(bin_boots);
-            }
-            None => {
-                sweeps.push(Sweep {
-                    name: tb.sweep.clone(),
-                    axis: generate::sweep_axis(s, &tb.sweep),
-                    bins: vec![bin],
-                    pooled: Vec::new(),
-                    breakdown: Vec::new(),
-                });
-                boots.push(vec![bin_boots]);
-            }
-        }
-    }
+/// What every step of [`collect`] reads: the recipe, the bins, the folders, the variants (in
+/// result order), the bootstrap sample count and the bootstrap seed.
+struct Collect<'a> {
+    s: &'a StudyRecipe,
+    bins: &'a [TestBin],
+    paths: &'a StudyPaths,
+    variants: Vec<String>,
+    b_n: usize,
+    boot: u64,
+}
 
-    // Pooled cells, one per (sweep, variant), in parallel.
-    let pool_jobs: Vec<(usize, usize)> = (0..sweeps.len())
-        .flat_map(|si| (0..variants.len()).map(move |vi| (si, vi)))
-        .collect();
-    let pooled: Vec<Cell> = pool_jobs
-        .par_iter()
-        .map(|&(si, vi)| {
-            let sw = &sweeps[si];
-            let pool_seed = derive_seed(boot, &format!("{}/all", sw.name));
-            let cells: Vec<&Cell> = sw
-                .bins
-                .iter()
-                .filter_map(|b| StudyResults::cell(b, &variants[vi]))
-                .collect();
-            pooled_cell(&variants[vi], &cells, b_n, pool_seed)
-        })
-        .collect();
-    let mut pooled = pooled.into_iter();
-    for (sw, boots) in sweeps.iter_mut().zip(&boots) {
-        sw.pooled = pooled.by_ref().take(variants.len()).collect();
-        // The real datasets are categories, not an axis: no breakdown point.
-        if sw.name != generate::REAL_SWEEP {
-            sw.breakdown = breakdown::sweep_breakdowns(sw, &variants, boots);
-        }
-    }
-
-    // Paired tests: every (sweep, pair, bin or all, metric), in parallel, kept in that order.
-    let pairs = comparison_pairs(&variants, &externals);
-    let mut tests: Vec<(usize, usize, Option<usize>, Metric)> = Vec::new();
-    for (si, sw) in sweeps.iter().enumerate() {
-        for pi in 0..pairs.len() {
-            for bin in (0..sw.bins.len()).map(Some).chain(std::iter::once(None)) {
-                for m in [Metric::AddsAuc, Metric::AddsLt2cm, Metric::AdLt01d] {
-                    tests.push((si, pi, bin, m));
+impl Collect<'_> {
+    /// Every split's rows, per variant (in `variants` order), and the overlay variant's
+    /// estimates; each (dataset, split) scored once, its variants in parallel.
+    fn score_splits(
+        &self,
+        datasets: &BTreeMap<PathBuf, Dataset>,
+    ) -> anyhow::Result<BTreeMap<(PathBuf, String), SplitScores>> {
+        let (s, paths, variants) = (self.s, self.paths, &self.variants);
+        let random_seed = derive_seed(s.eval_seed(), "random");
+        let mut scored: BTreeMap<(PathBuf, String), SplitScores> = BTreeMap::new();
+        let mut scorer = Scorer::new();
+        for (dir, ds) in datasets {
+            for tb in self.bins.iter().filter(|b| b.dir == *dir) {
+                let key = (dir.clone(), tb.split.clone());
+                if scored.contains_key(&key) {
+                    continue;
                 }
+                let gts = scorer
+                    .split(ds, &tb.split)
+                    .with_context(|| format!("scoring split {} of {}", tb.split, dir.display()))?;
+                let scorer = &scorer;
+                let per_variant: Vec<(Vec<InstanceResult>, Option<Vec<bop::Estimate>>)> = variants
+                    .par_iter()
+                    .map(|v| -> anyhow::Result<_> {
+                        let ests = if v == RANDOM_VARIANT {
+                            random_estimates(ds, &tb.split, random_seed)?
+                        } else if v == RANDOM_SCENE_VARIANT {
+                            random_scene_estimates(ds, &tb.split, random_seed)?
+                        } else if let Some(e) = s.evaluate.external.iter().find(|e| e.name == *v) {
+                            let f = external::results_file(e, &external::split_id(dir, &tb.split));
+                            external::read_external(&f, ds, &tb.split, v)?
+                        } else {
+                            let f = paths.estimates(dir, &tb.split).join(format!("{v}.csv"));
+                            bop::read_results(&f)
+                                .with_context(|| format!("reading {}", f.display()))?
+                        };
+                        let rows = scorer.rows(&gts, &ests).with_context(|| {
+                            format!("scoring {v} on split {} of {}", tb.split, dir.display())
+                        })?;
+                        let keep = (*v == s.evaluate.overlay_variant).then_some(ests);
+                        Ok((rows, keep))
+                    })
+                    .collect::<anyhow::Result<_>>()?;
+                let overlay_ests = per_variant.iter().find_map(|p| p.1.clone());
+                scored.insert(
+                    key,
+                    SplitScores {
+                        rows: per_variant.into_iter().map(|p| p.0).collect(),
+                        overlay_ests,
+                    },
+                );
             }
         }
+        eprintln!(
+            "study: score: {} splits x {} variants matched, {} metric indices built",
+            scored.len(),
+            variants.len(),
+            scorer.indices_built()
+        );
+        Ok(scored)
     }
-    let paired: Vec<PairedTest> = tests
-        .par_iter()
-        .filter_map(|&(si, pi, bin, m)| {
-            let sw = &sweeps[si];
-            let (a, b) = &pairs[pi];
-            let rows_of = |v: &str| -> Vec<InstanceResult> {
-                match bin {
-                    Some(k) => StudyResults::cell(&sw.bins[k], v)
-                        .map(|c| c.instances.clone())
-                        .unwrap_or_default(),
-                    None => sw
-                        .bins
-                        .iter()
-                        .filter_map(|bin| StudyResults::cell(bin, v))
-                        .flat_map(|c| c.instances.iter().cloned())
-                        .collect(),
-                }
+
+    /// One cell per (bin, variant) of `jobs` ([`grid`] of the bins), in parallel: the bin's
+    /// rows of its split and their bootstrap resamples.
+    fn bin_cells<'s>(
+        &self,
+        jobs: &[(usize, usize)],
+        split_of: &(dyn Fn(&TestBin) -> &'s SplitScores + Sync),
+    ) -> Vec<(Cell, CellResamples)> {
+        jobs.par_iter()
+            .map(|&(bi, vi)| {
+                let tb = &self.bins[bi];
+                let bin_seed = derive_seed(self.boot, &format!("{}/{}", tb.sweep, tb.label));
+                // The rows' visible fractions are the split's (finite JSON numbers), so filtering
+                // them here keeps the instances a filter on the raw errors kept.
+                let rows: Vec<InstanceResult> = split_of(tb).rows[vi]
+                    .iter()
+                    .filter(|r| tb.filter.contains(r.visib_fract))
+                    .cloned()
+                    .collect();
+                make_cell_with_resamples(&self.variants[vi], rows, self.b_n, bin_seed)
+            })
+            .collect()
+    }
+
+    /// Draws the overlay pictures of the overlay variant's cells (in parallel) and stores them
+    /// in those cells.
+    fn add_overlays<'s>(
+        &self,
+        jobs: &[(usize, usize)],
+        cells: &mut [(Cell, CellResamples)],
+        datasets: &BTreeMap<PathBuf, Dataset>,
+        split_of: &(dyn Fn(&TestBin) -> &'s SplitScores + Sync),
+    ) -> anyhow::Result<()> {
+        let overlay_jobs: Vec<usize> = jobs
+            .iter()
+            .enumerate()
+            .filter(|(_, &(_, vi))| self.variants[vi] == self.s.evaluate.overlay_variant)
+            .map(|(k, _)| k)
+            .collect();
+        let cells_ref = &*cells;
+        let overlays: Vec<(usize, Vec<Overlay>)> = overlay_jobs
+            .par_iter()
+            .map(|&k| -> anyhow::Result<_> {
+                let (bi, vi) = jobs[k];
+                let (tb, v) = (&self.bins[bi], &self.variants[vi]);
+                let stem = format!(
+                    "{}_{}_{v}",
+                    tb.sweep,
+                    tb.label.replace(|c: char| !c.is_ascii_alphanumeric(), "")
+                );
+                let ests = split_of(tb).overlay_ests.as_deref().unwrap_or_default();
+                let o = write_overlays(
+                    &datasets[&tb.dir],
+                    &tb.split,
+                    &cells_ref[k].0.instances,
+                    ests,
+                    &self.paths.report,
+                    &stem,
+                    v,
+                )?;
+                Ok((k, o))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        for (k, o) in overlays {
+            cells[k].0.overlays = o;
+        }
+        Ok(())
+    }
+
+    /// Groups the cells (in [`grid`] order of the bins) into sweeps, in the bins' order of first
+    /// appearance, with each bin's resamples grouped alike (per sweep, per bin, per variant).
+    fn group_sweeps(
+        &self,
+        cells: Vec<(Cell, CellResamples)>,
+    ) -> (Vec<Sweep>, Vec<Vec<Vec<CellResamples>>>) {
+        let mut sweeps: Vec<Sweep> = Vec::new();
+        let mut boots: Vec<Vec<Vec<CellResamples>>> = Vec::new();
+        let mut cells = cells.into_iter();
+        for tb in self.bins {
+            let (bin_cells, bin_boots): (Vec<Cell>, Vec<CellResamples>) =
+                cells.by_ref().take(self.variants.len()).unzip();
+            let bin = BinResult {
+                label: tb.label.clone(),
+                x: tb.x,
+                split: tb.split.clone(),
+                cells: bin_cells,
+                mask_iou: tb.mask_iou,
             };
-            let label = bin.map_or("all".to_string(), |k| sw.bins[k].label.clone());
-            let seed = derive_seed(
-                boot,
-                &format!("paired/{}/{label}/{a}/{b}/{}", sw.name, m.key()),
-            );
-            paired_test(
-                &sw.name,
-                &label,
-                m,
-                a,
-                &rows_of(a),
-                b,
-                &rows_of(b),
-                b_n,
-                seed,
-            )
-        })
-        .collect();
-    Ok(StudyResults {
-        schema: SCHEMA_VERSION,
-        name: s.study.name.clone(),
-        git_rev: git_revision(),
-        recipe: serde_json::to_value(s)?,
-        seeds,
-        stages: Vec::new(),
-        variants,
-        bootstrap_samples: b_n,
-        sweeps,
-        paired,
-        real_skipped: None,
-        training: None,
-    })
+            match sweeps.iter().position(|sw| sw.name == tb.sweep) {
+                Some(i) => {
+                    sweeps[i].bins.push(bin);
+                    boots[i].push(bin_boots);
+                }
+                None => {
+                    sweeps.push(Sweep {
+                        name: tb.sweep.clone(),
+                        axis: generate::sweep_axis(self.s, &tb.sweep),
+                        bins: vec![bin],
+                        pooled: Vec::new(),
+                        breakdown: Vec::new(),
+                    });
+                    boots.push(vec![bin_boots]);
+                }
+            }
+        }
+        (sweeps, boots)
+    }
+
+    /// Fills each sweep's pooled cells, one per variant (computed in parallel), and its
+    /// breakdown points (none for the real datasets).
+    fn add_pooled(&self, sweeps: &mut [Sweep], boots: &[Vec<Vec<CellResamples>>]) {
+        let variants = &self.variants;
+        let pool_jobs = grid(sweeps.len(), variants.len());
+        let pooled: Vec<Cell> = pool_jobs
+            .par_iter()
+            .map(|&(si, vi)| {
+                let sw = &sweeps[si];
+                let pool_seed = derive_seed(self.boot, &format!("{}/all", sw.name));
+                let cells: Vec<&Cell> = sw
+                    .bins
+                    .iter()
+                    .filter_map(|b| StudyResults::cell(b, &variants[vi]))
+                    .collect();
+                pooled_cell(&variants[vi], &cells, self.b_n, pool_seed)
+            })
+            .collect();
+        let mut pooled = pooled.into_iter();
+        for (sw, boots) in sweeps.iter_mut().zip(boots) {
+            sw.pooled = pooled.by_ref().take(variants.len()).collect();
+            // The real datasets are categories, not an axis: no breakdown point.
+            if sw.name != generate::REAL_SWEEP {
+                sw.breakdown = breakdown::sweep_breakdowns(sw, variants, boots);
+            }
+        }
+    }
+
+    /// Paired tests: every (sweep, pair, bin or all, metric), in parallel, kept in that order.
+    fn paired_tests(&self, sweeps: &[Sweep], pairs: &[(String, String)]) -> Vec<PairedTest> {
+        let mut tests: Vec<(usize, usize, Option<usize>, Metric)> = Vec::new();
+        for (si, sw) in sweeps.iter().enumerate() {
+            for pi in 0..pairs.len() {
+                for bin in (0..sw.bins.len()).map(Some).chain(std::iter::once(None)) {
+                    for m in [Metric::AddsAuc, Metric::AddsLt2cm, Metric::AdLt01d] {
+                        tests.push((si, pi, bin, m));
+                    }
+                }
+            }
+        }
+        tests
+            .par_iter()
+            .filter_map(|&(si, pi, bin, m)| {
+                let sw = &sweeps[si];
+                let (a, b) = &pairs[pi];
+                let rows_of = |v: &str| -> Vec<InstanceResult> {
+                    match bin {
+                        Some(k) => StudyResults::cell(&sw.bins[k], v)
+                            .map(|c| c.instances.clone())
+                            .unwrap_or_default(),
+                        None => sw
+                            .bins
+                            .iter()
+                            .filter_map(|bin| StudyResults::cell(bin, v))
+                            .flat_map(|c| c.instances.iter().cloned())
+                            .collect(),
+                    }
+                };
+                let label = bin.map_or("all".to_string(), |k| sw.bins[k].label.clone());
+                let seed = derive_seed(
+                    self.boot,
+                    &format!("paired/{}/{label}/{a}/{b}/{}", sw.name, m.key()),
+                );
+                paired_test(
+                    &sw.name,
+                    &label,
+                    m,
+                    a,
+                    &rows_of(a),
+                    b,
+                    &rows_of(b),
+                    self.b_n,
+                    seed,
+                )
+            })
+            .collect()
+    }
 }
 
 /// One split's scoring: every variant's rows (all GT instances of the split, in the study's
