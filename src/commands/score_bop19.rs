@@ -9,7 +9,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use bico_dataset::bop::Dataset;
+use bico_dataset::bop::{Dataset, Split};
 use bico_dataset::camera::Intrinsics;
 use bico_dataset::eval::bop19::{
     self, Bop19Est, Bop19Gt, Bop19Params, EstErrors, ImageWork, Target,
@@ -145,6 +145,17 @@ fn load_depth_mm(path: &Path, depth_scale: f64) -> anyhow::Result<Vec<f64>> {
         .collect())
 }
 
+/// The ground truth of a split, in mm, and what scoring needs of each of its images.
+struct SplitGtMm {
+    gts: Vec<Bop19Gt>,
+    images: BTreeMap<(u32, u32), ImageData>,
+    /// GT instances without a `scene_gt_info.json` entry (their `visib_fract` taken as 1).
+    n_without_visib: usize,
+}
+
+/// The (object id → model, in mm) table and the renderer's meshes (metres) it indexes into.
+type Models = (BTreeMap<u32, ModelMm>, Vec<bico_dataset::mesh::Mesh>);
+
 /// `bico score --protocol bop19`.
 pub fn score(
     dataset: &Path,
@@ -163,7 +174,51 @@ pub fn score(
         ..Bop19Params::default()
     };
     let ests = read_results_mm(results)?;
+    let gt = read_split_gt_mm(sp)?;
+    let targets = read_targets(&ds, split, &gt.gts, &params)?;
+    let (models, meshes) = load_models_mm(&ds, dataset, &gt.gts, &params)?;
 
+    let works = bop19::plan(&gt.gts, &ests, &targets);
+    let mssd_errs = mssd_errors(&works, &models);
+    let mspd_errs = mspd_errors(&works, &models, &gt.images);
+    let t_pts = t0.elapsed().as_secs_f64();
+
+    let dump = open_dump(opts.dump_renders)?;
+    let vsd_errs = vsd_errors(&works, &gt.images, &models, &meshes, &params, dump.as_ref())?;
+    let t_vsd = t0.elapsed().as_secs_f64() - t_pts;
+
+    let vsd = vsd_errs
+        .as_ref()
+        .map(|e| bop19::average_recall(&works, e, &bop19::vsd_grid(&params)));
+    let mssd = bop19::average_recall(
+        &works,
+        &mssd_errs,
+        &bop19::single_grid(&params.mssd_thresholds),
+    );
+    let mspd = bop19::average_recall(
+        &works,
+        &mspd_errs,
+        &bop19::single_grid(&params.mspd_thresholds),
+    );
+    let report = bop19::report(
+        params,
+        vsd,
+        mssd,
+        mspd,
+        &works,
+        ests.len(),
+        gt.n_without_visib,
+    );
+    print_report(&report, t0, t_pts, t_vsd);
+    if let Some(path) = json {
+        write_json_report(&report, path)?;
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// Every GT instance of the split (`scene_gt.json`, with `visib_fract` from
+/// `scene_gt_info.json`, 1 where it has none) and every image's camera and depth file.
+fn read_split_gt_mm(sp: &Split) -> anyhow::Result<SplitGtMm> {
     let mut gts = Vec::new();
     let mut images: BTreeMap<(u32, u32), ImageData> = BTreeMap::new();
     let mut n_without_visib = 0usize;
@@ -204,16 +259,39 @@ pub fn score(
             );
         }
     }
+    Ok(SplitGtMm {
+        gts,
+        images,
+        n_without_visib,
+    })
+}
 
+/// The targets of the split: `{split}_targets_bop19.json` when the dataset has one, otherwise
+/// every GT instance visible enough.
+fn read_targets(
+    ds: &Dataset,
+    split: &str,
+    gts: &[Bop19Gt],
+    params: &Bop19Params,
+) -> anyhow::Result<Vec<Target>> {
     let targets_path = ds.root().join(format!("{split}_targets_bop19.json"));
-    let targets: Vec<Target> = if targets_path.is_file() {
+    Ok(if targets_path.is_file() {
         serde_json::from_slice(&std::fs::read(&targets_path)?)
             .with_context(|| format!("parsing {}", targets_path.display()))?
     } else {
-        bop19::enumerate_targets(&gts, params.visib_gt_min)
-    };
+        bop19::enumerate_targets(gts, params.visib_gt_min)
+    })
+}
 
-    // Models: vertices in mm (as the toolkit's load_ply), and metres for the renderer.
+/// Every object with a GT instance: vertices in mm (as the toolkit's load_ply), diameter and
+/// symmetries from models_info.json, and its mesh in metres for the renderer. `dataset` is the
+/// path as given, for the messages.
+fn load_models_mm(
+    ds: &Dataset,
+    dataset: &Path,
+    gts: &[Bop19Gt],
+    params: &Bop19Params,
+) -> anyhow::Result<Models> {
     let obj_ids: std::collections::BTreeSet<u32> = gts.iter().map(|g| g.obj_id).collect();
     let mut models = BTreeMap::new();
     let mut meshes = Vec::new();
@@ -243,12 +321,12 @@ pub fn score(
             },
         );
     }
+    Ok((models, meshes))
+}
 
-    let works = bop19::plan(&gts, &ests, &targets);
-    let width_factor = |w: &ImageWork<'_>| 640.0 / images[&(w.scene_id, w.im_id)].k.width as f64;
-
-    // MSSD (mm, +inf when ‖t̂ − t̄‖ ≥ diameter; then / diameter) and MSPD (px × 640 / width).
-    let mssd_errs: Vec<Vec<EstErrors>> = works
+/// MSSD of every image (mm, +inf when ‖t̂ − t̄‖ ≥ diameter; then / diameter).
+fn mssd_errors(works: &[ImageWork<'_>], models: &BTreeMap<u32, ModelMm>) -> Vec<Vec<EstErrors>> {
+    works
         .par_iter()
         .map(|w| {
             bop19::image_errors(w, |e, g| {
@@ -261,8 +339,17 @@ pub fn score(
                 vec![v / m.diameter]
             })
         })
-        .collect();
-    let mspd_errs: Vec<Vec<EstErrors>> = works
+        .collect()
+}
+
+/// MSPD of every image (px × 640 / width).
+fn mspd_errors(
+    works: &[ImageWork<'_>],
+    models: &BTreeMap<u32, ModelMm>,
+    images: &BTreeMap<(u32, u32), ImageData>,
+) -> Vec<Vec<EstErrors>> {
+    let width_factor = |w: &ImageWork<'_>| 640.0 / images[&(w.scene_id, w.im_id)].k.width as f64;
+    works
         .par_iter()
         .map(|w| {
             let k = images[&(w.scene_id, w.im_id)].k;
@@ -272,15 +359,12 @@ pub fn score(
                 vec![factor * mspd_f64(&m.points, &m.symmetries, &k, &e.pose, &g.pose)]
             })
         })
-        .collect();
-    let t_pts = t0.elapsed().as_secs_f64();
+        .collect()
+}
 
-    // VSD, only when every scored image has a depth image.
-    let has_depth = !works.is_empty()
-        && works
-            .iter()
-            .all(|w| images[&(w.scene_id, w.im_id)].depth_png.is_some());
-    let dump = opts.dump_renders.map(|d| -> anyhow::Result<_> {
+/// The render dump of `--dump-renders`: the folder created, its `index.jsonl` opened.
+fn open_dump(dir: Option<&Path>) -> anyhow::Result<Option<Dump>> {
+    let dump = dir.map(|d| -> anyhow::Result<_> {
         std::fs::create_dir_all(d)?;
         Ok(std::sync::Mutex::new((
             std::fs::File::create(d.join("index.jsonl"))?,
@@ -288,51 +372,54 @@ pub fn score(
             d.to_path_buf(),
         )))
     });
-    let dump = dump.transpose()?;
-    let vsd_errs: Option<Vec<Vec<EstErrors>>> = if has_depth {
-        let r: anyhow::Result<Vec<Vec<EstErrors>>> = works
-            .par_iter()
-            .map_init(
-                || {
-                    let mut r = RasterRenderer::new();
-                    let ok = r.set_meshes(&meshes);
-                    (r, ok)
-                },
-                |(ren, ok), w| {
-                    if let Err(e) = ok {
-                        anyhow::bail!("renderer: {e}");
-                    }
-                    vsd_image(
-                        w,
-                        &images[&(w.scene_id, w.im_id)],
-                        &models,
-                        &params,
-                        ren,
-                        dump.as_ref(),
-                    )
-                },
-            )
-            .collect();
-        Some(r?)
-    } else {
-        None
-    };
-    let t_vsd = t0.elapsed().as_secs_f64() - t_pts;
+    dump.transpose()
+}
 
-    let vsd = vsd_errs
-        .as_ref()
-        .map(|e| bop19::average_recall(&works, e, &bop19::vsd_grid(&params)));
-    let mssd = bop19::average_recall(
-        &works,
-        &mssd_errs,
-        &bop19::single_grid(&params.mssd_thresholds),
-    );
-    let mspd = bop19::average_recall(
-        &works,
-        &mspd_errs,
-        &bop19::single_grid(&params.mspd_thresholds),
-    );
-    let report = bop19::report(params, vsd, mssd, mspd, &works, ests.len(), n_without_visib);
+/// VSD of every image, rendering each estimate and GT pose; `None` (VSD not scored) unless
+/// every scored image has a depth image.
+fn vsd_errors(
+    works: &[ImageWork<'_>],
+    images: &BTreeMap<(u32, u32), ImageData>,
+    models: &BTreeMap<u32, ModelMm>,
+    meshes: &[bico_dataset::mesh::Mesh],
+    params: &Bop19Params,
+    dump: Option<&Dump>,
+) -> anyhow::Result<Option<Vec<Vec<EstErrors>>>> {
+    let has_depth = !works.is_empty()
+        && works
+            .iter()
+            .all(|w| images[&(w.scene_id, w.im_id)].depth_png.is_some());
+    if !has_depth {
+        return Ok(None);
+    }
+    let r: anyhow::Result<Vec<Vec<EstErrors>>> = works
+        .par_iter()
+        .map_init(
+            || {
+                let mut r = RasterRenderer::new();
+                let ok = r.set_meshes(meshes);
+                (r, ok)
+            },
+            |(ren, ok), w| {
+                if let Err(e) = ok {
+                    anyhow::bail!("renderer: {e}");
+                }
+                vsd_image(
+                    w,
+                    &images[&(w.scene_id, w.im_id)],
+                    models,
+                    params,
+                    ren,
+                    dump,
+                )
+            },
+        )
+        .collect();
+    Ok(Some(r?))
+}
+
+/// Prints the report and the timing line.
+fn print_report(report: &bop19::Bop19Report, t0: std::time::Instant, t_pts: f64, t_vsd: f64) {
     print!("{report}");
     println!(
         "time: {:.2} s (MSSD+MSPD {:.2} s, VSD renders and errors {:.2} s, {} threads)",
@@ -341,13 +428,15 @@ pub fn score(
         t_vsd,
         rayon::current_num_threads()
     );
-    if let Some(path) = json {
-        let text = serde_json::to_string_pretty(&report)?;
-        bico_dataset::io::write_atomic(path, text.as_bytes())
-            .with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
-    }
-    Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// Writes the report as pretty JSON to `path` (atomically) and says so.
+fn write_json_report(report: &bop19::Bop19Report, path: &Path) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(report)?;
+    bico_dataset::io::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
 }
 
 type Dump = std::sync::Mutex<(std::fs::File, usize, PathBuf)>;

@@ -259,6 +259,27 @@ pub struct ReportFiles {
 /// The markdown text of the report.
 pub fn render_markdown(r: &StudyResults) -> String {
     let mut s = String::new();
+    title_section(&mut s, r);
+    external_note(&mut s, r);
+    stage_times_section(&mut s, r);
+    if let Some(t) = &r.training {
+        training_section(&mut s, t);
+    }
+    ablation_section(&mut s, r);
+    breakdown_section(&mut s, r);
+    per_object_section(&mut s, r);
+    paired_section(&mut s, r);
+    for sw in &r.sweeps {
+        sweep_section(&mut s, r, sw);
+    }
+    if let Some(why) = &r.real_skipped {
+        let _ = writeln!(s, "## Real frames (sim-to-real)\n\nNot run: {why}.\n");
+    }
+    s
+}
+
+/// The title and the paragraph on revision, intervals, n and seeds.
+fn title_section(s: &mut String, r: &StudyResults) {
     let _ = writeln!(s, "# Robustness study: {}\n", r.name);
     let _ = writeln!(
         s,
@@ -273,8 +294,10 @@ pub fn render_markdown(r: &StudyResults) -> String {
             .collect::<Vec<_>>()
             .join(", ")
     );
+}
 
-    external_note(&mut s, r);
+/// The stage-times table, with a total row.
+fn stage_times_section(s: &mut String, r: &StudyResults) {
     let _ = writeln!(
         s,
         "## Stage times\n\n| stage | seconds | note |\n|---|---:|---|"
@@ -295,11 +318,11 @@ pub fn render_markdown(r: &StudyResults) -> String {
         );
     }
     let _ = writeln!(s, "| **total** | **{total:.1}** | |\n");
-    if let Some(t) = &r.training {
-        training_section(&mut s, t);
-    }
+}
 
-    // Table 5 of the paper: every variant on the clean bin and pooled over each sweep.
+/// Table 5 of the paper: every variant on the clean bin and pooled over each sweep, one table
+/// per headline metric.
+fn ablation_section(s: &mut String, r: &StudyResults) {
     let _ = writeln!(s, "## Ablation (Table 5 style)\n");
     for m in [
         Metric::AddsAuc,
@@ -341,135 +364,151 @@ pub fn render_markdown(r: &StudyResults) -> String {
         }
         let _ = writeln!(s);
     }
+}
 
-    breakdown_section(&mut s, r);
-    per_object_section(&mut s, r);
-
+/// The paired-bootstrap differences between variants, or a line saying there were none.
+fn paired_section(s: &mut String, r: &StudyResults) {
     let _ = writeln!(s, "## Paired significance\n");
     if r.paired.is_empty() {
         let _ = writeln!(
             s,
             "No pair of variants was evaluated on common instances.\n"
         );
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "Paired bootstrap of the difference on the same instances (percentage points).\n\n\
+         | sweep | bin | metric | a − b | difference | 95 % interval | n | significant |\n\
+         |---|---|---|---|---:|---|---:|---|"
+    );
+    for p in &r.paired {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} − {} | {:+.1} | [{:+.1}, {:+.1}] | {} | {} |",
+            p.sweep,
+            p.bin,
+            p.metric,
+            p.a,
+            p.b,
+            p.diff,
+            p.lo,
+            p.hi,
+            p.n,
+            if p.significant { "yes" } else { "no" }
+        );
+    }
+    let _ = writeln!(s);
+}
+
+/// One sweep (or the sim-to-real section): its heading, a table per metric, the
+/// threshold-curve plot and the overlay pictures.
+fn sweep_section(s: &mut String, r: &StudyResults, sw: &Sweep) {
+    let real = is_real(sw);
+    sweep_heading(s, sw, real);
+    for m in Metric::ALL {
+        sweep_metric_table(s, r, sw, m, real);
+    }
+    let stem = curve_plot_stem(&sw.name);
+    let _ = writeln!(
+        s,
+        "### Accuracy-threshold curves\n\n![ADD-S threshold curves]({stem}.png) ([SVG]({stem}.svg))\n"
+    );
+    overlays_table(s, sw);
+}
+
+/// The heading of a sweep with its mask-quality table, or the sim-to-real introduction.
+fn sweep_heading(s: &mut String, sw: &Sweep, real: bool) {
+    if real {
+        let _ = writeln!(
+            s,
+            "## Real frames (sim-to-real)\n\n\
+             A second network, trained only on renders of these datasets' own meshes (no \
+             real image in training), evaluated on their real sensor frames, one row per \
+             dataset. Every instance of the split counts; the real masks are the datasets' \
+             own `mask_visib`. These few frames are test fixtures, not the benchmarks' test \
+             sets: the numbers do not compare to published ones.\n"
+        );
+    } else {
+        let _ = writeln!(s, "## Sweep `{}`: {}\n", sw.name, sw.axis);
+        mask_quality_table(s, sw);
+    }
+}
+
+/// One metric of a sweep: its heading (with the plot, except for real frames) and a table of
+/// every bin and the pooled row against every variant.
+fn sweep_metric_table(s: &mut String, r: &StudyResults, sw: &Sweep, m: Metric, real: bool) {
+    if real {
+        let _ = writeln!(s, "### {}\n", m.label());
     } else {
         let _ = writeln!(
             s,
-            "Paired bootstrap of the difference on the same instances (percentage points).\n\n\
-             | sweep | bin | metric | a − b | difference | 95 % interval | n | significant |\n\
-             |---|---|---|---|---:|---|---:|---|"
+            "### {}\n\n![{} vs {}]({}.png) ([SVG]({}.svg))\n",
+            m.label(),
+            m.label(),
+            sw.axis,
+            sweep_plot_stem(&sw.name, m),
+            sweep_plot_stem(&sw.name, m)
         );
-        for p in &r.paired {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} − {} | {:+.1} | [{:+.1}, {:+.1}] | {} | {} |",
-                p.sweep,
-                p.bin,
-                p.metric,
-                p.a,
-                p.b,
-                p.diff,
-                p.lo,
-                p.hi,
-                p.n,
-                if p.significant { "yes" } else { "no" }
-            );
-        }
-        let _ = writeln!(s);
     }
+    let mut header = "| bin | split | n |".to_string();
+    let mut rule = "|---|---|---:|".to_string();
+    for v in &r.variants {
+        let _ = write!(header, " {v} |");
+        rule.push_str("---|");
+    }
+    let _ = writeln!(s, "{header}\n{rule}");
+    for b in &sw.bins {
+        let n = b.cells.first().map_or(0, |c| c.metrics.n);
+        let mut row = format!("| {} | {} | {n} |", b.label, b.split);
+        for v in &r.variants {
+            let _ = write!(row, " {} |", cell_text(StudyResults::cell(b, v), m));
+        }
+        let _ = writeln!(s, "{row}");
+    }
+    let mut row = format!(
+        "| **all** | | {} |",
+        sw.pooled.first().map_or(0, |c| c.metrics.n)
+    );
+    for v in &r.variants {
+        let _ = write!(row, " {} |", cell_text(pooled(sw, v), m));
+    }
+    let _ = writeln!(s, "{row}\n");
+}
 
-    for sw in &r.sweeps {
-        let real = is_real(sw);
-        if real {
-            let _ = writeln!(
-                s,
-                "## Real frames (sim-to-real)\n\n\
-                 A second network, trained only on renders of these datasets' own meshes (no \
-                 real image in training), evaluated on their real sensor frames, one row per \
-                 dataset. Every instance of the split counts; the real masks are the datasets' \
-                 own `mask_visib`. These few frames are test fixtures, not the benchmarks' test \
-                 sets: the numbers do not compare to published ones.\n"
-            );
-        } else {
-            let _ = writeln!(s, "## Sweep `{}`: {}\n", sw.name, sw.axis);
-            mask_quality_table(&mut s, sw);
-        }
-        for m in Metric::ALL {
-            if real {
-                let _ = writeln!(s, "### {}\n", m.label());
-            } else {
-                let _ = writeln!(
-                    s,
-                    "### {}\n\n![{} vs {}]({}.png) ([SVG]({}.svg))\n",
-                    m.label(),
-                    m.label(),
-                    sw.axis,
-                    sweep_plot_stem(&sw.name, m),
-                    sweep_plot_stem(&sw.name, m)
-                );
-            }
-            let mut header = "| bin | split | n |".to_string();
-            let mut rule = "|---|---|---:|".to_string();
-            for v in &r.variants {
-                let _ = write!(header, " {v} |");
-                rule.push_str("---|");
-            }
-            let _ = writeln!(s, "{header}\n{rule}");
-            for b in &sw.bins {
-                let n = b.cells.first().map_or(0, |c| c.metrics.n);
-                let mut row = format!("| {} | {} | {n} |", b.label, b.split);
-                for v in &r.variants {
-                    let _ = write!(row, " {} |", cell_text(StudyResults::cell(b, v), m));
-                }
-                let _ = writeln!(s, "{row}");
-            }
-            let mut row = format!(
-                "| **all** | | {} |",
-                sw.pooled.first().map_or(0, |c| c.metrics.n)
-            );
-            for v in &r.variants {
-                let _ = write!(row, " {} |", cell_text(pooled(sw, v), m));
-            }
-            let _ = writeln!(s, "{row}\n");
-        }
-        let stem = curve_plot_stem(&sw.name);
-        let _ = writeln!(
-            s,
-            "### Accuracy-threshold curves\n\n![ADD-S threshold curves]({stem}.png) ([SVG]({stem}.svg))\n"
-        );
-        let with_overlays: Vec<_> = sw
-            .bins
-            .iter()
-            .flat_map(|b| b.cells.iter().map(move |c| (b, c)))
-            .filter(|(_, c)| !c.overlays.is_empty())
-            .collect();
-        if !with_overlays.is_empty() {
-            let _ = writeln!(
-                s,
-                "### Overlays\n\nGround truth green (thin axes), estimate magenta (thick axes); \
-                 best, median and worst ADD-S of the bin.\n\n| bin | variant | best | median | worst |\n|---|---|---|---|---|"
-            );
-            for (b, c) in with_overlays {
-                let mut row = format!("| {} | {} |", b.label, c.variant);
-                for case in ["best", "median", "worst"] {
-                    match c.overlays.iter().find(|o| o.case == case) {
-                        Some(o) => {
-                            let err = o
-                                .adds_m
-                                .map_or("failed".to_string(), |e| format!("{:.1} mm", e * 1e3));
-                            let _ = write!(row, " ![{case}]({}) {err} |", o.file);
-                        }
-                        None => row.push_str(" – |"),
-                    }
-                }
-                let _ = writeln!(s, "{row}");
-            }
-            let _ = writeln!(s);
-        }
+/// The best, median and worst overlay of every cell of a sweep that has any; nothing when none
+/// has.
+fn overlays_table(s: &mut String, sw: &Sweep) {
+    let with_overlays: Vec<_> = sw
+        .bins
+        .iter()
+        .flat_map(|b| b.cells.iter().map(move |c| (b, c)))
+        .filter(|(_, c)| !c.overlays.is_empty())
+        .collect();
+    if with_overlays.is_empty() {
+        return;
     }
-    if let Some(why) = &r.real_skipped {
-        let _ = writeln!(s, "## Real frames (sim-to-real)\n\nNot run: {why}.\n");
+    let _ = writeln!(
+        s,
+        "### Overlays\n\nGround truth green (thin axes), estimate magenta (thick axes); \
+         best, median and worst ADD-S of the bin.\n\n| bin | variant | best | median | worst |\n|---|---|---|---|---|"
+    );
+    for (b, c) in with_overlays {
+        let mut row = format!("| {} | {} |", b.label, c.variant);
+        for case in ["best", "median", "worst"] {
+            match c.overlays.iter().find(|o| o.case == case) {
+                Some(o) => {
+                    let err = o
+                        .adds_m
+                        .map_or("failed".to_string(), |e| format!("{:.1} mm", e * 1e3));
+                    let _ = write!(row, " ![{case}]({}) {err} |", o.file);
+                }
+                None => row.push_str(" – |"),
+            }
+        }
+        let _ = writeln!(s, "{row}");
     }
-    s
+    let _ = writeln!(s);
 }
 
 /// Whether `sw` is the sim-to-real section (one bin per real dataset).
