@@ -319,11 +319,12 @@ fn decimated_bench_scenes(n: usize) -> (Vec<Mesh>, Vec<RenderScene>) {
     (small, scenes)
 }
 
-/// The wgpu renderer, or `None` (with a note on stderr) when no adapter exists.
-fn gpu_or_skip() -> Option<WgpuRenderer> {
+/// The wgpu renderer, or `None` (with a note on stderr) when no adapter exists; `what` names
+/// the check in the note of the adapter it runs on.
+pub(crate) fn gpu_or_skip_for(what: &str) -> Option<WgpuRenderer> {
     match WgpuRenderer::new() {
         Ok(r) => {
-            eprintln!("cross-check on {}", r.backend_name());
+            eprintln!("{what} on {}", r.backend_name());
             Some(r)
         }
         Err(e) => {
@@ -334,6 +335,10 @@ fn gpu_or_skip() -> Option<WgpuRenderer> {
             None
         }
     }
+}
+
+fn gpu_or_skip() -> Option<WgpuRenderer> {
+    gpu_or_skip_for("cross-check")
 }
 
 fn checker(n: u32) -> image::RgbImage {

@@ -2,7 +2,6 @@ use super::atlas::{shelf_pack, Placement};
 use super::WgpuRenderer;
 use crate::render::{Frame, Light, RenderObject, RenderScene, Renderer};
 use crate::shapes;
-use bico_dataset::test_skip::{skip, Need};
 use bico_dataset::{Intrinsics, Pose32};
 use glam::{Mat3, Quat, Vec3};
 
@@ -58,24 +57,6 @@ fn shelf_pack_starts_a_page_when_full() {
             },
         ]
     );
-}
-
-/// The wgpu renderer of [`WgpuRenderer::new`], or `None` (with a note on stderr) when no
-/// adapter exists.
-fn gpu_or_skip() -> Option<WgpuRenderer> {
-    match WgpuRenderer::new() {
-        Ok(r) => {
-            eprintln!("from-device check on {}", r.backend_name());
-            Some(r)
-        }
-        Err(e) => {
-            skip(
-                Need::Wgpu,
-                &format!("the wgpu side ({e}): install mesa-vulkan-drivers; CPU only"),
-            );
-            None
-        }
-    }
 }
 
 /// A device made the way an application makes its own: a fresh instance, the adapter that
@@ -156,7 +137,9 @@ fn scene_and_meshes() -> (RenderScene, Vec<bico_dataset::Mesh>) {
 /// both main-pass paths, frames and silhouettes alike.
 #[test]
 fn wgpu_from_device_renders_the_bytes_of_new() {
-    let Some(mut own) = gpu_or_skip() else { return };
+    let Some(mut own) = crate::render::crosscheck::gpu_or_skip_for("from-device check") else {
+        return;
+    };
     let (adapter, device, queue) = caller_device(&own);
     let mut shared = WgpuRenderer::from_device(&adapter, device.clone(), queue.clone());
     assert_eq!(shared.backend_name(), own.backend_name());
