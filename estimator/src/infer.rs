@@ -23,8 +23,8 @@ use crate::geometry::{farthest_point_sampling, FpsStart};
 use crate::net::BicoNet;
 use crate::run::RunManifest;
 use crate::sample::{
-    list_instances, sample_instance, BatchError, InstanceSample, ModelCache, SampleConfig,
-    SampleError,
+    list_instances, sample_instance, BatchError, InstanceRef, InstanceSample, ModelCache,
+    SampleConfig, SampleError,
 };
 use crate::solver::{
     average_poses, branch_candidates, fps_seed, BranchConfig, BranchResult, OrientedPoint,
@@ -453,6 +453,60 @@ fn mix(seed: u64, i: u64) -> u64 {
     seed ^ i.wrapping_mul(0xA24B_AED4_963E_E407).rotate_left(17)
 }
 
+/// The objects a split is estimated for and how their instances are sampled: the run's
+/// objects and sampling (never augmented), or without a run every object of the split with
+/// `opts.icp_sample`.
+fn objects_and_sampling(
+    run: Option<(&RunManifest, &BicoNet)>,
+    all: &[InstanceRef],
+    opts: &InferOptions,
+) -> (Vec<u32>, SampleConfig) {
+    match run {
+        Some((m, _)) => (
+            m.objects.clone(),
+            SampleConfig {
+                augment: None,
+                ..m.sample.clone()
+            },
+        ),
+        None => {
+            let mut ids: Vec<u32> = all.iter().map(|i| i.obj_id).collect();
+            ids.sort_unstable();
+            ids.dedup();
+            (ids, opts.icp_sample.clone())
+        }
+    }
+}
+
+/// Adds one instance's per-variant results: an estimate (its seconds added to the image's
+/// total in `times`) or a failure counted by message.
+fn record_results(
+    out: &mut [VariantEstimates],
+    times: &mut [BTreeMap<(u32, u32), f64>],
+    inst: &InstanceRef,
+    results: Vec<InstanceOutcome>,
+) {
+    for ((v, r), tm) in out.iter_mut().zip(results).zip(times.iter_mut()) {
+        match r {
+            Ok(r) => {
+                *tm.entry((inst.scene, inst.im)).or_default() += r.seconds;
+                v.estimates.push(Estimate {
+                    scene_id: inst.scene,
+                    im_id: inst.im,
+                    obj_id: inst.obj_id,
+                    score: r.score,
+                    pose: r.pose,
+                    time: r.seconds,
+                });
+            }
+            Err(e) => {
+                v.failures += 1;
+                *v.solver_errors.entry(e.to_string()).or_default() += 1;
+            }
+        }
+    }
+}
+
 /// Estimates every GT instance of `split` with each variant.
 ///
 /// `run` gives the network and its manifest (objects, sampling); without it only `icp` is
@@ -479,21 +533,7 @@ pub fn estimate_split(
         }
     }
     let all = list_instances(ds, split, None)?;
-    let (objects, sample_cfg): (Vec<u32>, SampleConfig) = match run {
-        Some((m, _)) => (
-            m.objects.clone(),
-            SampleConfig {
-                augment: None,
-                ..m.sample.clone()
-            },
-        ),
-        None => {
-            let mut ids: Vec<u32> = all.iter().map(|i| i.obj_id).collect();
-            ids.sort_unstable();
-            ids.dedup();
-            (ids, opts.icp_sample.clone())
-        }
-    };
+    let (objects, sample_cfg) = objects_and_sampling(run, &all, opts);
     let insts: Vec<_> = all
         .iter()
         .filter(|i| objects.contains(&i.obj_id))
@@ -581,25 +621,7 @@ pub fn estimate_split(
             opts,
             shared,
         );
-        for ((v, r), tm) in out.iter_mut().zip(results).zip(times.iter_mut()) {
-            match r {
-                Ok(r) => {
-                    *tm.entry((inst.scene, inst.im)).or_default() += r.seconds;
-                    v.estimates.push(Estimate {
-                        scene_id: inst.scene,
-                        im_id: inst.im,
-                        obj_id: inst.obj_id,
-                        score: r.score,
-                        pose: r.pose,
-                        time: r.seconds,
-                    });
-                }
-                Err(e) => {
-                    v.failures += 1;
-                    *v.solver_errors.entry(e.to_string()).or_default() += 1;
-                }
-            }
-        }
+        record_results(&mut out, &mut times, inst, results);
         progress(idx + 1, insts.len());
     }
     for (v, tm) in out.iter_mut().zip(&times) {

@@ -297,8 +297,7 @@ pub(crate) fn run_branch(
         });
     }
     let n = prep.scene_p.len();
-    if let Some(&bad) = a.iter().chain(b).find(|&&i| i as usize >= n) {
-        let _ = bad;
+    if a.iter().chain(b).any(|&i| i as usize >= n) {
         return Err(SolverError::BadConfig {
             what: "FPS index out of range",
         });
@@ -313,6 +312,50 @@ pub(crate) fn run_branch(
             )
         })
         .collect();
+    let pairs = candidate_pairs(prep, a, b, cfg);
+    let n_valid = pairs.len();
+    if n_valid == 0 {
+        return Err(SolverError::NoCandidates {
+            what: "point pairs",
+        });
+    }
+    let k = ((cfg.keep_fraction as f64 * n_valid as f64).floor() as usize).clamp(1, n_valid);
+    let pose_of = |&(ia, rb): &(u32, u32)| {
+        let ra = a[ia as usize] as usize;
+        let rb = rb as usize;
+        let (rgs, rgm) = &rg[ia as usize];
+        pair_pose_with(
+            rgs,
+            prep.scene_p[ra],
+            prep.scene_p[rb],
+            rgm,
+            prep.model_p[ra],
+            prep.model_p[rb],
+        )
+    };
+    let (best, rejected_early) = k_best(prep, &pairs, k, cfg.early_rejection, &pose_of);
+    let inv_n = 1.0 / n as f32;
+    let kept = best
+        .into_iter()
+        .map(|(bits, idx)| {
+            let pr = &pairs[idx as usize];
+            ScoredCandidate {
+                pose: pose_of(pr),
+                score: f32::from_bits(bits) * inv_n,
+                pair: (a[pr.0 as usize], pr.1),
+            }
+        })
+        .collect();
+    Ok(BranchResult {
+        kept,
+        n_valid,
+        rejected_early,
+    })
+}
+
+/// Every (reference, second) point pair of the branch as (index into `a`, index of the second
+/// point), skipping a point paired with itself and, when configured, degenerate pairs.
+fn candidate_pairs(prep: &Prepared, a: &[u32], b: &[u32], cfg: &BranchConfig) -> Vec<(u32, u32)> {
     let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(a.len() * b.len());
     for (ia, &ra) in a.iter().enumerate() {
         for &rb in b {
@@ -336,28 +379,23 @@ pub(crate) fn run_branch(
             pairs.push((ia as u32, rb));
         }
     }
-    let n_valid = pairs.len();
-    if n_valid == 0 {
-        return Err(SolverError::NoCandidates {
-            what: "point pairs",
-        });
-    }
-    let k = ((cfg.keep_fraction as f64 * n_valid as f64).floor() as usize).clamp(1, n_valid);
-    let pose_of = |&(ia, rb): &(u32, u32)| {
-        let ra = a[ia as usize] as usize;
-        let rb = rb as usize;
-        let (rgs, rgm) = &rg[ia as usize];
-        pair_pose_with(
-            rgs,
-            prep.scene_p[ra],
-            prep.scene_p[rb],
-            rgm,
-            prep.model_p[ra],
-            prep.model_p[rb],
-        )
-    };
+    pairs
+}
 
-    // Max-heap of the k best (sum bits, pair index); non-negative f32 order as their bits.
+/// The `k` candidates of least residual sum as (sum bits, pair index), ascending, and how many
+/// were rejected early. Sums are non-negative f32, so their bits order as the values.
+fn k_best<F>(
+    prep: &Prepared,
+    pairs: &[(u32, u32)],
+    k: usize,
+    early_rejection: bool,
+    pose_of: &F,
+) -> (Vec<(u32, u32)>, usize)
+where
+    F: Fn(&(u32, u32)) -> Pose32 + Sync,
+{
+    let n_valid = pairs.len();
+    // Max-heap of the k best.
     let heap: Mutex<BinaryHeap<(u32, u32)>> = Mutex::new(BinaryHeap::with_capacity(k + 1));
     let bound = AtomicU32::new(f32::INFINITY.to_bits());
     let rejected = AtomicUsize::new(0);
@@ -367,7 +405,7 @@ pub(crate) fn run_branch(
             let mut rej = 0usize;
             for &ci in chunk {
                 let pose = pose_of(&pairs[ci as usize]);
-                let bd = if cfg.early_rejection {
+                let bd = if early_rejection {
                     f32::from_bits(bound.load(Ordering::Relaxed))
                 } else {
                     f32::INFINITY
@@ -397,7 +435,7 @@ pub(crate) fn run_branch(
         });
     };
     let all: Vec<u32> = (0..n_valid as u32).collect();
-    if cfg.early_rejection && k < n_valid {
+    if early_rejection && k < n_valid {
         // Warm start for a tight bound: rank all candidates by their residual sum over the
         // first block of points, score the k most promising fully, then the rest with the
         // bound. The order only affects speed, never the kept set.
@@ -425,23 +463,7 @@ pub(crate) fn run_branch(
         .unwrap_or_else(|e| e.into_inner())
         .into_vec();
     best.sort_unstable();
-    let inv_n = 1.0 / n as f32;
-    let kept = best
-        .into_iter()
-        .map(|(bits, idx)| {
-            let pr = &pairs[idx as usize];
-            ScoredCandidate {
-                pose: pose_of(pr),
-                score: f32::from_bits(bits) * inv_n,
-                pair: (a[pr.0 as usize], pr.1),
-            }
-        })
-        .collect();
-    Ok(BranchResult {
-        kept,
-        n_valid,
-        rejected_early: rejected.into_inner(),
-    })
+    (best, rejected.into_inner())
 }
 
 /// One branch from raw correspondences: `scene[k] ↔ model[k]` (scene side in the scene frame,

@@ -254,6 +254,55 @@ pub fn fit(
     progress: &dyn Fn(TrainEvent),
     on_epoch: &mut dyn FnMut(&EpochRecord) -> Result<(), TrainError>,
 ) -> Result<TrainSummary, TrainError> {
+    check_config(cfg, data)?;
+    let run = Loop::new(cfg, data, progress)?;
+    let start = cfg.start_epoch.min(cfg.epochs);
+    let (mut model, mut hist) = run.open(start)?;
+    progress(TrainEvent::Start {
+        start_epoch: start,
+        epochs: cfg.epochs,
+        steps_per_epoch: run.steps,
+        train_instances: data.train_len(),
+        val_instances: run.val_instances,
+    });
+    let t_run = Instant::now();
+    let mut summary = TrainSummary {
+        start_epoch: start,
+        epochs: cfg.epochs,
+        ..TrainSummary::default()
+    };
+    let mut best = Best {
+        val: best_of(&hist.val_rows, run.steps),
+        epoch: None,
+    };
+    best.epoch = best.val.map(|b| b.epoch);
+    let mut step_seconds = 0.0;
+    for epoch in start..cfg.epochs {
+        let (m, counts) = run.train_epoch(model, &mut hist, epoch)?;
+        model = m;
+        step_seconds += counts.step_seconds;
+        summary.instances += counts.trained;
+        summary.skipped += counts.skipped;
+        summary.last_terms = hist.log_rows.last().map(|r| r.terms);
+        let val = run.finish_epoch(&model, &mut hist, &mut best, epoch, counts, on_epoch)?;
+        if val.is_some() {
+            summary.last_val = val;
+        }
+        summary.epochs_run += 1;
+    }
+    summary.best_epoch = best.epoch;
+    summary.best = best.val;
+    summary.seconds = t_run.elapsed().as_secs_f64();
+    summary.instances_per_s = if step_seconds > 0.0 {
+        summary.instances as f64 / step_seconds
+    } else {
+        0.0
+    };
+    Ok(summary)
+}
+
+/// Refuses a configuration or a data source the loop cannot run, and creates the run folder.
+fn check_config(cfg: &FitConfig, data: &dyn TrainData) -> Result<(), TrainError> {
     if cfg.epochs == 0 || cfg.batch == 0 || cfg.accum == 0 {
         return Err(TrainError::Config(
             "epochs, batch and accum must be positive".into(),
@@ -266,236 +315,323 @@ pub fn fit(
     std::fs::create_dir_all(&cfg.out).map_err(|source| TrainError::Io {
         path: cfg.out.clone(),
         source,
-    })?;
-    let cpu = Device::flex();
-    let ad = Device::flex().autodiff();
-    let (last_path, best_path) = (cfg.out.join(LAST_CKPT), cfg.out.join(BEST_CKPT));
-    let (log_path, val_path) = (cfg.out.join(LOG_CSV), cfg.out.join(VAL_CSV));
+    })
+}
 
-    let start = cfg.start_epoch.min(cfg.epochs);
-    let (mut model, mut optim, mut log_rows, mut val_rows): (BicoNet, ModuleOptimizer, _, _) =
-        if start > 0 {
-            let ck = load_checkpoint(&last_path, Some(&cfg.net), &ad)?;
-            // Re-wrap the stored Adam state in the reference Adam (ε = 1e-8).
-            let optim = match ck.optimizer {
-                Some(o) => {
-                    let bytes = o.into_bytes().map_err(ckpt_err(&last_path))?;
-                    adam().from_bytes(bytes).map_err(ckpt_err(&last_path))?
-                }
-                None => adam(),
-            };
-            (
-                ck.model,
-                optim,
-                logs::read_log(&log_path, start)?,
-                logs::read_val(&val_path, start)?,
-            )
-        } else {
-            let m = super::init::seeded_network(&cfg.net, cfg.seed, &cpu)
-                .to_device(&ad)
-                .train();
-            (m, adam(), Vec::new(), Vec::new())
+/// What the run has written so far besides the weights: the optimiser state and both logs.
+struct History {
+    optim: ModuleOptimizer,
+    log_rows: Vec<StepRow>,
+    val_rows: Vec<ValMetrics>,
+}
+
+/// The best epoch-end validation so far and its epoch.
+struct Best {
+    val: Option<ValMetrics>,
+    epoch: Option<usize>,
+}
+
+/// What one epoch's steps did.
+#[derive(Debug, Clone, Copy, Default)]
+struct EpochCounts {
+    trained: usize,
+    skipped: usize,
+    step_seconds: f64,
+}
+
+/// The fixed parts of a run: its configuration, data, schedule, validation set and files.
+struct Loop<'a> {
+    cfg: &'a FitConfig,
+    data: &'a dyn TrainData,
+    progress: &'a dyn Fn(TrainEvent),
+    /// Optimiser steps per epoch.
+    steps: usize,
+    schedule: LrSchedule,
+    val_set: ValSet,
+    val_instances: usize,
+    cpu: Device,
+    ad: Device,
+    last_path: PathBuf,
+    best_path: PathBuf,
+    log_path: PathBuf,
+    val_path: PathBuf,
+}
+
+impl<'a> Loop<'a> {
+    /// Builds the schedule and loads the validation set (once for the whole run).
+    fn new(
+        cfg: &'a FitConfig,
+        data: &'a dyn TrainData,
+        progress: &'a dyn Fn(TrainEvent),
+    ) -> Result<Self, TrainError> {
+        let per_step = cfg.batch * cfg.accum;
+        let steps = data.train_len().div_ceil(per_step);
+        let schedule = LrSchedule {
+            base: cfg.base_lr,
+            warmup_steps: cfg.warmup_steps,
+            kind: cfg.schedule,
+            steps_per_epoch: steps,
+            epochs: cfg.epochs,
         };
-
-    let per_step = cfg.batch * cfg.accum;
-    let steps = data.train_len().div_ceil(per_step);
-    let schedule = LrSchedule {
-        base: cfg.base_lr,
-        warmup_steps: cfg.warmup_steps,
-        kind: cfg.schedule,
-        steps_per_epoch: steps,
-        epochs: cfg.epochs,
-    };
-    schedule.validate().map_err(TrainError::Config)?;
-    let val_idx = val_indices(data.val_len(), cfg.max_val);
-    let val_set = load_val(data, &val_idx, cfg.batch)?;
-    progress(TrainEvent::Start {
-        start_epoch: start,
-        epochs: cfg.epochs,
-        steps_per_epoch: steps,
-        train_instances: data.train_len(),
-        val_instances: val_idx.len(),
-    });
-    let t_run = Instant::now();
-    let mut summary = TrainSummary {
-        start_epoch: start,
-        epochs: cfg.epochs,
-        ..TrainSummary::default()
-    };
-    let mut best = best_of(&val_rows, steps);
-    let mut best_epoch = best.map(|b| b.epoch);
-    let mut step_seconds = 0.0;
-
-    let run_validation = |model: &BicoNet, epoch: usize, global: usize| {
-        let eval = model.valid().to_device(&cpu);
-        let r = validate(&eval, &val_set, epoch, cfg.val_full, cfg.seed, &cpu);
-        r.map(|mut v| {
-            v.step = global;
-            (v, eval)
+        schedule.validate().map_err(TrainError::Config)?;
+        let val_idx = val_indices(data.val_len(), cfg.max_val);
+        let val_set = load_val(data, &val_idx, cfg.batch)?;
+        Ok(Self {
+            cfg,
+            data,
+            progress,
+            steps,
+            schedule,
+            val_set,
+            val_instances: val_idx.len(),
+            cpu: Device::flex(),
+            ad: Device::flex().autodiff(),
+            last_path: cfg.out.join(LAST_CKPT),
+            best_path: cfg.out.join(BEST_CKPT),
+            log_path: cfg.out.join(LOG_CSV),
+            val_path: cfg.out.join(VAL_CSV),
         })
-    };
-    for epoch in start..cfg.epochs {
-        let order = epoch_order(data.train_len(), cfg.seed, epoch);
-        let mut skipped = 0usize;
-        let mut trained = 0usize;
-        // The next step's instances load on another thread while this step trains (loading
-        // is a function of the seed alone, so the overlap never changes a result).
-        let chunks: Vec<&[usize]> = order.chunks(per_step).collect();
+    }
+
+    /// The seeded initial network and a fresh Adam, or, resuming after `start` epochs, the
+    /// weights, Adam state and logs of `last.ckpt`.
+    fn open(&self, start: usize) -> Result<(BicoNet, History), TrainError> {
+        if start == 0 {
+            let m = super::init::seeded_network(&self.cfg.net, self.cfg.seed, &self.cpu)
+                .to_device(&self.ad)
+                .train();
+            let hist = History {
+                optim: adam(),
+                log_rows: Vec::new(),
+                val_rows: Vec::new(),
+            };
+            return Ok((m, hist));
+        }
+        let ck = load_checkpoint(&self.last_path, Some(&self.cfg.net), &self.ad)?;
+        // Re-wrap the stored Adam state in the reference Adam (ε = 1e-8).
+        let optim = match ck.optimizer {
+            Some(o) => {
+                let bytes = o.into_bytes().map_err(ckpt_err(&self.last_path))?;
+                adam()
+                    .from_bytes(bytes)
+                    .map_err(ckpt_err(&self.last_path))?
+            }
+            None => adam(),
+        };
+        let hist = History {
+            optim,
+            log_rows: logs::read_log(&self.log_path, start)?,
+            val_rows: logs::read_val(&self.val_path, start)?,
+        };
+        Ok((ck.model, hist))
+    }
+
+    /// Validates `model` after `global` steps; returns the metrics (step set) and the
+    /// inference copy of the weights.
+    fn validate_at(
+        &self,
+        model: &BicoNet,
+        epoch: usize,
+        global: usize,
+    ) -> Result<(ValMetrics, BicoNet), TrainError> {
+        let eval = model.valid().to_device(&self.cpu);
+        let mut v = validate(
+            &eval,
+            &self.val_set,
+            epoch,
+            self.cfg.val_full,
+            self.cfg.seed,
+            &self.cpu,
+        )?;
+        v.step = global;
+        Ok((v, eval))
+    }
+
+    /// Writes both logs as they stand.
+    fn write_logs(&self, hist: &History) -> Result<(), TrainError> {
+        logs::write(&self.log_path, &logs::log_csv(&hist.log_rows))?;
+        logs::write(&self.val_path, &logs::val_csv(&hist.val_rows))
+    }
+
+    /// The steps of one epoch. The next step's instances load on another thread while this
+    /// step trains (loading is a function of the seed alone, so the overlap never changes a
+    /// result). The model moves through each step and comes back at the end.
+    fn train_epoch(
+        &self,
+        model: BicoNet,
+        hist: &mut History,
+        epoch: usize,
+    ) -> Result<(BicoNet, EpochCounts), TrainError> {
+        let cfg = self.cfg;
+        let order = epoch_order(self.data.train_len(), cfg.seed, epoch);
+        let chunks: Vec<&[usize]> = order.chunks(cfg.batch * cfg.accum).collect();
+        let data = self.data;
         let load = |c: &[usize]| {
             load_all(c, |i| {
                 data.train_item(i, mix(cfg.seed, epoch as u64 + 1, i as u64))
             })
         };
         let load = &load;
-        // The model moves through each step; it lives in this slot while the scope runs.
-        let mut slot = Some(model);
-        let epoch_result: Result<(), TrainError> = std::thread::scope(|sc| {
+        std::thread::scope(|sc| {
+            let mut model = model;
+            let mut counts = EpochCounts::default();
             let mut pending = chunks.first().map(|&c| sc.spawn(move || load(c)));
             for step in 0..chunks.len() {
-                let global = epoch * steps + step;
-                let lr = schedule.rate(global);
                 let loaded = match pending.take() {
                     Some(h) => h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
                     None => load(chunks[step]),
                 };
                 pending = chunks.get(step + 1).map(|&c| sc.spawn(move || load(c)));
                 let (items, sk) = loaded?;
-                skipped += sk;
+                counts.skipped += sk;
                 if items.is_empty() {
                     continue;
                 }
-                let groups = group_by_size(&items, cfg.batch);
-                let micro = micro_batches(&items, &groups, epoch, cfg.sym_rule);
-                ad.seed(mix(cfg.seed, epoch as u64 + 1, 0xD0_0000 + step as u64));
-                let t0 = Instant::now();
-                let Some(current) = slot.take() else {
-                    return Err(TrainError::Config(
-                        "internal: the model left its slot".into(),
-                    ));
-                };
-                let (m, r) =
-                    train_step_accumulated(current, &mut optim, &micro, lr, cfg.sym_rule, &ad);
-                slot = Some(m);
-                let labels = |g: usize| -> Vec<String> {
-                    groups
-                        .get(g)
-                        .map(|g| g.iter().map(|&i| items[i].label.clone()).collect())
-                        .unwrap_or_default()
-                };
-                let terms = match r {
-                    Ok(t) => t,
-                    Err(StepError::NonFinite { index, terms }) => {
-                        logs::write(&log_path, &logs::log_csv(&log_rows))?;
-                        return Err(TrainError::NonFinite {
-                            epoch,
-                            step,
-                            instances: labels(index),
-                            terms,
-                        });
-                    }
-                    Err(StepError::Batch(source)) => {
-                        return Err(TrainError::Batch {
-                            instances: items.iter().map(|i| i.label.clone()).collect(),
-                            source,
-                        })
-                    }
-                    Err(StepError::Empty) => continue,
-                };
-                let dt = t0.elapsed().as_secs_f64();
-                step_seconds += dt;
-                let weights: Vec<usize> = micro.iter().map(|b| b.batch).collect();
-                let row = StepRow {
-                    epoch,
-                    batch: step,
-                    step: global,
-                    terms: weighted_mean(&terms, &weights),
-                    lr,
-                    seconds: dt,
-                    instances: items.len(),
-                };
-                log_rows.push(row);
-                trained += items.len();
-                progress(TrainEvent::Step {
+                let (m, row) = self.train_step(model, hist, &items, epoch, step)?;
+                model = m;
+                let Some(row) = row else { continue };
+                counts.step_seconds += row.seconds;
+                counts.trained += items.len();
+                hist.log_rows.push(row);
+                (self.progress)(TrainEvent::Step {
                     epoch,
                     step,
-                    steps,
+                    steps: self.steps,
                     instances: items.len(),
                     terms: row.terms,
-                    lr,
+                    lr: row.lr,
                 });
-                // A mid-epoch validation point (the epoch's end has its own).
-                let done = global + 1;
-                if cfg.val_every > 0
-                    && !val_set.batches.is_empty()
-                    && done.is_multiple_of(cfg.val_every)
-                    && step + 1 < steps
-                {
-                    if let Some(m) = slot.as_ref() {
-                        let (v, _) = run_validation(m, epoch, done)?;
-                        val_rows.push(v);
-                        progress(TrainEvent::Validation { val: v });
-                        // Both logs so far, so a long epoch can be watched; a resume keeps
-                        // only the rows of completed epochs (`logs::read_log`).
-                        logs::write(&log_path, &logs::log_csv(&log_rows))?;
-                        logs::write(&val_path, &logs::val_csv(&val_rows))?;
-                    }
-                }
+                self.mid_epoch_validation(&model, hist, epoch, step)?;
             }
-            Ok(())
-        });
-        epoch_result?;
-        model = slot
-            .take()
-            .ok_or_else(|| TrainError::Config("internal: the model left its slot".into()))?;
-        summary.instances += trained;
-        summary.skipped += skipped;
-        summary.last_terms = log_rows.last().map(|r| r.terms);
+            Ok((model, counts))
+        })
+    }
 
-        let (val, eval) = if val_set.batches.is_empty() && val_set.skipped == 0 {
-            (None, model.valid().to_device(&cpu))
+    /// One optimiser step on the loaded instances: their micro-batches, the step's seed for
+    /// burn's RNG, the accumulated step, and its log row (`None` when no micro-batch could be
+    /// formed). A non-finite loss writes the log so far and names the micro-batch's instances.
+    fn train_step(
+        &self,
+        model: BicoNet,
+        hist: &mut History,
+        items: &[Item],
+        epoch: usize,
+        step: usize,
+    ) -> Result<(BicoNet, Option<StepRow>), TrainError> {
+        let cfg = self.cfg;
+        let global = epoch * self.steps + step;
+        let lr = self.schedule.rate(global);
+        let groups = group_by_size(items, cfg.batch);
+        let micro = micro_batches(items, &groups, epoch, cfg.sym_rule);
+        self.ad
+            .seed(mix(cfg.seed, epoch as u64 + 1, 0xD0_0000 + step as u64));
+        let t0 = Instant::now();
+        let (model, r) =
+            train_step_accumulated(model, &mut hist.optim, &micro, lr, cfg.sym_rule, &self.ad);
+        let terms = match r {
+            Ok(t) => t,
+            Err(StepError::NonFinite { index, terms }) => {
+                logs::write(&self.log_path, &logs::log_csv(&hist.log_rows))?;
+                let instances = groups
+                    .get(index)
+                    .map(|g| g.iter().map(|&i| items[i].label.clone()).collect())
+                    .unwrap_or_default();
+                return Err(TrainError::NonFinite {
+                    epoch,
+                    step,
+                    instances,
+                    terms,
+                });
+            }
+            Err(StepError::Batch(source)) => {
+                return Err(TrainError::Batch {
+                    instances: items.iter().map(|i| i.label.clone()).collect(),
+                    source,
+                })
+            }
+            Err(StepError::Empty) => return Ok((model, None)),
+        };
+        let weights: Vec<usize> = micro.iter().map(|b| b.batch).collect();
+        let row = StepRow {
+            epoch,
+            batch: step,
+            step: global,
+            terms: weighted_mean(&terms, &weights),
+            lr,
+            seconds: t0.elapsed().as_secs_f64(),
+            instances: items.len(),
+        };
+        Ok((model, Some(row)))
+    }
+
+    /// A mid-epoch validation point every `val_every` steps (the epoch's end has its own),
+    /// with both logs written so a long epoch can be watched; a resume keeps only the rows of
+    /// completed epochs (`logs::read_log`).
+    fn mid_epoch_validation(
+        &self,
+        model: &BicoNet,
+        hist: &mut History,
+        epoch: usize,
+        step: usize,
+    ) -> Result<(), TrainError> {
+        let done = epoch * self.steps + step + 1;
+        let every = self.cfg.val_every;
+        if every == 0
+            || self.val_set.batches.is_empty()
+            || !done.is_multiple_of(every)
+            || step + 1 >= self.steps
+        {
+            return Ok(());
+        }
+        let (v, _) = self.validate_at(model, epoch, done)?;
+        hist.val_rows.push(v);
+        (self.progress)(TrainEvent::Validation { val: v });
+        self.write_logs(hist)
+    }
+
+    /// The epoch's end: validation, the best and last checkpoints, both logs, the hook and
+    /// the progress event. Returns the epoch's validation (`None` without validation data).
+    fn finish_epoch(
+        &self,
+        model: &BicoNet,
+        hist: &mut History,
+        best: &mut Best,
+        epoch: usize,
+        counts: EpochCounts,
+        on_epoch: &mut dyn FnMut(&EpochRecord) -> Result<(), TrainError>,
+    ) -> Result<Option<ValMetrics>, TrainError> {
+        let (val, eval) = if self.val_set.batches.is_empty() && self.val_set.skipped == 0 {
+            (None, model.valid().to_device(&self.cpu))
         } else {
-            let (v, eval) = run_validation(&model, epoch, (epoch + 1) * steps)?;
+            let (v, eval) = self.validate_at(model, epoch, (epoch + 1) * self.steps)?;
             (Some(v), eval)
         };
-        let is_best = match (val, best) {
-            (None, _) => true,
+        let is_best = match (val, best.val) {
             (Some(v), Some(b)) => v.better_than(&b),
-            (Some(_), None) => true,
+            _ => true,
         };
         if let Some(v) = val {
-            val_rows.push(v);
-            summary.last_val = Some(v);
+            hist.val_rows.push(v);
         }
         if is_best {
-            best = val;
-            best_epoch = Some(epoch);
-            save_checkpoint(&best_path, &eval, None)?;
+            best.val = val;
+            best.epoch = Some(epoch);
+            save_checkpoint(&self.best_path, &eval, None)?;
         }
-        save_checkpoint(&last_path, &eval, Some(&optim))?;
-        logs::write(&log_path, &logs::log_csv(&log_rows))?;
-        logs::write(&val_path, &logs::val_csv(&val_rows))?;
-        let record = EpochRecord {
+        save_checkpoint(&self.last_path, &eval, Some(&hist.optim))?;
+        self.write_logs(hist)?;
+        on_epoch(&EpochRecord {
             completed: epoch + 1,
-            best_epoch,
-            best,
-        };
-        on_epoch(&record)?;
-        progress(TrainEvent::EpochEnd {
+            best_epoch: best.epoch,
+            best: best.val,
+        })?;
+        (self.progress)(TrainEvent::EpochEnd {
             epoch,
-            instances: trained,
-            skipped,
+            instances: counts.trained,
+            skipped: counts.skipped,
             val,
             best: is_best,
         });
-        summary.epochs_run += 1;
+        Ok(val)
     }
-    summary.best_epoch = best_epoch;
-    summary.best = best;
-    summary.seconds = t_run.elapsed().as_secs_f64();
-    summary.instances_per_s = if step_seconds > 0.0 {
-        summary.instances as f64 / step_seconds
-    } else {
-        0.0
-    };
-    Ok(summary)
 }
