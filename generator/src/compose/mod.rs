@@ -504,58 +504,10 @@ impl Composer {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let cfg = &self.cfg;
-        let n_inst = rng.random_range(cfg.instances[0]..=cfg.instances[1]).max(1);
-        let n_dis = rng.random_range(cfg.distractors[0]..=cfg.distractors[1]);
-        let mut obstacles = self.static_obstacles();
-        let mut world: Vec<(usize, DQuat, DVec3, Role, Option<u32>)> = Vec::new();
-        // Instances up to the range's lower bound must find a place; one beyond it that finds
-        // none is left out (the frame still has a count inside the requested range).
-        let required = cfg.instances[0].max(1);
-        let mut placed_instances = 0;
-        for i in 0..n_inst {
-            let k = rng.random_range(0..self.objects.len());
-            let body = &self.objects[k];
-            let Some((q, t)) = self.place(body, &obstacles, &mut rng) else {
-                if i >= required {
-                    tracing::debug!(
-                        "instance {i} (obj_id {:?}) found no free place and is left out",
-                        body.obj_id
-                    );
-                    continue;
-                }
-                return Err(ComposeError::PlacementFailed {
-                    instance: i,
-                    obj_id: body.obj_id.unwrap_or(0),
-                    attempts: PLACE_TRIES,
-                });
-            };
-            placed_instances += 1;
-            obstacles.push(Obstacle {
-                shape: &body.hull.shape,
-                pose: parry_pose(q, t),
-                centre: q * body.hull.centre + t,
-                radius: body.hull.radius,
-            });
-            world.push((k, q, t, Role::Target, body.obj_id));
-        }
-        let n_inst = placed_instances;
-        for _ in 0..n_dis {
-            let k = rng.random_range(0..self.distractors.len());
-            let body = &self.distractors[k];
-            // A distractor that finds no place is left out (it is clutter, not data).
-            if let Some((q, t)) = self.place(body, &obstacles, &mut rng) {
-                obstacles.push(Obstacle {
-                    shape: &body.hull.shape,
-                    pose: parry_pose(q, t),
-                    centre: q * body.hull.centre + t,
-                    radius: body.hull.radius,
-                });
-                world.push((self.first_distractor() + k, q, t, Role::Distractor, None));
-            }
-        }
+        let (world, n_inst, obstacles) = self.place_bodies(&mut rng)?;
         // The point of interest: the occlusion target, or the annotated instances' mean.
         let seeded_target = visib_range.map(|_| rng.random_range(0..n_inst));
-        let centre_of = |w: &(usize, DQuat, DVec3, Role, Option<u32>)| {
+        let centre_of = |w: &WorldBody| {
             let b = self.body(w.0).expect("placed bodies exist");
             w.1 * b.hull.centre + w.2
         };
@@ -571,28 +523,7 @@ impl Composer {
                 (rng.random::<f64>() * 2.0 - 1.0) * j,
             );
         let cam_w2c = sample_camera(&cfg.camera, poi, &mut rng);
-        let l = &cfg.lighting;
-        let n_lights = rng.random_range(l.lights[0]..=l.lights[1]);
-        let lights = (0..n_lights)
-            .map(|_| {
-                let d = uniform(&mut rng, l.distance_m);
-                let el = uniform(&mut rng, l.elevation_deg).to_radians();
-                let az = rng.random::<f64>() * std::f64::consts::TAU;
-                let p = poi + DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * d;
-                let mut colour = [0f32; 3];
-                for c in &mut colour {
-                    *c = (1.0 - rng.random::<f64>() * l.colour_jitter) as f32;
-                }
-                Light::Point {
-                    position: cam_w2c.apply(p).as_vec3(),
-                    colour,
-                    intensity: uniform(&mut rng, l.intensity) as f32,
-                }
-            })
-            .collect();
-        let ambient = uniform(&mut rng, l.ambient) as f32;
-        let specular = uniform(&mut rng, l.specular) as f32;
-        let shininess = uniform(&mut rng, l.shininess) as f32;
+        let lighting = sample_lighting(&cfg.lighting, poi, &cam_w2c, &mut rng);
         let bg = &cfg.background;
         let mut background = [0u8; 3];
         for (i, b) in background.iter_mut().enumerate() {
@@ -608,24 +539,13 @@ impl Composer {
                 obj_id,
             })
             .collect();
-        let mut support = Vec::new();
-        if !self.supports.is_empty() {
-            let v = rng.random_range(0..self.supports.len());
-            support.push(Placed {
-                mesh_index: self.first_support() + v,
-                pose: cam_w2c,
-                role: Role::Support,
-                obj_id: None,
-            });
-        }
-        if self.walls.is_some() {
-            support.push(Placed {
-                mesh_index: self.wall_index(),
-                pose: cam_w2c,
-                role: Role::Support,
-                obj_id: None,
-            });
-        }
+        let support = self.support_bodies(&cam_w2c, &mut rng);
+        let Lighting {
+            lights,
+            ambient,
+            specular,
+            shininess,
+        } = lighting;
         let mut scene = ComposedScene {
             placed: Vec::new(),
             cam_w2c,
@@ -654,6 +574,133 @@ impl Composer {
             scene.placed = placed;
         }
         Ok(scene)
+    }
+
+    /// Places the annotated instances, then the distractors, each avoiding those before it
+    /// and the static obstacles. Returns the placed bodies (instances first), how many of them
+    /// are instances, and the obstacles (for the occlusion targeting). Instances up to the
+    /// configured lower bound must find a place; one beyond it that finds none is left out, as
+    /// is a distractor that finds none (it is clutter, not data).
+    fn place_bodies(
+        &self,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(Vec<WorldBody>, usize, Vec<Obstacle<'_>>), ComposeError> {
+        let cfg = &self.cfg;
+        let n_inst = rng.random_range(cfg.instances[0]..=cfg.instances[1]).max(1);
+        let n_dis = rng.random_range(cfg.distractors[0]..=cfg.distractors[1]);
+        let mut obstacles = self.static_obstacles();
+        let mut world: Vec<WorldBody> = Vec::new();
+        let required = cfg.instances[0].max(1);
+        let mut placed_instances = 0;
+        for i in 0..n_inst {
+            let k = rng.random_range(0..self.objects.len());
+            let body = &self.objects[k];
+            let Some((q, t)) = self.place(body, &obstacles, rng) else {
+                if i >= required {
+                    tracing::debug!(
+                        "instance {i} (obj_id {:?}) found no free place and is left out",
+                        body.obj_id
+                    );
+                    continue;
+                }
+                return Err(ComposeError::PlacementFailed {
+                    instance: i,
+                    obj_id: body.obj_id.unwrap_or(0),
+                    attempts: PLACE_TRIES,
+                });
+            };
+            placed_instances += 1;
+            obstacles.push(Obstacle {
+                shape: &body.hull.shape,
+                pose: parry_pose(q, t),
+                centre: q * body.hull.centre + t,
+                radius: body.hull.radius,
+            });
+            world.push((k, q, t, Role::Target, body.obj_id));
+        }
+        for _ in 0..n_dis {
+            let k = rng.random_range(0..self.distractors.len());
+            let body = &self.distractors[k];
+            if let Some((q, t)) = self.place(body, &obstacles, rng) {
+                obstacles.push(Obstacle {
+                    shape: &body.hull.shape,
+                    pose: parry_pose(q, t),
+                    centre: q * body.hull.centre + t,
+                    radius: body.hull.radius,
+                });
+                world.push((self.first_distractor() + k, q, t, Role::Distractor, None));
+            }
+        }
+        Ok((world, placed_instances, obstacles))
+    }
+
+    /// The support surfaces in the camera frame: one of the table or bin-floor variants (drawn
+    /// from `rng`) and the bin walls, if any.
+    fn support_bodies(&self, cam_w2c: &Pose, rng: &mut ChaCha8Rng) -> Vec<Placed> {
+        let mut support = Vec::new();
+        if !self.supports.is_empty() {
+            let v = rng.random_range(0..self.supports.len());
+            support.push(Placed {
+                mesh_index: self.first_support() + v,
+                pose: *cam_w2c,
+                role: Role::Support,
+                obj_id: None,
+            });
+        }
+        if self.walls.is_some() {
+            support.push(Placed {
+                mesh_index: self.wall_index(),
+                pose: *cam_w2c,
+                role: Role::Support,
+                obj_id: None,
+            });
+        }
+        support
+    }
+}
+
+/// A placed body in the world: mesh index, rotation, translation, role and object id.
+type WorldBody = (usize, DQuat, DVec3, Role, Option<u32>);
+
+/// A frame's sampled lighting, lights in the camera frame.
+struct Lighting {
+    lights: Vec<Light>,
+    ambient: f32,
+    specular: f32,
+    shininess: f32,
+}
+
+/// Point lights around `poi` (distance, elevation, azimuth, colour jitter and intensity from
+/// the configured ranges), then the ambient level and the specular terms.
+fn sample_lighting(
+    l: &LightingRanges,
+    poi: DVec3,
+    cam_w2c: &Pose,
+    rng: &mut ChaCha8Rng,
+) -> Lighting {
+    let n_lights = rng.random_range(l.lights[0]..=l.lights[1]);
+    let lights = (0..n_lights)
+        .map(|_| {
+            let d = uniform(rng, l.distance_m);
+            let el = uniform(rng, l.elevation_deg).to_radians();
+            let az = rng.random::<f64>() * std::f64::consts::TAU;
+            let p = poi + DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * d;
+            let mut colour = [0f32; 3];
+            for c in &mut colour {
+                *c = (1.0 - rng.random::<f64>() * l.colour_jitter) as f32;
+            }
+            Light::Point {
+                position: cam_w2c.apply(p).as_vec3(),
+                colour,
+                intensity: uniform(rng, l.intensity) as f32,
+            }
+        })
+        .collect();
+    Lighting {
+        lights,
+        ambient: uniform(rng, l.ambient) as f32,
+        specular: uniform(rng, l.specular) as f32,
+        shininess: uniform(rng, l.shininess) as f32,
     }
 }
 
