@@ -698,6 +698,10 @@ pub struct TrainArgs {
     /// At most this many validation instances per epoch (0 = all).
     #[arg(long, default_value_t = 64)]
     pub max_val: usize,
+    /// Parts each batch is split into, whose forward and backward passes run on parallel
+    /// threads (another count changes results in float rounding only).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub threads: u64,
     /// Turn off training augmentation.
     #[arg(long)]
     pub no_augment: bool,

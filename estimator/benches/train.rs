@@ -82,6 +82,7 @@ fn bench_fit_epoch(cfg: &BicoNetConfig) {
         epochs: 1,
         batch: 8,
         accum: 1,
+        threads: 2,
         seed: 1,
         base_lr: BASE_LR,
         warmup_steps: 0,

@@ -28,6 +28,7 @@ pub fn config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
         CropArg::Side(s) => Some(s),
     };
     c.max_val = a.max_val;
+    c.threads = a.threads as usize;
     c.augment = !a.no_augment;
     c.base_lr = a.lr;
     c.warmup_steps = a.warmup_steps;

@@ -57,6 +57,7 @@ pub fn train_with(
     cfg.sym_rule = s.train.sym_rule;
     cfg.val_every = s.train.val_every;
     cfg.max_val = s.train.max_val;
+    cfg.threads = s.train.threads;
     let bar = indicatif::ProgressBar::hidden();
     let progress = crate::commands::train::train_progress(&bar);
     let summary = train_network(&cfg, &progress)

@@ -329,6 +329,10 @@ pub struct TrainSettings {
     /// Validation instances per validation point (evenly spread; 0 = all).
     #[serde(default = "default_max_val")]
     pub max_val: usize,
+    /// Parts each batch is split into, trained on parallel threads (default 2, the machine's
+    /// cores; another count changes results in float rounding only).
+    #[serde(default = "default_threads")]
+    pub threads: usize,
     /// Scene and model points per instance, N = M (and K = N/2 loss points); default: the
     /// network configuration's (500 for `small`, 1000 for `paper`).
     #[serde(default)]
@@ -355,6 +359,9 @@ fn default_val_every() -> usize {
 }
 fn default_max_val() -> usize {
     64
+}
+fn default_threads() -> usize {
+    2
 }
 
 fn default_config() -> String {
@@ -726,6 +733,9 @@ impl StudyRecipe {
                 "train.crop",
                 format!("{} is outside 16..512 pixels", self.train.crop),
             );
+        }
+        if self.train.threads == 0 {
+            return bad("train.threads", "must be at least 1".into());
         }
         if self.train.batch == 0 {
             return bad("train.batch", "must be at least 1".into());

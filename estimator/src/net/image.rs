@@ -17,6 +17,9 @@ use burn::tensor::{
     ops::{InterpolateMode, InterpolateOptions},
 };
 
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
 use super::config::{ImageConfig, InputScale};
 use super::resample;
 use crate::sample::{IMAGENET_MEAN, IMAGENET_STD};
@@ -49,7 +52,9 @@ fn resnet_conv(
 }
 
 /// Channel-wise dropout (PyTorch's Dropout2d): whole feature maps are zeroed with probability
-/// `prob` and the rest scaled by 1/(1−prob). Active only on an autodiff device.
+/// `prob` and the rest scaled by 1/(1−prob). Active only on an autodiff device. With a seed the
+/// mask is drawn on the host from ChaCha8 (so micro-batches trained on separate threads draw
+/// reproducible masks); without one from the device's global RNG.
 #[derive(Module, Debug)]
 pub struct Dropout2d {
     /// Drop probability; 0 disables the layer.
@@ -59,12 +64,26 @@ pub struct Dropout2d {
 impl Dropout2d {
     /// Applies the dropout to [B, C, H, W].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.forward_seeded(x, None)
+    }
+
+    /// Applies the dropout to [B, C, H, W], the mask from `seed` when given.
+    pub fn forward_seeded(&self, x: Tensor<4>, seed: Option<u64>) -> Tensor<4> {
         if self.prob <= 0.0 || !x.device().is_autodiff() {
             return x;
         }
         let [b, c, _, _] = x.dims();
         let keep = 1.0 - self.prob;
-        let mask = Tensor::<4>::random([b, c, 1, 1], Distribution::Bernoulli(keep), &x.device());
+        let mask = match seed {
+            Some(seed) => {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let v: Vec<f32> = (0..b * c)
+                    .map(|_| f32::from(u8::from(rng.random::<f64>() < keep)))
+                    .collect();
+                Tensor::<4>::from_data(TensorData::new(v, [b, c, 1, 1]), &x.device())
+            }
+            None => Tensor::<4>::random([b, c, 1, 1], Distribution::Bernoulli(keep), &x.device()),
+        };
         x * mask.mul_scalar(1.0 / keep)
     }
 }
@@ -363,8 +382,13 @@ impl ImageBranch {
     /// Forward: `img` [B, 3, H, W] (the crop normalised as in
     /// [`crate::sample::normalise`]), H and W multiples of 8 → [B, emb_dim, H, W].
     pub fn forward(&self, img: Tensor<4>) -> Tensor<4> {
+        self.forward_seeded(img, None)
+    }
+
+    /// [`ImageBranch::forward`] with the dropout masks drawn from `dropout_seed` when given.
+    pub fn forward_seeded(&self, img: Tensor<4>, dropout_seed: Option<u64>) -> Tensor<4> {
         let f = self.trunk.forward(self.scale_input(img));
-        self.decode(self.psp.forward(f))
+        self.decode_seeded(self.psp.forward(f), dropout_seed)
     }
 
     /// The crop as the first convolution sees it: unchanged for [`InputScale::Unit`]; for
@@ -386,11 +410,17 @@ impl ImageBranch {
     /// The decoder: dropout, three ×2 up blocks and the final 1×1 conv, from the PSP output
     /// [B, psp_out, H/8, W/8] → [B, emb_dim, H, W].
     pub fn decode(&self, p: Tensor<4>) -> Tensor<4> {
-        let p = self.drop_1.forward(p);
+        self.decode_seeded(p, None)
+    }
+
+    /// [`ImageBranch::decode`] with the three dropout masks drawn from `seed` when given.
+    fn decode_seeded(&self, p: Tensor<4>, seed: Option<u64>) -> Tensor<4> {
+        let nth = |k: u64| seed.map(|s| s ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let p = self.drop_1.forward_seeded(p, nth(1));
         let p = self.up_1.forward(p);
-        let p = self.drop_2.forward(p);
+        let p = self.drop_2.forward_seeded(p, nth(2));
         let p = self.up_2.forward(p);
-        let p = self.drop_2.forward(p);
+        let p = self.drop_2.forward_seeded(p, nth(3));
         let p = self.up_3.forward(p);
         let e = self.final_conv.forward(p);
         if self.emb_norm {

@@ -416,6 +416,64 @@ fn overfits_one_batch() {
 }
 
 #[test]
+fn a_batch_split_over_threads_steps_like_the_whole_batch() {
+    // Two one-instance parts weighted 1/2 each, run on two threads, must move the parameters
+    // as the stacked batch of two does (up to float rounding); with seeded dropout the threads
+    // must not change a bit against running the same parts one after the other.
+    use crate::train::step::{train_step_planned, StepPlan};
+    let device = Device::flex().autodiff();
+    let eval = Device::flex();
+    let step = |model: &BicoNet, micro: &[Batch], plan: StepPlan| {
+        let (m, r) = train_step_planned(
+            model.clone(),
+            &mut adam(),
+            micro,
+            1e-3,
+            SymRule::Nearest,
+            &device,
+            &plan,
+        );
+        assert_eq!(r.unwrap().len(), micro.len());
+        m
+    };
+    let plan = |weights: Vec<f32>, dropout_seed: Option<u64>, parallel: bool| StepPlan {
+        weights,
+        dropout_seed,
+        parallel,
+    };
+    let mut c = tiny();
+    c.image.dropout = false;
+    let (b1, b2) = (tiny_batch(&c, 1, 6), tiny_batch(&c, 1, 7));
+    let whole = crate::train::data::stack(&[&b1, &b2]).unwrap();
+    let parts = [b1, b2];
+    let out = |m: &BicoNet| host(run(&m.valid().to_device(&eval), &whole, &eval).pose_trans);
+
+    let model = BicoNet::new(&c, &device);
+    let o0 = out(&model);
+    let ow = out(&step(
+        &model,
+        std::slice::from_ref(&whole),
+        plan(vec![], None, false),
+    ));
+    let os = out(&step(&model, &parts, plan(vec![0.5, 0.5], None, true)));
+    let moved: f32 = o0.iter().zip(&ow).map(|(a, b)| (a - b).abs()).sum();
+    let diff: f32 = ow.iter().zip(&os).map(|(a, b)| (a - b).abs()).sum();
+    assert!(moved > 1e-4, "the step did not change the outputs");
+    assert!(
+        diff < 1e-3 * moved,
+        "split step differs: {diff} vs moved {moved}"
+    );
+
+    c.image.dropout = true;
+    let model = BicoNet::new(&c, &device);
+    let par = out(&step(&model, &parts, plan(vec![0.5, 0.5], Some(3), true)));
+    let seq = out(&step(&model, &parts, plan(vec![0.5, 0.5], Some(3), false)));
+    let other = out(&step(&model, &parts, plan(vec![0.5, 0.5], Some(4), false)));
+    assert_eq!(par, seq, "threads changed the result");
+    assert_ne!(seq, other, "the dropout seed had no effect");
+}
+
+#[test]
 fn accumulated_duplicate_batches_step_like_one() {
     // Adam's first step is invariant to the gradient's scale, so summing the gradients of the
     // same batch twice must move the parameters as one batch does.

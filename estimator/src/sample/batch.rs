@@ -80,6 +80,8 @@ pub struct BatchInputs {
     pub model_rgb: Tensor<3>,
     /// [B].
     pub classes: Tensor<1, Int>,
+    /// Seed of the image branch's dropout masks in training (`None`: the device's RNG).
+    pub dropout_seed: Option<u64>,
 }
 
 /// The host vectors the network reads, with their sizes: those of a [`Batch`] or of one
@@ -159,6 +161,7 @@ impl HostInputs<'_> {
                 TensorData::new(self.classes.to_vec(), [b]),
                 device,
             ),
+            dropout_seed: None,
         }
     }
 }

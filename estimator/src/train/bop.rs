@@ -72,6 +72,9 @@ pub struct TrainConfig {
     pub batch: usize,
     /// Micro-batches per Adam step (default 1).
     pub accum: usize,
+    /// Parts each micro-batch is split into, trained on parallel threads (default 2; see
+    /// [`FitConfig::threads`]); another count changes results in float rounding only.
+    pub threads: usize,
     /// Seed of everything random (default 0).
     pub seed: u64,
     /// Training split (default `train_pbr`).
@@ -117,6 +120,7 @@ impl TrainConfig {
             epochs: 50,
             batch: 8,
             accum: 1,
+            threads: 2,
             seed: 0,
             split: "train_pbr".into(),
             val: ValSource::Fraction(0.1),
@@ -394,6 +398,7 @@ pub fn train(cfg: &TrainConfig, progress: &dyn Fn(TrainEvent)) -> Result<TrainSu
         epochs: cfg.epochs,
         batch: cfg.batch,
         accum: cfg.accum,
+        threads: cfg.threads,
         seed: cfg.seed,
         base_lr: cfg.base_lr,
         warmup_steps: cfg.warmup_steps,

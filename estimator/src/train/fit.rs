@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::loss::LossTerms;
-use super::step::{adam, train_step_accumulated, StepError};
+use super::step::{adam, train_step_planned, StepError, StepPlan};
 use super::symmetry::SymRule;
 use crate::infer::InferOptions;
 use crate::net::{load_checkpoint, save_checkpoint, BicoNet, BicoNetConfig};
@@ -44,6 +44,11 @@ pub struct FitConfig {
     pub batch: usize,
     /// Micro-batches whose gradients are summed before each Adam step.
     pub accum: usize,
+    /// Each micro-batch is split into this many parts whose forward and backward passes run
+    /// on parallel threads, each part's loss weighted by its share, so the step follows the
+    /// gradient of the micro-batch's mean loss whatever the count (up to float rounding);
+    /// 1 runs it whole.
+    pub threads: usize,
     /// Seed of everything random.
     pub seed: u64,
     /// Learning rate after the warm-up (1e-4 in the reference).
@@ -141,6 +146,24 @@ fn micro_batches(items: &[Item], groups: &[Vec<usize>], epoch: usize, rule: SymR
             Some(b)
         })
         .collect()
+}
+
+/// Splits each group into `parts` contiguous parts of near-equal size, with each part's share
+/// of its group as its loss weight (no weights when `parts` is 1: the groups run whole).
+fn split_groups(groups: Vec<Vec<usize>>, parts: usize) -> (Vec<Vec<usize>>, Vec<f32>) {
+    if parts <= 1 {
+        return (groups, Vec::new());
+    }
+    let mut out = Vec::new();
+    let mut weights = Vec::new();
+    for g in groups {
+        let size = g.len().div_ceil(parts).max(1);
+        for c in g.chunks(size) {
+            weights.push(c.len() as f32 / g.len() as f32);
+            out.push(c.to_vec());
+        }
+    }
+    (out, weights)
 }
 
 fn weighted_mean(terms: &[LossTerms], weights: &[usize]) -> LossTerms {
@@ -303,9 +326,9 @@ pub fn fit(
 
 /// Refuses a configuration or a data source the loop cannot run, and creates the run folder.
 fn check_config(cfg: &FitConfig, data: &dyn TrainData) -> Result<(), TrainError> {
-    if cfg.epochs == 0 || cfg.batch == 0 || cfg.accum == 0 {
+    if cfg.epochs == 0 || cfg.batch == 0 || cfg.accum == 0 || cfg.threads == 0 {
         return Err(TrainError::Config(
-            "epochs, batch and accum must be positive".into(),
+            "epochs, batch, accum and threads must be positive".into(),
         ));
     }
     cfg.net.validate().map_err(TrainError::Config)?;
@@ -521,13 +544,25 @@ impl<'a> Loop<'a> {
         let cfg = self.cfg;
         let global = epoch * self.steps + step;
         let lr = self.schedule.rate(global);
-        let groups = group_by_size(items, cfg.batch);
+        let (groups, weights) = split_groups(group_by_size(items, cfg.batch), cfg.threads);
         let micro = micro_batches(items, &groups, epoch, cfg.sym_rule);
-        self.ad
-            .seed(mix(cfg.seed, epoch as u64 + 1, 0xD0_0000 + step as u64));
+        let step_seed = mix(cfg.seed, epoch as u64 + 1, 0xD0_0000 + step as u64);
+        self.ad.seed(step_seed);
+        let plan = StepPlan {
+            weights,
+            dropout_seed: Some(step_seed),
+            parallel: cfg.threads > 1,
+        };
         let t0 = Instant::now();
-        let (model, r) =
-            train_step_accumulated(model, &mut hist.optim, &micro, lr, cfg.sym_rule, &self.ad);
+        let (model, r) = train_step_planned(
+            model,
+            &mut hist.optim,
+            &micro,
+            lr,
+            cfg.sym_rule,
+            &self.ad,
+            &plan,
+        );
         let terms = match r {
             Ok(t) => t,
             Err(StepError::NonFinite { index, terms }) => {

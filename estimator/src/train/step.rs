@@ -5,6 +5,7 @@
 //! choose the learning-rate schedule, shuffle data or write files: the trainer does.
 
 use bico_dataset::pose::Pose;
+use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use glam::{DVec3, Vec3};
@@ -211,24 +212,97 @@ pub fn train_step_accumulated(
     rule: SymRule,
     device: &Device,
 ) -> (BicoNet, Result<Vec<LossTerms>, StepError>) {
+    train_step_planned(model, optim, micro, lr, rule, device, &StepPlan::default())
+}
+
+/// How the micro-batches of one optimiser step are run.
+#[derive(Debug, Clone, Default)]
+pub struct StepPlan {
+    /// Factor on each micro-batch's loss before its backward pass (empty: 1 for each, the
+    /// reference's summed gradients). A batch split into parts weighted by their share of it
+    /// gives the gradient of the whole batch's mean loss.
+    pub weights: Vec<f32>,
+    /// Seed of the dropout masks (micro-batch `i` draws from a seed mixed with `i`); `None`:
+    /// the device's global RNG.
+    pub dropout_seed: Option<u64>,
+    /// Run the micro-batches' forward and backward passes on parallel threads (one each).
+    /// Results do not depend on it when `dropout_seed` is set.
+    pub parallel: bool,
+}
+
+/// [`train_step_accumulated`] run as `plan` says: gradients of every micro-batch (weighted,
+/// possibly on parallel threads) are summed in micro-batch order, then one Adam step.
+pub fn train_step_planned(
+    model: BicoNet,
+    optim: &mut ModuleOptimizer,
+    micro: &[Batch],
+    lr: f64,
+    rule: SymRule,
+    device: &Device,
+    plan: &StepPlan,
+) -> (BicoNet, Result<Vec<LossTerms>, StepError>) {
     if micro.is_empty() {
         return (model, Err(StepError::Empty));
     }
-    let mut acc = GradientsAccumulator::<BicoNet>::new();
-    let mut all = Vec::with_capacity(micro.len());
-    for (index, batch) in micro.iter().enumerate() {
-        let t = match batch.to_tensors(device) {
-            Ok(t) => t,
-            Err(e) => return (model, Err(e.into())),
-        };
-        let (_, loss) = forward_loss(&model, &t, batch, rule);
+    let one = |model: &BicoNet,
+               index: usize,
+               batch: &Batch|
+     -> Result<(LossTerms, GradientsParams), StepError> {
+        let mut t = batch.to_tensors(device)?;
+        t.inputs.dropout_seed = plan
+            .dropout_seed
+            .map(|s| s ^ (index as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
+        let (_, loss) = forward_loss(model, &t, batch, rule);
         let terms = loss.terms();
         if !finite(&terms) {
-            return (model, Err(StepError::NonFinite { index, terms }));
+            return Err(StepError::NonFinite { index, terms });
         }
-        let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-        acc.accumulate(&model, grads);
-        all.push(terms);
+        let total = match plan.weights.get(index) {
+            Some(&w) if w != 1.0 => loss.total.mul_scalar(w),
+            _ => loss.total,
+        };
+        Ok((terms, GradientsParams::from_grads(total.backward(), model)))
+    };
+    let results: Vec<Result<(LossTerms, GradientsParams), StepError>> =
+        if plan.parallel && micro.len() > 1 {
+            let (one, shared) = (&one, &model);
+            std::thread::scope(|sc| {
+                // Each thread works on a fork of the weights: its own autodiff graph with the
+                // same parameter ids (burn's graphs deadlock when two threads run backward
+                // passes through shared parameter nodes), so the gradients still accumulate
+                // onto the model's parameters.
+                let handles: Vec<_> = micro
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| sc.spawn(move || one(&shared.clone().fork(device), i, b)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                    .collect()
+            })
+        } else {
+            let mut v = Vec::with_capacity(micro.len());
+            for (i, b) in micro.iter().enumerate() {
+                let r = one(&model, i, b);
+                let failed = r.is_err();
+                v.push(r);
+                if failed {
+                    break;
+                }
+            }
+            v
+        };
+    let mut acc = GradientsAccumulator::<BicoNet>::new();
+    let mut all = Vec::with_capacity(micro.len());
+    for r in results {
+        match r {
+            Ok((terms, grads)) => {
+                acc.accumulate(&model, grads);
+                all.push(terms);
+            }
+            Err(e) => return (model, Err(e)),
+        }
     }
     let model = optim.step(lr, model, acc.grads());
     (model, Ok(all))

@@ -18,6 +18,7 @@ fn config(out: &Path, epochs: usize, seed: u64) -> FitConfig {
         epochs,
         batch: 2,
         accum: 2,
+        threads: 2,
         seed,
         base_lr: 1e-3,
         warmup_steps: 0,
