@@ -957,6 +957,7 @@ variants = ["pose-reg", "full", "icp"]
                 "train.geo_scale",
             ),
             ("epochs = 1", "epochs = 1\nlr = nan", "train.lr"),
+            ("epochs = 1", "epochs = 1\nthreads = 0", "train.threads"),
             ("\"icp\"]", "\"icp\", \"magic\"]", "evaluate.variants[3]"),
             (
                 "levels = [0.0, 2.0]",
