@@ -131,15 +131,20 @@ impl BicoNet {
     /// Forward pass on a batch's uploaded inputs ([`crate::sample::Batch::to_inputs`],
     /// [`crate::sample::InstanceSample::to_inputs`]), each instance with its class.
     pub fn forward_inputs(&self, x: BatchInputs) -> BicoOutput {
-        self.forward_impl(
-            x.image,
-            x.choose,
-            x.scene_geo,
-            x.model_geo,
-            x.model_rgb,
-            x.classes,
-            x.dropout_seed,
-        )
+        let s = self.config.geo_scale;
+        let col = gather_pixels(self.cnn.forward_seeded(x.image, x.dropout_seed), x.choose);
+        let f_s = self.feat.forward(scale_xyz(x.scene_geo, s), col);
+        let f_m = self
+            .modelfeat
+            .forward(scale_xyz(x.model_geo, s), x.model_rgb);
+        let globals = self.global_features(&f_s, &f_m);
+        let mut out = self.heads(f_s, f_m, globals, &x.classes);
+        if s != 1.0 {
+            out.bcm_s_coords = out.bcm_s_coords.div_scalar(s);
+            out.bcm_m_coords = out.bcm_m_coords.div_scalar(s);
+            out.pose_trans = out.pose_trans.div_scalar(s);
+        }
+        out
     }
 
     /// Forward pass selecting each instance's class in the heads: `classes` [B], 0-based,
@@ -153,32 +158,15 @@ impl BicoNet {
         model_rgb: Tensor<3>,
         classes: Tensor<1, Int>,
     ) -> BicoOutput {
-        self.forward_impl(img, choose, scene_geo, model_geo, model_rgb, classes, None)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn forward_impl(
-        &self,
-        img: Tensor<4>,
-        choose: Tensor<2, Int>,
-        scene_geo: Tensor<3>,
-        model_geo: Tensor<3>,
-        model_rgb: Tensor<3>,
-        classes: Tensor<1, Int>,
-        dropout_seed: Option<u64>,
-    ) -> BicoOutput {
-        let s = self.config.geo_scale;
-        let col = gather_pixels(self.cnn.forward_seeded(img, dropout_seed), choose);
-        let f_s = self.feat.forward(scale_xyz(scene_geo, s), col);
-        let f_m = self.modelfeat.forward(scale_xyz(model_geo, s), model_rgb);
-        let globals = self.global_features(&f_s, &f_m);
-        let mut out = self.heads(f_s, f_m, globals, &classes);
-        if s != 1.0 {
-            out.bcm_s_coords = out.bcm_s_coords.div_scalar(s);
-            out.bcm_m_coords = out.bcm_m_coords.div_scalar(s);
-            out.pose_trans = out.pose_trans.div_scalar(s);
-        }
-        out
+        self.forward_inputs(BatchInputs {
+            image: img,
+            choose,
+            scene_geo,
+            model_geo,
+            model_rgb,
+            classes,
+            dropout_seed: None,
+        })
     }
 
     /// The pooled global features (g^S, p^S, g^M), each [B, 1, C], from F^S [B, N, C_s] and
