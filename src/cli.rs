@@ -336,8 +336,10 @@ pub enum Command {
     ///
     /// Masks are the dataset's mask_visib (GT masks stand in for a detector). Variants:
     /// pose-reg, bcm-s, bcm-s-pr, bcm-m, bcm-m-pr, bcm, full (default), ransac, ransac-s,
-    /// ransac-m, icp (no --model needed), each with an optional :parity, :proper, :quaternion or
-    /// :robust averaging. Several variants write one CSV each, results_<variant>.csv.
+    /// ransac-m, icp (no --model needed), each with an optional :parity (the paper's unprojected
+    /// matrix mean), :proper (that mean projected onto SO(3)), :quaternion or :robust (geometric
+    /// median, the default) averaging. Several variants write one CSV each,
+    /// results_<variant>.csv.
     ///
     /// Example: bico estimate --model runs/lm --data ../shared/data/lm --csv est.csv --variant full --variant pose-reg
     Estimate(EstimateArgs),

@@ -15,8 +15,8 @@ fn all_variants() -> Vec<Variant> {
     let mut v: Vec<Variant> = Method::ALL.iter().map(|&m| Variant::new(m)).collect();
     for mode in [
         AveragingMode::Parity,
+        AveragingMode::Proper,
         AveragingMode::ProperQuaternion,
-        AveragingMode::Robust,
     ] {
         v.push(Variant {
             method: Method::Full,

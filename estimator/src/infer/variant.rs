@@ -121,7 +121,8 @@ impl Method {
 pub struct Variant {
     /// Which candidate sets / baseline.
     pub method: Method,
-    /// How the candidates are averaged (default [`AveragingMode::Proper`]).
+    /// How the candidates are averaged (default [`AveragingMode::Robust`], the geometric
+    /// median).
     pub mode: AveragingMode,
 }
 
@@ -129,7 +130,7 @@ impl Default for Variant {
     fn default() -> Self {
         Self {
             method: Method::Full,
-            mode: AveragingMode::Proper,
+            mode: AveragingMode::default(),
         }
     }
 }
@@ -139,7 +140,7 @@ impl Variant {
     pub fn new(method: Method) -> Self {
         Self {
             method,
-            mode: AveragingMode::Proper,
+            mode: AveragingMode::default(),
         }
     }
 
@@ -161,7 +162,7 @@ pub fn mode_name(m: AveragingMode) -> &'static str {
 
 impl fmt::Display for Variant {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.mode == AveragingMode::Proper {
+        if self.mode == AveragingMode::default() {
             f.write_str(self.method.name())
         } else {
             write!(f, "{}:{}", self.method.name(), mode_name(self.mode))
@@ -171,7 +172,7 @@ impl fmt::Display for Variant {
 
 /// An unknown variant or averaging name (the message lists the valid ones).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown variant `{given}`: expected one of {} with an optional :parity, :proper, :quaternion or :robust", Method::ALL.map(|m| m.name()).join(", "))]
+#[error("unknown variant `{given}`: expected one of {} with an optional :parity, :proper, :quaternion or :robust (the default) averaging", Method::ALL.map(|m| m.name()).join(", "))]
 pub struct VariantParseError {
     /// What was given.
     pub given: String,
@@ -193,7 +194,8 @@ impl FromStr for Variant {
             .find(|x| x.name() == m.trim().to_ascii_lowercase())
             .ok_or_else(err)?;
         let mode = match mode.map(|x| x.trim().to_ascii_lowercase()).as_deref() {
-            None | Some("proper") => AveragingMode::Proper,
+            None => AveragingMode::default(),
+            Some("proper") => AveragingMode::Proper,
             Some("parity") => AveragingMode::Parity,
             Some("quaternion") => AveragingMode::ProperQuaternion,
             Some("robust") => AveragingMode::Robust,

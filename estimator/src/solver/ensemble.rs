@@ -21,7 +21,6 @@ pub enum AveragingMode {
     Parity,
     /// Chordal L2 mean: the element-wise mean projected to SO(3) by SVD
     /// (`bico_dataset::pose::chordal_mean`), and the mean translation.
-    #[default]
     Proper,
     /// Markley's quaternion eigenvector mean (`bico_dataset::pose::quaternion_mean`), and the
     /// mean translation.
@@ -31,6 +30,14 @@ pub enum AveragingMode {
     /// minimises Σ‖t − tᵢ‖. Breakdown point 50 %: fewer than half of the candidates, however
     /// wrong, cannot move it arbitrarily far. At most 100 iterations, stopping when a step moves
     /// less than 1e-12; distances are floored at 1e-12 to avoid division by zero.
+    ///
+    /// The default: when one branch has learned an object's rotation and another has not
+    /// (BCM-S against BCM-M on the quick study's drill), the means land between the two,
+    /// the median stays with the majority that agrees. Measured on the quick study's clean
+    /// bin, the same network and three sampling seeds: `full` ADD(-S) < 0.1 d 38.8-44.1 % with
+    /// `Proper`, 50.0-50.6 % with `Robust`; non-symmetric ADD < 0.1 d 8.9-12.9 % against
+    /// 17.8-22.8 % (docs/estimator.md §6.7).
+    #[default]
     Robust,
 }
 

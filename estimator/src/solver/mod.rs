@@ -50,7 +50,7 @@ impl Default for SolverConfig {
         Self {
             z: 100,
             branch: BranchConfig::default(),
-            mode: AveragingMode::Proper,
+            mode: AveragingMode::default(),
             seed: 0,
         }
     }
