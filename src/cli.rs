@@ -141,6 +141,8 @@ fn parse_crop(s: &str) -> Result<CropArg, String> {
 /// The learning-rate schedule after the warm-up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ScheduleArg {
+    /// A cosine decay over the whole run, to 1 % of the rate at the last step.
+    Cosine,
     /// Constant, then a cosine decay over the last 40 % of the steps.
     Short,
     /// x0.3, x0.1, x0.03, x0.01 at the reference's epochs 10, 20, 30, 40.
@@ -153,6 +155,7 @@ impl From<ScheduleArg> for bico_estimator::train::schedule::ScheduleKind {
     fn from(s: ScheduleArg) -> Self {
         use bico_estimator::train::schedule::ScheduleKind;
         match s {
+            ScheduleArg::Cosine => ScheduleKind::Cosine,
             ScheduleArg::Short => ScheduleKind::Short,
             ScheduleArg::Paper => ScheduleKind::Paper,
             ScheduleArg::Scaled => ScheduleKind::Scaled,
@@ -713,10 +716,11 @@ pub struct TrainArgs {
     /// Linear warm-up, optimiser steps.
     #[arg(long, default_value_t = bico_estimator::train::bop::DEFAULT_WARMUP_STEPS)]
     pub warmup_steps: usize,
-    /// Schedule after the warm-up: short (constant, then a cosine decay over the last 40 % of
-    /// the steps), paper (x0.3, x0.1, x0.03, x0.01 at the reference's epochs 10, 20, 30, 40),
-    /// scaled (the reference's five parts squeezed into --epochs).
-    #[arg(long, value_enum, default_value = "short")]
+    /// Schedule: cosine (a cosine decay over the whole run to 1 % of the rate), short
+    /// (constant, then a cosine decay over the last 40 % of the steps), paper (x0.3, x0.1,
+    /// x0.03, x0.01 at the reference's epochs 10, 20, 30, 40), scaled (the reference's five
+    /// parts squeezed into --epochs). The warm-up multiplies the first steps of each.
+    #[arg(long, value_enum, default_value = "cosine")]
     pub schedule: ScheduleArg,
     /// Symmetric objects: nearest (each branch against the GT-equivalent pose nearest its
     /// prediction, from models_info symmetries) or mean (the paper's mean-predicted-pose rule).
@@ -871,7 +875,7 @@ mod tests {
         };
         assert_eq!(t.config, NetSpec::Named(NetSizeArg::Small));
         assert_eq!(t.crop, CropArg::Side(96));
-        assert_eq!(t.schedule, ScheduleArg::Short);
+        assert_eq!(t.schedule, ScheduleArg::Cosine);
         assert_eq!(t.sym_rule, SymRuleArg::Nearest);
         let Command::Train(t) = parse(&[
             "train", "--data", "d", "--out", "o", "--config", "net.json", "--crop", "paper",
@@ -915,8 +919,8 @@ mod tests {
                 "[possible values: small, paper]",
             ),
             (
-                &["train", "--data", "d", "--out", "o", "--schedule", "cosine"],
-                "[possible values: short, paper, scaled]",
+                &["train", "--data", "d", "--out", "o", "--schedule", "linear"],
+                "[possible values: cosine, short, paper, scaled]",
             ),
             (
                 &["train", "--data", "d", "--out", "o", "--sym-rule", "paper"],

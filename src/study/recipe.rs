@@ -314,8 +314,9 @@ pub struct TrainSettings {
     /// Linear warm-up, optimiser steps.
     #[serde(default = "default_warmup")]
     pub warmup_steps: usize,
-    /// Schedule shape: `short` (constant, then a cosine decay over the last 40 %), `paper`
-    /// (the reference's decays at its epochs 10/20/30/40) or `scaled`.
+    /// Schedule shape: `cosine` (the default: a cosine decay over the whole run), `short`
+    /// (constant, then a cosine decay over the last 40 %), `paper` (the reference's decays at
+    /// its epochs 10/20/30/40) or `scaled`.
     #[serde(default)]
     pub schedule: bico_estimator::train::ScheduleKind,
     /// Symmetric objects: `nearest` (GT-equivalent nearest each branch's prediction) or

@@ -94,7 +94,7 @@ pub struct TrainConfig {
     pub base_lr: f64,
     /// Linear warm-up steps (default [`DEFAULT_WARMUP_STEPS`]).
     pub warmup_steps: usize,
-    /// Schedule shape (default [`ScheduleKind::Short`]).
+    /// Schedule shape (default [`ScheduleKind::Cosine`]).
     pub schedule: ScheduleKind,
     /// Symmetric-object rule (default [`SymRule::Nearest`]).
     pub sym_rule: SymRule,
@@ -130,7 +130,7 @@ impl TrainConfig {
             max_val: 64,
             base_lr: DEFAULT_LR,
             warmup_steps: DEFAULT_WARMUP_STEPS,
-            schedule: ScheduleKind::Short,
+            schedule: ScheduleKind::default(),
             sym_rule: SymRule::Nearest,
             val_every: 0,
             val_full: true,

@@ -4,8 +4,12 @@
 //!   the base rate, multiplied by 0.3, 0.1, 0.03 and 0.01 from epochs 10, 20, 30 and 40 on
 //!   (the paper trains 50 epochs). A faithful run uses it with the reference's epoch count; a
 //!   5-epoch run with it never leaves the base rate.
-//! - [`ScheduleKind::Short`]: for short CPU runs: the base rate after the warm-up, constant
-//!   until [`SHORT_DECAY_START`] of the run's steps, then a cosine decay to
+//! - [`ScheduleKind::Cosine`] (the default): a cosine decay over the whole run, from the base
+//!   rate at step 0 to [`SHORT_FINAL_FRACTION`] of it at the last step (the warm-up multiplies
+//!   its first steps). On the quick study it beat `short` on rotation with the same steps
+//!   (docs/training.md, "Fifth round").
+//! - [`ScheduleKind::Short`]: the base rate after the warm-up, constant until
+//!   [`SHORT_DECAY_START`] of the run's steps, then a cosine decay to
 //!   [`SHORT_FINAL_FRACTION`] of the base rate at the last step.
 //! - [`ScheduleKind::Scaled`]: the reference's five parts squeezed into the run's epoch count
 //!   (what bico did before the other two existed): kept for comparisons only.
@@ -25,7 +29,7 @@ pub const PAPER_EPOCHS_PER_PART: usize = 10;
 /// Fraction of the run's steps after which [`ScheduleKind::Short`] starts decaying.
 pub const SHORT_DECAY_START: f64 = 0.6;
 
-/// [`ScheduleKind::Short`] ends at this fraction of the base rate.
+/// [`ScheduleKind::Short`] and [`ScheduleKind::Cosine`] end at this fraction of the base rate.
 pub const SHORT_FINAL_FRACTION: f64 = 0.01;
 
 /// Which schedule (`[train] schedule` of a study recipe, `bico train --schedule`).
@@ -34,8 +38,10 @@ pub const SHORT_FINAL_FRACTION: f64 = 0.01;
 pub enum ScheduleKind {
     /// The reference's step decays at its epochs 10, 20, 30, 40.
     Paper,
-    /// Warm-up, constant, cosine decay over the last 40 % of the steps.
+    /// Warm-up, then a cosine decay over the whole run.
     #[default]
+    Cosine,
+    /// Warm-up, constant, cosine decay over the last 40 % of the steps.
     Short,
     /// The reference's five parts scaled to the run's epoch count.
     Scaled,
@@ -43,12 +49,13 @@ pub enum ScheduleKind {
 
 impl ScheduleKind {
     /// The names accepted by [`std::str::FromStr`].
-    pub const NAMES: [&'static str; 3] = ["paper", "short", "scaled"];
+    pub const NAMES: [&'static str; 4] = ["paper", "cosine", "short", "scaled"];
 
     /// Its name.
     pub fn name(self) -> &'static str {
         match self {
             ScheduleKind::Paper => "paper",
+            ScheduleKind::Cosine => "cosine",
             ScheduleKind::Short => "short",
             ScheduleKind::Scaled => "scaled",
         }
@@ -60,6 +67,7 @@ impl std::str::FromStr for ScheduleKind {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "paper" => Ok(ScheduleKind::Paper),
+            "cosine" => Ok(ScheduleKind::Cosine),
             "short" => Ok(ScheduleKind::Short),
             "scaled" => Ok(ScheduleKind::Scaled),
             other => Err(format!(
@@ -109,6 +117,7 @@ impl LrSchedule {
         let shape = match self.kind {
             ScheduleKind::Paper => paper_multiplier(epoch),
             ScheduleKind::Scaled => lr_multiplier(epoch, self.epochs),
+            ScheduleKind::Cosine => decay_multiplier(step, self.total_steps(), 0.0),
             ScheduleKind::Short => short_multiplier(step, self.total_steps()),
         };
         let warm = if self.warmup_steps > 0 && step < self.warmup_steps {
@@ -127,13 +136,19 @@ pub fn paper_multiplier(epoch: usize) -> f64 {
 }
 
 /// The multiplier of [`ScheduleKind::Short`] at `step` of `total`: 1 until
-/// [`SHORT_DECAY_START`]·total, then ½(1 + cos π u) scaled to end at [`SHORT_FINAL_FRACTION`]
-/// on the last step (u from 0 to 1 over the decay).
+/// [`SHORT_DECAY_START`]·total, then the cosine of [`decay_multiplier`].
 pub fn short_multiplier(step: usize, total: usize) -> f64 {
+    decay_multiplier(step, total, SHORT_DECAY_START)
+}
+
+/// 1 until step ⌊`start`·total⌋, then ½(1 + cos π u) scaled to end at
+/// [`SHORT_FINAL_FRACTION`] on the last step (u from 0 to 1 over the decay). `start` 0 is
+/// [`ScheduleKind::Cosine`].
+pub fn decay_multiplier(step: usize, total: usize, start: f64) -> f64 {
     if total <= 1 {
         return 1.0;
     }
-    let start = (SHORT_DECAY_START * total as f64).floor() as usize;
+    let start = (start * total as f64).floor() as usize;
     if step < start {
         return 1.0;
     }
@@ -248,11 +263,30 @@ mod tests {
     }
 
     #[test]
+    fn cosine_schedule_decays_from_the_first_step_to_the_floor() {
+        let s = sched(ScheduleKind::Cosine, 0, 100, 10); // 1000 steps
+        assert_eq!(s.rate(0), 1e-3);
+        assert!(s.rate(1) < 1e-3);
+        // Halfway: halfway between the base and the floor.
+        let half = s.rate(999 / 2) / 1e-3;
+        let u = (999 / 2) as f64 / 999.0;
+        let want = 0.01 + 0.99 * 0.5 * (1.0 + (std::f64::consts::PI * u).cos());
+        assert!((half - want).abs() < 1e-12, "{half} {want}");
+        assert!((half - 0.505).abs() < 0.01, "{half}");
+        assert!((s.rate(999) - 1e-5).abs() < 1e-15);
+        // Past the end it stays at the floor; the warm-up multiplies the first steps.
+        assert!((s.rate(5000) - 1e-5).abs() < 1e-15);
+        let w = sched(ScheduleKind::Cosine, 10, 100, 10);
+        assert!((w.rate(4) - 5e-4 * decay_multiplier(4, 1000, 0.0)).abs() < 1e-15);
+        assert_eq!(ScheduleKind::default(), ScheduleKind::Cosine);
+    }
+
+    #[test]
     fn names_round_trip_and_bad_numbers_are_refused() {
         for n in ScheduleKind::NAMES {
             assert_eq!(n.parse::<ScheduleKind>().unwrap().name(), n);
         }
-        assert!("cosine".parse::<ScheduleKind>().is_err());
+        assert!("linear".parse::<ScheduleKind>().is_err());
         for bad in [0.0, -1e-3, f64::NAN, 2.0] {
             let s = LrSchedule {
                 base: bad,
@@ -265,7 +299,7 @@ mod tests {
     proptest! {
         #[test]
         fn after_the_warm_up_rates_never_increase(
-            kind in prop_oneof![Just(ScheduleKind::Paper), Just(ScheduleKind::Short), Just(ScheduleKind::Scaled)],
+            kind in prop_oneof![Just(ScheduleKind::Paper), Just(ScheduleKind::Cosine), Just(ScheduleKind::Short), Just(ScheduleKind::Scaled)],
             warm in 0usize..50, spe in 1usize..40, epochs in 1usize..60, step in 0usize..2000,
         ) {
             let s = sched(kind, warm, spe, epochs);
