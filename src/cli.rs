@@ -48,7 +48,8 @@ pub struct Cli {
 /// The renderer of `bico generate` and `bico bench render`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum BackendArg {
-    /// wgpu when an adapter exists, else the CPU ray caster.
+    /// wgpu on a hardware adapter, else the CPU rasterizer (faster than wgpu on a software
+    /// adapter such as llvmpipe).
     Auto,
     /// wgpu (an error when no adapter exists); `gpu` means the same.
     #[value(alias = "gpu")]

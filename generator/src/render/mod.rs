@@ -54,8 +54,9 @@ pub(crate) use shading::{oct_decode, surface_colour, ShadeLights};
 #[cfg(test)]
 pub(crate) use shading::sample_texture;
 
-/// Which backend to use. [`Backend::Auto`] takes wgpu whenever an adapter exists, a software
-/// one included (it then warns that [`Backend::Raster`] is faster on such a machine).
+/// Which backend to use. [`Backend::Auto`] takes wgpu on a hardware adapter and the CPU
+/// rasterizer otherwise: where the only adapter is a software one (llvmpipe), the rasterizer
+/// renders the same frames several times faster than wgpu on it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Backend {
     /// wgpu; an error when no adapter exists.
@@ -64,41 +65,77 @@ pub enum Backend {
     Cpu,
     /// The CPU rasterizer: the fast choice without a GPU.
     Raster,
-    /// wgpu when an adapter exists, else the CPU.
+    /// wgpu on a hardware adapter, else the CPU rasterizer.
     #[default]
     Auto,
 }
 
-/// Creates a renderer. With [`Backend::Auto`], falls back to the CPU when no wgpu adapter can be
-/// created; which backend ran is logged with `tracing::info`.
+/// What [`Backend::Auto`] resolves to, given the adapter wgpu offers (its name and whether it
+/// is a software rasterizer, as [`WgpuRenderer::probe_adapter`] reports), and why.
+fn resolve_auto(adapter: Option<&(String, bool)>) -> (Backend, String) {
+    match adapter {
+        Some((name, false)) => (Backend::Wgpu, format!("hardware adapter {name}")),
+        Some((name, true)) => (
+            Backend::Raster,
+            format!(
+                "{name} is a software rasterizer, and the CPU rasterizer renders the same \
+                 frames faster (`--backend wgpu` forces wgpu)"
+            ),
+        ),
+        None => (Backend::Raster, "no wgpu adapter".to_string()),
+    }
+}
+
+/// Creates a renderer. [`Backend::Auto`] resolves as [`Backend`] says (the adapter is probed
+/// once a process); which backend ran, and why for auto, is logged with `tracing::info`.
 pub fn create_renderer(backend: Backend) -> Result<Box<dyn Renderer>, RenderError> {
+    let backend = match backend {
+        Backend::Auto => {
+            let (chosen, why) = resolve_auto(WgpuRenderer::probe_adapter().as_ref());
+            // Once a process: a study creates many renderers.
+            static WHY: std::sync::Once = std::sync::Once::new();
+            WHY.call_once(|| tracing::info!("backend auto: {why}"));
+            chosen
+        }
+        b => b,
+    };
     let r: Box<dyn Renderer> = match backend {
         Backend::Cpu => Box::new(CpuRenderer::new()),
-        Backend::Raster => Box::new(RasterRenderer::new()),
+        Backend::Raster | Backend::Auto => Box::new(RasterRenderer::new()),
         Backend::Wgpu => Box::new(WgpuRenderer::new()?),
-        Backend::Auto => match WgpuRenderer::new() {
-            Ok(r) => {
-                // Once a process: a study runs many jobs.
-                static HINT: std::sync::Once = std::sync::Once::new();
-                if r.is_software() {
-                    HINT.call_once(|| {
-                        tracing::warn!(
-                            "{} is a software rasterizer: `--backend raster` (the CPU rasterizer) \
-                         renders the same frames faster on this machine",
-                            r.backend_name()
-                        )
-                    });
-                }
-                Box::new(r)
-            }
-            Err(e) => {
-                tracing::info!("no wgpu adapter ({e}); falling back to the CPU renderer");
-                Box::new(CpuRenderer::new())
-            }
-        },
     };
     tracing::info!("rendering with {}", r.backend_name());
     Ok(r)
+}
+
+#[cfg(test)]
+mod backend_tests {
+    use super::*;
+
+    #[test]
+    fn auto_takes_wgpu_only_on_a_hardware_adapter() {
+        let hw = ("wgpu (NVIDIA H100, Vulkan)".to_string(), false);
+        let sw = (
+            "wgpu (llvmpipe (LLVM 15.0.7, 256 bits), Vulkan)".to_string(),
+            true,
+        );
+        assert_eq!(resolve_auto(Some(&hw)).0, Backend::Wgpu);
+        let (b, why) = resolve_auto(Some(&sw));
+        assert_eq!(b, Backend::Raster);
+        assert!(why.contains("llvmpipe"), "{why}");
+        assert_eq!(resolve_auto(None).0, Backend::Raster);
+    }
+
+    #[test]
+    fn auto_renders_on_this_machine() {
+        // Whatever the machine offers, auto gives a renderer whose name matches the rule.
+        let r = create_renderer(Backend::Auto).unwrap();
+        let name = r.backend_name();
+        match WgpuRenderer::probe_adapter() {
+            Some((_, false)) => assert!(name.starts_with("wgpu"), "{name}"),
+            _ => assert_eq!(name, RasterRenderer::new().backend_name()),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -43,7 +43,7 @@ impl Capabilities {
 }
 
 /// The renderer's backend name for an adapter.
-fn adapter_name(info: &wgpu::AdapterInfo) -> String {
+pub(super) fn adapter_name(info: &wgpu::AdapterInfo) -> String {
     format!("wgpu ({}, {:?})", info.name, info.backend)
 }
 

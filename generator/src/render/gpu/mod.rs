@@ -173,6 +173,24 @@ impl WgpuRenderer {
         Ok(Self::from_device(&adapter, device, queue))
     }
 
+    /// The adapter [`Self::new`] would take, without creating a device: its backend name
+    /// (`wgpu (adapter, backend)`) and whether it rasterises in software (llvmpipe, WARP,
+    /// SwiftShader). `None` when wgpu offers no adapter. Probed once a process and cached, as
+    /// [`Backend::Auto`](crate::render::Backend::Auto) asks for every renderer it creates.
+    pub fn probe_adapter() -> Option<(String, bool)> {
+        static PROBE: std::sync::OnceLock<Option<(String, bool)>> = std::sync::OnceLock::new();
+        PROBE
+            .get_or_init(|| {
+                let adapter = context::request_adapter().ok()?;
+                let info = adapter.get_info();
+                Some((
+                    context::adapter_name(&info),
+                    info.device_type == wgpu::DeviceType::Cpu,
+                ))
+            })
+            .clone()
+    }
+
     /// Builds the renderer on a device the caller already has, e.g. an application's own, so
     /// that the renderer and the application share one device and its memory. `device` and
     /// `queue` must come from `adapter` (wgpu's handles are reference-counted: pass clones to
