@@ -6,8 +6,8 @@
 //!   5-epoch run with it never leaves the base rate.
 //! - [`ScheduleKind::Cosine`] (the default): a cosine decay over the whole run, from the base
 //!   rate at step 0 to [`SHORT_FINAL_FRACTION`] of it at the last step (the warm-up multiplies
-//!   its first steps). On the quick study it beat `short` on rotation with the same steps
-//!   (docs/training.md, "Fifth round").
+//!   its first steps). On the quick study it scored as `short` does, within the spread of
+//!   training seeds (docs/training.md, "Fifth round"), with no plateau fraction to choose.
 //! - [`ScheduleKind::Short`]: the base rate after the warm-up, constant until
 //!   [`SHORT_DECAY_START`] of the run's steps, then a cosine decay to
 //!   [`SHORT_FINAL_FRACTION`] of the base rate at the last step.
