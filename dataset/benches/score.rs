@@ -7,20 +7,22 @@ use std::hint::black_box;
 use bico_dataset::eval;
 use bico_dataset::metrics::AddsDirection;
 use criterion::{criterion_group, criterion_main, Criterion};
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("score");
     g.sample_size(10);
     g.bench_function("eval_model_2620_build", |b| {
-        let pts: Vec<Vec3> = (0..2620)
+        let pts: Vec<DVec3> = (0..2620)
             .map(|i| {
                 let f = i as f32;
                 Vec3::new(
                     (f * 0.618).fract(),
                     (f * 0.377).fract(),
                     (f * 0.291).fract(),
-                ) * 0.1
+                )
+                .as_dvec3()
+                    * 0.1
             })
             .collect();
         b.iter(|| eval::eval_model(black_box(&pts), 0.17, false).unwrap())

@@ -554,14 +554,14 @@ impl std::fmt::Display for ScoreReport {
 
 /// Convenience: the metric point set's index for a model, as scoring needs it.
 pub fn eval_model(
-    points: &[glam::Vec3],
+    points: &[glam::DVec3],
     diameter: f64,
     symmetric: bool,
 ) -> Result<EvalModel, metrics::MetricsError> {
     Ok(EvalModel {
         diameter,
         symmetric,
-        index: AddsIndex::new(points)?,
+        index: AddsIndex::from_f64(points)?,
     })
 }
 
@@ -643,21 +643,30 @@ pub fn default_symmetric_ids(ds: &crate::bop::Dataset) -> Vec<u32> {
 /// Maximum number of lines of a YCB-Video `points.xyz` used, as the toolbox does.
 pub const YCB_POINTS_XYZ_LINES: usize = 2620;
 
-/// The metric point set of an object: `models/obj_{id:06}_points.xyz` (first 2620 points, the
-/// YCB-Video toolbox set) when present, else the model's vertices (the BOP convention).
-pub fn metric_points(ds: &crate::bop::Dataset, obj_id: u32) -> Result<Vec<glam::Vec3>, ScoreError> {
+/// The metric point set of an object, metres, f64: `models/obj_{id:06}_points.xyz` (first 2620
+/// points, the YCB-Video toolbox set) when present, else the model's vertices (the BOP
+/// convention). Millimetres become metres by an f64 `1e-3` applied to the numbers as read (an f32
+/// `1e-3` would make every point 4.75e-8 too long), as the BOP toolkit scales in float64.
+pub fn metric_points(
+    ds: &crate::bop::Dataset,
+    obj_id: u32,
+) -> Result<Vec<glam::DVec3>, ScoreError> {
     let model = ds.model_path(obj_id);
     let xyz = model.with_file_name(format!("obj_{obj_id:06}_points.xyz"));
     if xyz.is_file() {
         let mut pts =
-            metrics::read_xyz(&xyz, metrics::MM_TO_M).map_err(|e| ScoreError::Metrics {
+            metrics::read_xyz_f64(&xyz, metrics::MM_TO_M).map_err(|e| ScoreError::Metrics {
                 file: xyz.display().to_string(),
                 source: e,
             })?;
         pts.truncate(YCB_POINTS_XYZ_LINES);
         return Ok(pts);
     }
-    Ok(crate::mesh::Mesh::load(&model, 1e-3)?.positions)
+    Ok(crate::mesh::Mesh::load(&model, 1.0)?
+        .positions
+        .iter()
+        .map(|p| p.as_dvec3() * metrics::MM_TO_M)
+        .collect())
 }
 
 /// Scores BOP19 estimates against the ground truth of `split` of a BOP dataset.
@@ -833,8 +842,10 @@ pub fn synthetic_workload(
     let n_obj = 10u32;
     let mut models = BTreeMap::new();
     for id in 1..=n_obj {
-        let pts: Vec<glam::Vec3> = (0..2620)
-            .map(|_| glam::Vec3::new(next() as f32, next() as f32, next() as f32) * 0.1 - 0.05)
+        let pts: Vec<glam::DVec3> = (0..2620)
+            .map(|_| {
+                glam::Vec3::new(next() as f32, next() as f32, next() as f32).as_dvec3() * 0.1 - 0.05
+            })
             .collect();
         models.insert(id, eval_model(&pts, 0.17, id % 3 == 0)?);
     }
@@ -873,14 +884,14 @@ pub fn synthetic_workload(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::{DVec3, Vec3};
+    use glam::DVec3;
 
-    fn cube_points() -> Vec<Vec3> {
+    fn cube_points() -> Vec<DVec3> {
         let mut v = Vec::new();
         for i in 0..5 {
             for j in 0..5 {
                 for k in 0..5 {
-                    v.push(Vec3::new(i as f32, j as f32, k as f32) * 0.01 - 0.02);
+                    v.push(DVec3::new(i as f64, j as f64, k as f64) * 0.01 - 0.02);
                 }
             }
         }
@@ -906,6 +917,38 @@ mod tests {
             score,
             pose: Pose::from_translation(DVec3::new(x, 0.0, 1.0)),
         }
+    }
+
+    #[test]
+    fn metric_points_scale_millimetres_in_f64() {
+        // A model in millimetres: every metric point is the number as read times an f64 1e-3,
+        // not the f32 product (123.456 mm × 1e-3f32 is off by about 4.75e-8 relative).
+        let tmp = tempfile::tempdir().unwrap();
+        let models = tmp.path().join("models");
+        std::fs::create_dir_all(&models).unwrap();
+        let mm = [
+            [123.456f32, -7.25, 0.1],
+            [0.0, 88.8, -31.7],
+            [5.5, 5.5, 200.125],
+        ];
+        let mut ply = String::from(
+            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+             property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n",
+        );
+        for v in mm {
+            ply += &format!("{} {} {}\n", v[0], v[1], v[2]);
+        }
+        ply += "3 0 1 2\n";
+        std::fs::write(models.join("obj_000001.ply"), ply).unwrap();
+        let ds = crate::bop::Dataset::open(tmp.path()).unwrap();
+        let pts = metric_points(&ds, 1).unwrap();
+        assert_eq!(pts.len(), 3);
+        for (p, v) in pts.iter().zip(mm) {
+            let want = DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64) * 1e-3;
+            assert_eq!(*p, want);
+        }
+        let f32_way = (123.456f32 * 1e-3f32) as f64;
+        assert_ne!(pts[0].x, f32_way, "the f32 product differs");
     }
 
     fn models() -> BTreeMap<u32, EvalModel> {

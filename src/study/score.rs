@@ -52,8 +52,8 @@ pub fn diameters_m(ds: &Dataset) -> BTreeMap<u32, f64> {
 /// (bit for bit) share one index.
 #[derive(Debug, Clone, PartialEq)]
 struct ModelKey {
-    /// The metric points, as `f32` bits.
-    points: Vec<[u32; 3]>,
+    /// The metric points, as `f64` bits.
+    points: Vec<[u64; 3]>,
     /// Diameter from `models_info.json`, millimetres (as bits).
     diameter_mm: u64,
     /// Scored with ADD-S inside ADD(-S).
@@ -123,7 +123,7 @@ impl Scorer {
         }
         let sym = eval::default_symmetric_ids(ds);
         let ids: BTreeSet<u32> = gts.iter().map(|g| g.obj_id).collect();
-        let keys: Vec<(u32, ModelKey, Vec<glam::Vec3>)> = ids
+        let keys: Vec<(u32, ModelKey, Vec<glam::DVec3>)> = ids
             .into_par_iter()
             .map(|id| -> anyhow::Result<_> {
                 let diameter_mm = ds
@@ -140,14 +140,14 @@ impl Scorer {
                 let pts = eval::metric_points(ds, id)
                     .with_context(|| format!("metric points of obj_id {id} of {root}"))?;
                 let key = ModelKey {
-                    points: pts.iter().map(|p| p.to_array().map(f32::to_bits)).collect(),
+                    points: pts.iter().map(|p| p.to_array().map(f64::to_bits)).collect(),
                     diameter_mm: diameter_mm.to_bits(),
                     symmetric: sym.contains(&id),
                 };
                 Ok((id, key, pts))
             })
             .collect::<anyhow::Result<_>>()?;
-        let stale: Vec<(u32, ModelKey, Vec<glam::Vec3>)> = keys
+        let stale: Vec<(u32, ModelKey, Vec<glam::DVec3>)> = keys
             .into_iter()
             .filter(|(id, key, _)| self.keys.get(id) != Some(key))
             .collect();
@@ -399,8 +399,7 @@ pub fn write_overlays(
                 .map(|e| e.pose)
         });
         if let std::collections::btree_map::Entry::Vacant(v) = points_cache.entry(row.obj_id) {
-            let pts = eval::metric_points(ds, row.obj_id)?;
-            v.insert(pts.iter().map(|p| p.as_dvec3()).collect());
+            v.insert(eval::metric_points(ds, row.obj_id)?);
         }
         let rgb = scene.rgb(row.im_id)?;
         let camera = scene.camera(row.im_id)?;

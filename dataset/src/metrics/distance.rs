@@ -1,9 +1,13 @@
 //! Average point-distance errors: ADD, ADD-S (exact nearest neighbours), ADD(-S), and the BOP
 //! `ad` error.
 //!
-//! ADD-S is computed in a **model frame**: `min_y ‖(R̄x + t̄) − (R̂y + t̂)‖ = min_y ‖x' − y‖` with
-//! `x' = R̂ᵀ(R̄x + t̄ − t̂)`, which holds exactly when R̂ is orthonormal. So one k-d tree over the
-//! untransformed model points ([`AddsIndex`]) serves every estimate of that model.
+//! ADD-S is looked up in a **model frame**: `min_y ‖(R̄x + t̄) − (R̂y + t̂)‖ = min_y ‖x' − y‖` with
+//! `x' = R̂ᵀ(R̄x + t̄ − t̂)`, which holds exactly when R̂ is orthonormal. So one index over the
+//! untransformed model points ([`AddsIndex`]) serves every estimate of that model. Rotations read
+//! from files are orthonormal only to their digits (YCB-Video ground truth to about 2e-6), and
+//! there the identity is off by as much: for such a target the index's candidates (every point
+//! within a factor of the model-frame nearest distance that bounds the distortion) are scored by
+//! their camera-frame distance, which is what the BOP toolkit and DenseFusion compute.
 //!
 //! This module must never approximate a nearest neighbour: every ADD-S equals the exhaustive f64
 //! computation ([`adds_brute_force`]) up to the rounding of a sum.
@@ -27,9 +31,25 @@ pub const LM_SYMMETRIC_OBJ_IDS: [u32; 4] = [3, 7, 10, 11];
 /// LineMOD-Occluded symmetric objects: 10 eggbox, 11 glue.
 pub const LMO_SYMMETRIC_OBJ_IDS: [u32; 2] = [10, 11];
 
-/// Above this [`orthonormality_error`] a rotation is not trusted for the model-frame ADD-S: the
-/// exact camera-frame path (a tree over the posed points, built per call) is used instead.
-pub const ORTHONORMALITY_TOLERANCE: f64 = 1e-6;
+/// Up to this [`orthonormality_error`] (rounding of an exact rotation) the model-frame distance is
+/// taken as it is; above it, each candidate's camera-frame distance is computed (see the module
+/// doc), and where the distortion exceeds what the index's candidate lists cover (about 1e-5;
+/// e.g. LM-O ground truth with det ≈ 1.014) the camera-frame path builds a tree over the posed
+/// points for the call.
+pub const ORTHONORMALITY_TOLERANCE: f64 = 1e-12;
+
+/// The factor by which `r` can stretch one distance relative to another: `σ_max / σ_min` of `r`,
+/// bounded from `E = r rᵀ − I` (σ² lies within `1 ± ‖E‖₂`, and `‖E‖₂ ≤ 3 max|E_ij|`), with a
+/// rounding margin. `None` when the bound exceeds [`nn::MAX_FACTOR`](super::nn::MAX_FACTOR).
+fn distortion_factor(r: &DMat3) -> Option<f64> {
+    let e = 3.0 * orthonormality_error(r);
+    // NaN fails this test too.
+    if e.is_nan() || e >= 0.5 {
+        return None;
+    }
+    let f = ((1.0 + e) / (1.0 - e)).sqrt() * (1.0 + 1e-12);
+    (f <= super::nn::MAX_FACTOR).then_some(f)
+}
 
 /// True when `obj_id` is in `symmetric_ids` (one of the `*_SYMMETRIC_OBJ_IDS` lists).
 pub fn is_symmetric_in(symmetric_ids: &[u32], obj_id: u32) -> bool {
@@ -123,7 +143,7 @@ pub struct AddsIndex {
     nn: NnIndex,
 }
 
-fn check_points(points: &[Vec3]) -> Result<(), MetricsError> {
+fn check_points(points: &[DVec3]) -> Result<(), MetricsError> {
     if points.is_empty() {
         return Err(MetricsError::EmptyPoints { what: "points" });
     }
@@ -141,9 +161,16 @@ impl AddsIndex {
     /// a few tens of bytes per grid cell; a few megabytes for 2,620 points). Fails on an empty
     /// set or a non-finite coordinate.
     pub fn new(points: &[Vec3]) -> Result<Self, MetricsError> {
-        check_points(points)?;
         let dpoints: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
-        let order = spatial_order(&dpoints);
+        Self::from_f64(&dpoints)
+    }
+
+    /// [`Self::new`] over f64 points (metres): what scoring uses, so that a model in millimetres
+    /// is scaled to metres exactly rather than by an f32 `1e-3` (see
+    /// [`crate::eval::metric_points`]).
+    pub fn from_f64(dpoints: &[DVec3]) -> Result<Self, MetricsError> {
+        check_points(dpoints)?;
+        let order = spatial_order(dpoints);
         let sorted = order.iter().map(|&i| dpoints[i]).collect();
         Ok(Self {
             nn: NnIndex::new(sorted, true)?,
@@ -152,9 +179,10 @@ impl AddsIndex {
 
     /// The tree alone, for a single query (the grid would cost more than it saves).
     fn new_tree_only(points: &[Vec3]) -> Result<Self, MetricsError> {
-        check_points(points)?;
+        let dpoints: Vec<DVec3> = points.iter().map(|p| p.as_dvec3()).collect();
+        check_points(&dpoints)?;
         Ok(Self {
-            nn: NnIndex::new(points.iter().map(|p| p.as_dvec3()).collect(), false)?,
+            nn: NnIndex::new(dpoints, false)?,
         })
     }
 
@@ -187,12 +215,15 @@ impl AddsIndex {
     /// target-posed point; `GtToEst` takes the GT as the source (YCB-Video toolbox).
     ///
     /// Frames: the source points are mapped into the *target's* model frame,
-    /// `x' = R_tᵀ(R_s x + t_s − t_t)`, and queried against the prebuilt index. This is exact only
-    /// if the target rotation R_t is orthonormal (the source rotation may be anything): when its
-    /// [`orthonormality_error`] exceeds [`ORTHONORMALITY_TOLERANCE`] (e.g. LM-O ground truth with
-    /// det ≈ 1.014 as the target of `EstToGt`), the exact camera-frame path is taken (a tree over
-    /// the target-posed points, built for this call), so raw non-orthonormal matrices give the
-    /// same number as DenseFusion's camera-frame code. Returns NaN if a pose is non-finite.
+    /// `x' = R_t⁻¹(R_s x + t_s − t_t)`, and queried against the prebuilt index. Where the target
+    /// rotation R_t is orthonormal to rounding ([`ORTHONORMALITY_TOLERANCE`]) the model-frame
+    /// distance is the answer (the source rotation may be anything). Otherwise the nearest point
+    /// is taken by the camera-frame distance `‖(R_s x + t_s) − (R_t y + t_t)‖` among the index's
+    /// candidates around x', which hold it whenever R_t is orthonormal to about 1e-5 (real
+    /// ground truth and estimates read from a CSV); beyond that (e.g. LM-O ground truth with
+    /// det ≈ 1.014 as the target of `EstToGt`) a tree over the target-posed points is built for
+    /// this call. Either way raw non-orthonormal matrices give the number that DenseFusion's and
+    /// the BOP toolkit's camera-frame code give. Returns NaN if a pose is non-finite.
     pub fn adds(&self, est: &Pose, gt: &Pose, dir: AddsDirection) -> f64 {
         self.add_and_adds(est, gt, dir).1
     }
@@ -210,7 +241,10 @@ impl AddsIndex {
         let points = self.points();
         let n = points.len() as f64;
         if orthonormality_error(&target.r) > ORTHONORMALITY_TOLERANCE {
-            return (self.add(est, gt), self.adds_camera_frame(source, target));
+            return match distortion_factor(&target.r) {
+                Some(factor) => self.add_and_adds_near_orthonormal(est, gt, source, target, factor),
+                None => (self.add(est, gt), self.adds_camera_frame(source, target)),
+            };
         }
         let rt: DMat3 = target.r.transpose();
         let a = rt * source.r;
@@ -221,6 +255,38 @@ impl AddsIndex {
         for x in points {
             sum_add += (dr * *x + dt).length();
             sum_adds += self.nn.nearest_sq(a * *x + b).sqrt();
+        }
+        (sum_add / n, sum_adds / n)
+    }
+
+    /// [`Self::add_and_adds`] for a target rotation that is orthonormal only to `factor`
+    /// ([`distortion_factor`]): candidates by the model frame, distances in the camera frame.
+    fn add_and_adds_near_orthonormal(
+        &self,
+        est: &Pose,
+        gt: &Pose,
+        source: &Pose,
+        target: &Pose,
+        factor: f64,
+    ) -> (f64, f64) {
+        let inv = target.r.inverse();
+        let points = self.points();
+        let n = points.len() as f64;
+        let dr = est.r - gt.r;
+        let dt = est.t - gt.t;
+        let mut scratch = Vec::new();
+        let (mut sum_add, mut sum_adds) = (0.0f64, 0.0f64);
+        for x in points {
+            sum_add += (dr * *x + dt).length();
+            let p = source.apply(*x);
+            let q = inv * (p - target.t);
+            let d_sq = self.nn.nearest_sq_by(
+                q,
+                factor,
+                |y| (p - target.apply(y)).length_squared(),
+                &mut scratch,
+            );
+            sum_adds += d_sq.sqrt();
         }
         (sum_add / n, sum_adds / n)
     }
@@ -403,6 +469,32 @@ pub(crate) mod tests {
                 let fast = index.adds(&est, &gt, dir);
                 let slow = adds_brute_force(&pts, &est, &gt, dir);
                 prop_assert!((fast - slow).abs() < 1e-12, "{:?}: {} vs {}", dir, fast, slow);
+            }
+        }
+
+        /// A target rotation orthonormal only to its digits (as real ground truth and CSV
+        /// estimates are, to about 1e-6) gives the camera-frame ADD-S of the raw matrices, not the
+        /// model-frame value, which is off by about as much.
+        #[test]
+        fn nearly_orthonormal_target_is_exact(gt in pose_strategy(), est in pose_strategy(),
+                                              seed in 0u64..1000,
+                                              e in proptest::array::uniform9(-1.5e-7f64..1.5e-7),
+                                              scale in prop_oneof![Just(1.0f64), Just(20.0)]) {
+            // Entries off by up to 1.5e-7 (an orthonormality error under 1e-6, where the
+            // model-frame shortcut alone was taken before) or 3e-6.
+            let pts = random_cloud(150, seed, 0.1);
+            let bend = crate::pose::mat3_from_row_major(&e) * scale;
+            let index = AddsIndex::new(&pts).unwrap();
+            for dir in [AddsDirection::GtToEst, AddsDirection::EstToGt] {
+                let (mut e2, mut g2) = (est, gt);
+                match dir {
+                    AddsDirection::GtToEst => e2.r = est.r + bend,
+                    AddsDirection::EstToGt => g2.r = gt.r + bend,
+                }
+                let fast = index.adds(&e2, &g2, dir);
+                let slow = adds_brute_force(&pts, &e2, &g2, dir);
+                prop_assert!((fast - slow).abs() <= 1e-15 * (1.0 + slow) * 150.0,
+                             "{:?}: {} vs {}", dir, fast, slow);
             }
         }
 

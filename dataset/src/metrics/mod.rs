@@ -36,7 +36,7 @@ pub use symmetric::{
     mssd_with_symmetries, re_te, rotation_error_deg, symmetry_set, translation_error,
     SymmetricErrorOptions, SymmetrySet,
 };
-pub use xyz::{read_xyz, MM_TO_M};
+pub use xyz::{read_xyz, read_xyz_f64, MM_TO_M};
 
 /// The median of `values` (the mean of the two middle ones for an even count); NaN for none.
 /// NaNs sort last (`f64::total_cmp`).

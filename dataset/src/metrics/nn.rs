@@ -2,8 +2,10 @@
 //! lists over a fixed point set, backed by a k-d tree for queries the grid does not cover.
 //!
 //! For every cell of a padded grid around the points, the candidate list holds every point that
-//! can be the nearest point of *some* query inside that cell (a conservative superset, proved
-//! with the cell's corners, with a rounding margin). A query then scans one short list in f64 and
+//! lies within [`MAX_FACTOR`] times the nearest distance of *some* query inside that cell (a
+//! conservative superset, proved with the cell's corners, with a rounding margin): the nearest
+//! point, and every point a slightly distorted metric could prefer to it (see
+//! [`NnIndex::nearest_sq_by`]). A query then scans one short list in f64 and
 //! returns exactly the minimum that an exhaustive f64 scan would find. Queries outside the grid,
 //! or in a cell whose list would be too long (far from every point), go to the k-d tree: an f32
 //! nearest-neighbour search whose winner's neighbourhood is re-examined in f64, so that path is
@@ -34,6 +36,10 @@ const U16_MAX_POINTS: usize = 1 << 16;
 const MAX_CELLS: usize = 1 << 21;
 /// At most this many grid cells per point.
 const CELLS_PER_POINT: usize = 48;
+/// Candidate lists hold every point within this factor of a query's nearest distance, so that
+/// [`NnIndex::nearest_sq_by`] is exact for metrics that distort Euclidean distances by at most
+/// this factor (a target rotation orthonormal to about 1e-4; real ground truth is to about 2e-6).
+pub(crate) const MAX_FACTOR: f64 = 1.0 + 1e-4;
 
 /// A point set with an exact nearest-neighbour query. `Send + Sync`.
 #[derive(Debug)]
@@ -186,6 +192,52 @@ impl NnIndex {
         best
     }
 
+    /// `min dist_sq(y)` over the points y within `factor` (at most [`MAX_FACTOR`]) times the
+    /// Euclidean nearest distance of `q`, for a `dist_sq` that is the squared distance under a
+    /// metric with `‖q − y‖ / factor ≤ d(y) ≤ factor · ‖q − y‖` up to a common scale (the
+    /// camera-frame distance of a nearly orthonormal target rotation): the metric's nearest
+    /// point is then among them, so the result is that metric's exact minimum. The grid path
+    /// scans the cell's list (a superset, see the module doc); the tree path collects the points
+    /// within `factor` times the exact nearest distance.
+    pub(crate) fn nearest_sq_by(
+        &self,
+        q: DVec3,
+        factor: f64,
+        dist_sq: impl Fn(DVec3) -> f64,
+        scratch: &mut Vec<u32>,
+    ) -> f64 {
+        debug_assert!((1.0..=MAX_FACTOR).contains(&factor), "{factor}");
+        if let Some(g) = &self.grid {
+            let f = (q - g.origin) * g.inv_h;
+            if f.x >= 0.0
+                && f.y >= 0.0
+                && f.z >= 0.0
+                && f.x < g.dims[0] as f64
+                && f.y < g.dims[1] as f64
+                && f.z < g.dims[2] as f64
+            {
+                let c = f.x as usize + g.dims[0] * (f.y as usize + g.dims[1] * f.z as usize);
+                let (s, e) = (g.starts[c] as usize, g.starts[c + 1] as usize);
+                if s < e {
+                    let scan_by = |i: usize, best: f64| best.min(dist_sq(self.points[i]));
+                    return match &g.cand {
+                        Cands::U16(v) => v[s..e]
+                            .iter()
+                            .fold(f64::INFINITY, |b, &i| scan_by(i as usize, b)),
+                        Cands::U32(v) => v[s..e]
+                            .iter()
+                            .fold(f64::INFINITY, |b, &i| scan_by(i as usize, b)),
+                    };
+                }
+            }
+        }
+        let d0 = self.nearest_sq_tree(q).sqrt();
+        self.within(q, factor * d0, scratch);
+        scratch.iter().fold(f64::INFINITY, |b, &i| {
+            b.min(dist_sq(self.points[i as usize]))
+        })
+    }
+
     /// All points within `radius` (f64, inclusive, plus a rounding margin) of `c`.
     fn within(&self, c: DVec3, radius: f64, out: &mut Vec<u32>) {
         let margin = 1e-6 * (1.0 + c.abs().max_element() + self.max_abs + radius);
@@ -297,24 +349,27 @@ impl NnIndex {
             .execute()
             .item as usize;
         let u0 = maxdist_sq(self.points[z0]).sqrt();
-        // A point that is nearest for some query in the box lies within u0 of the box, hence
-        // within u0 + half_diag of its centre.
-        self.within(centre, u0 + half_diag, scratch);
+        // Every query in the box has a nearest distance d ≤ u0; a point within MAX_FACTOR · d of
+        // it lies within MAX_FACTOR · u0 of the box, hence within that plus half_diag of its
+        // centre.
+        let k = MAX_FACTOR;
+        self.within(centre, k * u0 + half_diag, scratch);
         let tol = 1e-9 * (1.0 + h + centre.abs().max_element() + u0);
         keep.clear();
         let mut u_sq = u0 * u0;
         for &i in scratch.iter() {
             let y = self.points[i as usize];
             let m = mindist_sq(y);
-            if m.sqrt() <= u0 + tol {
+            if m.sqrt() <= k * u0 + tol {
                 keep.push((i, m));
                 u_sq = u_sq.min(maxdist_sq(y));
             }
         }
-        let u = u_sq.sqrt() + tol;
+        let u = k * u_sq.sqrt() + tol;
         keep.retain(|&(_, m)| m.sqrt() <= u);
-        // Drop points that a few close competitors beat at every corner (then everywhere in the
-        // box: the difference of squared distances is affine in the query).
+        // Drop points y that a close competitor z beats by the factor at every corner,
+        // ‖c − y‖² > k²‖c − z‖²: then everywhere in the box, as ‖q − y‖² − k²‖q − z‖² is
+        // concave in q (k ≥ 1) and takes its minimum over the box at a corner.
         let mut best: Vec<(f64, u32)> = keep
             .iter()
             .map(|&(i, _)| ((self.points[i as usize] - centre).length_squared(), i))
@@ -333,14 +388,15 @@ impl NnIndex {
             )
         });
         let tol_sq = tol * (2.0 * u + tol);
+        let k_sq = k * k;
         let mut out: Vec<u32> = Vec::with_capacity(best.len());
         for &(_, i) in &best {
             let y = self.points[i as usize];
             let beaten = champions.iter().any(|z| {
                 *z != y
-                    && corners
-                        .iter()
-                        .all(|c| (*c - *z).length_squared() + tol_sq < (*c - y).length_squared())
+                    && corners.iter().all(|c| {
+                        k_sq * (*c - *z).length_squared() + tol_sq < (*c - y).length_squared()
+                    })
             });
             if !beaten {
                 out.push(i);
@@ -440,6 +496,53 @@ mod tests {
                 prop_assert_eq!(index.nearest_sq_tree(q), want, "tree, query {:?}", q);
             }
         }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Under a metric distorted by up to MAX_FACTOR (a nearly orthonormal matrix `a`), the
+        /// grid and tree paths of `nearest_sq_by` return the exhaustive minimum of that metric.
+        #[test]
+        fn distorted_metric_equals_brute_force(seed in 0u64..10_000, n in 2usize..600,
+                                               surface in any::<bool>(), spread in 0.01f64..0.6,
+                                               e in proptest::array::uniform9(-1.5e-5f64..1.5e-5)) {
+            let pts = cloud(n, seed, surface);
+            let index = NnIndex::new(pts.clone(), true).unwrap();
+            let a = glam::DMat3::from_cols_array(&e) + glam::DMat3::IDENTITY;
+            // σ_max / σ_min of `a` is at most (1 + ‖E‖)/(1 − ‖E‖) with ‖E‖ ≤ 3 × 1.5e-5.
+            let factor = (1.0 + 4.5e-5) / (1.0 - 4.5e-5);
+            prop_assert!(factor <= MAX_FACTOR);
+            let metric = |q: DVec3, y: DVec3| (a * (q - y)).length_squared();
+            let queries = cloud(200, seed ^ 0xd157, false);
+            let mut scratch = Vec::new();
+            for (k, q) in queries.iter().enumerate() {
+                let q = *q * (spread / 0.05) * (1.0 + k as f64 / 100.0);
+                let want = pts.iter().map(|y| metric(q, *y)).fold(f64::INFINITY, f64::min);
+                let got = index.nearest_sq_by(q, factor, |y| metric(q, y), &mut scratch);
+                prop_assert_eq!(got, want, "query {:?}", q);
+            }
+        }
+    }
+
+    #[test]
+    fn near_ties_need_the_wider_lists() {
+        // Two points whose Euclidean distances to the query differ by 1e-6 relative: a
+        // distortion of 2e-6 makes the farther one the nearest, and it must be in the list.
+        let q = DVec3::new(0.0, 0.0, 0.0);
+        let pts = vec![
+            DVec3::new(0.010, 0.0, 0.0),
+            DVec3::new(0.0, 0.010 * (1.0 + 1e-6), 0.0),
+            DVec3::new(0.05, 0.05, 0.05),
+            DVec3::new(-0.05, 0.04, -0.03),
+        ];
+        let index = NnIndex::new(pts.clone(), true).unwrap();
+        let a = glam::DMat3::from_diagonal(DVec3::new(1.0 + 2e-6, 1.0, 1.0));
+        let metric = |y: DVec3| (a * (q - y)).length_squared();
+        let got = index.nearest_sq_by(q, 1.0 + 1e-5, metric, &mut Vec::new());
+        assert_eq!(got, metric(pts[1]));
+        assert!(metric(pts[1]) < metric(pts[0]));
+        assert_eq!(index.nearest_sq(q), (q - pts[0]).length_squared());
     }
 
     #[test]

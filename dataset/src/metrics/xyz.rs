@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 
 use super::MetricsError;
 
@@ -16,6 +16,14 @@ pub const MM_TO_M: f64 = 1e-3;
 /// the file and the 1-based line. The YCB-Video toolbox uses the first 2620 points: truncate the
 /// result.
 pub fn read_xyz(path: &Path, scale_to_m: f64) -> Result<Vec<Vec3>, MetricsError> {
+    Ok(read_xyz_f64(path, scale_to_m)?
+        .iter()
+        .map(|p| p.as_vec3())
+        .collect())
+}
+
+/// [`read_xyz`] in f64: the numbers as written, times `scale_to_m` in f64 (what scoring uses).
+pub fn read_xyz_f64(path: &Path, scale_to_m: f64) -> Result<Vec<DVec3>, MetricsError> {
     let text = std::fs::read_to_string(path).map_err(|source| MetricsError::Io {
         path: path.to_path_buf(),
         source,
@@ -47,7 +55,7 @@ pub fn read_xyz(path: &Path, scale_to_m: f64) -> Result<Vec<Vec3>, MetricsError>
             }
             v[k] = x * scale_to_m;
         }
-        out.push(Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32));
+        out.push(DVec3::from_array(v));
     }
     Ok(out)
 }
