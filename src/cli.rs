@@ -594,6 +594,11 @@ pub enum BenchWhat {
         /// Seed of the synthetic workload.
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// Round every estimated rotation entry to this many decimals first, as a results CSV
+        /// written with `%.{D}f` carries it: the rotations are then orthonormal only to about
+        /// 10^-D, and ADD-S takes its camera-frame candidate path (docs/scoring.md).
+        #[arg(long, value_name = "D", value_parser = clap::value_parser!(u32).range(1..=15))]
+        rotation_digits: Option<u32>,
     },
     /// The study's score stage on a finished study folder: scoring every variant on every bin,
     /// the bootstrap intervals, the pooled cells, the paired tests, the breakdown points and
@@ -871,6 +876,21 @@ mod tests {
             backends,
             [BackendArg::Wgpu, BackendArg::Raster, BackendArg::Cpu]
         );
+        for (args, want) in [
+            (&["bench", "score"][..], None),
+            (&["bench", "score", "--rotation-digits", "8"][..], Some(8)),
+        ] {
+            let Command::Bench {
+                what: BenchWhat::Score {
+                    rotation_digits, ..
+                },
+            } = parse(args).unwrap()
+            else {
+                panic!("not bench score")
+            };
+            assert_eq!(rotation_digits, want, "{args:?}");
+        }
+        assert!(parse(&["bench", "score", "--rotation-digits", "0"]).is_err());
         let Command::Train(t) = parse(&["train", "--data", "d", "--out", "o"]).unwrap() else {
             panic!("not train")
         };

@@ -108,12 +108,27 @@ fn train_loop_in(
     Ok(ExitCode::SUCCESS)
 }
 
-/// `bico bench score`: the time of matching and scoring `n` estimates.
-pub fn score(n: usize, seed: u64) -> anyhow::Result<ExitCode> {
+/// `bico bench score`: the time of matching and scoring `n` estimates; with `rotation_digits`,
+/// every estimated rotation entry is rounded to that many decimals first.
+pub fn score(n: usize, seed: u64, rotation_digits: Option<u32>) -> anyhow::Result<ExitCode> {
     use bico_dataset::eval;
 
     anyhow::ensure!(n > 0, "--estimates must be at least 1");
-    let (models, gts, ests) = eval::synthetic_workload(n, seed)?;
+    let (models, gts, mut ests) = eval::synthetic_workload(n, seed)?;
+    if let Some(d) = rotation_digits {
+        let scale = 10f64.powi(d as i32);
+        let mut worst = 0.0f64;
+        for e in &mut ests {
+            let r = e
+                .pose
+                .r
+                .to_cols_array()
+                .map(|x| (x * scale).round() / scale);
+            e.pose.r = glam::DMat3::from_cols_array(&r);
+            worst = worst.max(e.pose.orthonormality_error());
+        }
+        println!("rotations rounded to {d} decimals: max |R R^T - I| = {worst:.2e}");
+    }
     let t0 = std::time::Instant::now();
     let report = eval::score(&gts, &ests, &models)?;
     let secs = t0.elapsed().as_secs_f64();

@@ -59,7 +59,11 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
                 backends,
             } => bench::render(models.as_deref(), frames, jobs, &backends),
             BenchWhat::Solver { reps, seed } => bench::solver(reps, seed),
-            BenchWhat::Score { estimates, seed } => bench::score(estimates, seed),
+            BenchWhat::Score {
+                estimates,
+                seed,
+                rotation_digits,
+            } => bench::score(estimates, seed, rotation_digits),
             BenchWhat::StudyScore { study, real_data } => {
                 bench::study_score(&study, real_data.as_deref())
             }
