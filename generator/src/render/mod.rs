@@ -87,22 +87,30 @@ fn resolve_auto(adapter: Option<&(String, bool)>) -> (Backend, String) {
 }
 
 /// Creates a renderer. [`Backend::Auto`] resolves as [`Backend`] says (the adapter is probed
-/// once a process); which backend ran, and why for auto, is logged with `tracing::info`.
+/// once a process; a hardware adapter whose device cannot be created falls back to the
+/// rasterizer with a warning); which backend ran, and why for auto, is logged with
+/// `tracing::info`.
 pub fn create_renderer(backend: Backend) -> Result<Box<dyn Renderer>, RenderError> {
-    let backend = match backend {
+    let r: Box<dyn Renderer> = match backend {
+        Backend::Cpu => Box::new(CpuRenderer::new()),
+        Backend::Raster => Box::new(RasterRenderer::new()),
+        Backend::Wgpu => Box::new(WgpuRenderer::new()?),
         Backend::Auto => {
             let (chosen, why) = resolve_auto(WgpuRenderer::probe_adapter().as_ref());
             // Once a process: a study creates many renderers.
             static WHY: std::sync::Once = std::sync::Once::new();
             WHY.call_once(|| tracing::info!("backend auto: {why}"));
-            chosen
+            match chosen {
+                Backend::Wgpu => match WgpuRenderer::new() {
+                    Ok(r) => Box::new(r),
+                    Err(e) => {
+                        tracing::warn!("{e}; rendering with the CPU rasterizer instead");
+                        Box::new(RasterRenderer::new())
+                    }
+                },
+                _ => Box::new(RasterRenderer::new()),
+            }
         }
-        b => b,
-    };
-    let r: Box<dyn Renderer> = match backend {
-        Backend::Cpu => Box::new(CpuRenderer::new()),
-        Backend::Raster | Backend::Auto => Box::new(RasterRenderer::new()),
-        Backend::Wgpu => Box::new(WgpuRenderer::new()?),
     };
     tracing::info!("rendering with {}", r.backend_name());
     Ok(r)
