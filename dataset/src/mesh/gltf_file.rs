@@ -228,6 +228,7 @@ fn add_primitive(
             ),
         ));
     }
+    check_accessor_types(prim, &loc, path)?;
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
     let positions: Vec<Vec3> = reader
         .read_positions()
@@ -352,6 +353,96 @@ fn to_rgb(d: &gltf::image::Data) -> Option<image::RgbImage> {
     Some(img.to_rgb8())
 }
 
+/// The accessor types the glTF 2.0 specification allows for what is read here (mesh
+/// primitive attributes and indices): POSITION and NORMAL a float VEC3, TEXCOORD_0 a VEC2 of
+/// float or normalised unsigned byte or short, COLOR_0 a VEC3 or VEC4 of the same, indices a
+/// SCALAR of unsigned byte, short or int. The gltf crate's readers assume them (an index
+/// accessor of another component type reaches an `unreachable!`, a VEC3 TEXCOORD a debug
+/// assertion, or is read with the wrong size in release; found by the fuzzer) and its
+/// validation does not check all of them, so another type is refused here, naming the
+/// accessor.
+fn check_accessor_types(
+    prim: &gltf::Primitive<'_>,
+    loc: &str,
+    path: &Path,
+) -> Result<(), MeshError> {
+    use gltf::accessor::{DataType as T, Dimensions as D};
+    use gltf::Semantic;
+    const COLOUR_TYPES: &[T] = &[T::F32, T::U8, T::U16];
+    type Check<'a> = (
+        Option<gltf::Accessor<'a>>,
+        &'static str,
+        &'static [D],
+        &'static [T],
+    );
+    let checks: [Check<'_>; 5] = [
+        (
+            prim.get(&Semantic::Positions),
+            "POSITION",
+            &[D::Vec3],
+            &[T::F32],
+        ),
+        (
+            prim.get(&Semantic::Normals),
+            "NORMAL",
+            &[D::Vec3],
+            &[T::F32],
+        ),
+        (
+            prim.get(&Semantic::TexCoords(0)),
+            "TEXCOORD_0",
+            &[D::Vec2],
+            COLOUR_TYPES,
+        ),
+        (
+            prim.get(&Semantic::Colors(0)),
+            "COLOR_0",
+            &[D::Vec3, D::Vec4],
+            COLOUR_TYPES,
+        ),
+        (
+            prim.indices(),
+            "indices",
+            &[D::Scalar],
+            &[T::U8, T::U16, T::U32],
+        ),
+    ];
+    for (accessor, what, dims, types) in checks {
+        let Some(a) = accessor else { continue };
+        // glTF: count ≥ 1, and a buffer view's byteStride holds at least one element (the
+        // crate's reader computes `count - 1` and assumes the stride: found by the fuzzer).
+        let stride = a.view().and_then(|v| v.stride());
+        if a.count() == 0 || stride.is_some_and(|st| st < a.size()) {
+            return Err(MeshError::parse(
+                path,
+                loc,
+                format!(
+                    "{what} accessor {}: count {} and byteStride {stride:?} for {}-byte elements; \
+                     glTF requires count >= 1 and a stride of at least one element",
+                    a.index(),
+                    a.count(),
+                    a.size()
+                ),
+            ));
+        }
+        if !dims.contains(&a.dimensions()) || !types.contains(&a.data_type()) {
+            return Err(MeshError::parse(
+                path,
+                loc,
+                format!(
+                    "{what} accessor {} is {:?} {:?}; glTF allows {:?} of {:?}",
+                    a.index(),
+                    a.data_type(),
+                    a.dimensions(),
+                    dims,
+                    types
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -469,5 +560,42 @@ mod tests {
         glb.extend_from_slice(b"\xe4\x03\0\0JSON{}");
         let e = Mesh::from_gltf_bytes(&glb, 1.0, Path::new("b.glb")).unwrap_err();
         assert!(e.to_string().contains("total length 0"), "{e}");
+        // Indices through a float VEC2 accessor (the fuzzer, 2026-12-25: `unreachable!` in the
+        // gltf crate's index reader; `fuzz/seeds/gltf/indices_float_vec2.gltf`), and a POSITION
+        // accessor that is not a float VEC3 (refused by the crate's validation).
+        let bad = triangle_gltf(4, 2.0).replace("\"indices\": 3", "\"indices\": 2");
+        let e = Mesh::from_gltf_bytes(bad.as_bytes(), 1.0, Path::new("c.gltf")).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("c.gltf") && msg.contains("indices accessor 2 is F32 Vec2"),
+            "{msg}"
+        );
+        // Texture coordinates through a VEC3 accessor (the fuzzer: a debug assertion in the
+        // crate's reader, a misread in release; `fuzz/seeds/gltf/texcoord_vec3.gltf`).
+        let bad = triangle_gltf(4, 2.0).replace("\"TEXCOORD_0\": 2", "\"TEXCOORD_0\": 1");
+        let e = Mesh::from_gltf_bytes(bad.as_bytes(), 1.0, Path::new("t.gltf")).unwrap_err();
+        assert!(
+            e.to_string().contains("TEXCOORD_0 accessor 1 is F32 Vec3"),
+            "{e}"
+        );
+        // An accessor of count 0 (the fuzzer: `count - 1` overflowed in the crate's reader;
+        // `fuzz/seeds/gltf/normal_count_0.gltf`).
+        let bad = triangle_gltf(4, 2.0).replace(
+            "{\"bufferView\": 1, \"componentType\": 5126, \"count\": 3,",
+            "{\"bufferView\": 1, \"componentType\": 5126, \"count\": 0,",
+        );
+        assert_ne!(bad, triangle_gltf(4, 2.0));
+        let e = Mesh::from_gltf_bytes(bad.as_bytes(), 1.0, Path::new("n.gltf")).unwrap_err();
+        assert!(e.to_string().contains("NORMAL accessor 1: count 0"), "{e}");
+        // (with the min and max that glTF validation asks of a POSITION accessor)
+        let bad = triangle_gltf(4, 2.0)
+            .replace("\"POSITION\": 0", "\"POSITION\": 2")
+            .replace(
+                "\"type\": \"VEC2\"}",
+                "\"type\": \"VEC2\", \"min\": [0, 0], \"max\": [1, 1]}",
+            );
+        let e = Mesh::from_gltf_bytes(bad.as_bytes(), 1.0, Path::new("d.gltf")).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("d.gltf") && msg.contains("POSITION"), "{msg}");
     }
 }

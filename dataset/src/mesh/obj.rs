@@ -37,7 +37,73 @@ impl BufRead for CountingReader<'_> {
     }
 }
 
+/// Refuses a face index that points outside the positions, texture coordinates or normals the
+/// file declares, naming the line: 0, a relative (negative) index reaching before the first
+/// element declared so far, or a positive one beyond the file's count. tobj turns such an index
+/// into a huge offset and overflows on it (found by the fuzzer, 2026-12-25), so it must not get
+/// there. Tokens that are not integers are left to tobj's own errors.
+fn check_face_indices(bytes: &[u8], path: &Path) -> Result<(), MeshError> {
+    const KINDS: [&str; 3] = ["positions", "texture coordinates", "normals"];
+    let kind_of = |tag: &str| match tag {
+        "v" => Some(0),
+        "vt" => Some(1),
+        "vn" => Some(2),
+        _ => None,
+    };
+    let lines = || bytes.split(|&b| b == b'\n').map(String::from_utf8_lossy);
+    let mut total = [0usize; 3];
+    for line in lines() {
+        if let Some(k) = line.split_whitespace().next().and_then(kind_of) {
+            total[k] += 1;
+        }
+    }
+    let mut so_far = [0usize; 3];
+    for (n, line) in lines().enumerate() {
+        let mut tokens = line.split_whitespace();
+        match tokens.next() {
+            Some("f") => {}
+            Some(tag) => {
+                if let Some(k) = kind_of(tag) {
+                    so_far[k] += 1;
+                }
+                continue;
+            }
+            None => continue,
+        }
+        for token in tokens {
+            for (k, part) in token.split('/').enumerate().take(3) {
+                let Ok(x) = part.parse::<i64>() else {
+                    continue;
+                };
+                let ok = if x < 0 {
+                    x.unsigned_abs() <= so_far[k] as u64
+                } else {
+                    x >= 1 && x as u64 <= total[k] as u64
+                };
+                if !ok {
+                    let (count, when) = if x < 0 {
+                        (so_far[k], " before this line")
+                    } else {
+                        (total[k], "")
+                    };
+                    return Err(MeshError::parse(
+                        path,
+                        format!("line {}", n + 1),
+                        format!(
+                            "face index {x} of the {} is out of range ({count} declared{when}; \
+                             indices are 1-based, negative ones relative)",
+                            KINDS[k]
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 pub(crate) fn from_obj_bytes(bytes: &[u8], scale: f32, path: &Path) -> Result<Mesh, MeshError> {
+    check_face_indices(bytes, path)?;
     guard_parser(path, "OBJ", || {
         let dir = path.parent().unwrap_or(Path::new("")).to_path_buf();
         // `..Default::default()` covers fields that tobj's optional features add.
@@ -241,5 +307,44 @@ f 5/5/2 6/6/2 7/7/2
         for cut in 0..QUAD_OBJ.len() {
             let _ = Mesh::from_obj_bytes(&QUAD_OBJ.as_bytes()[..cut], 1.0, p);
         }
+    }
+
+    /// Face indices outside what the file declares are refused with their line before tobj
+    /// sees them (a relative normal index before the first normal made it overflow: the
+    /// fuzzer, `fuzz/seeds/obj/relative_index_before_first.obj`). Valid relative and forward
+    /// indices still load.
+    #[test]
+    fn obj_face_indices_out_of_range_name_the_line() {
+        let p = Path::new("idx.obj");
+        let base = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\n";
+        for (face, want) in [
+            ("f 1//1 2//1 3//-22\n", "face index -22 of the normals"),
+            ("f 1 2 0\n", "face index 0 of the positions"),
+            ("f 1 2 4\n", "face index 4 of the positions"),
+            ("f 1/1 2/1 3/1\n", "face index 1 of the texture coordinates"),
+            ("f 1 2 -4\n", "face index -4 of the positions"),
+        ] {
+            let text = format!("{base}{face}");
+            match Mesh::from_obj_bytes(text.as_bytes(), 1.0, p).unwrap_err() {
+                MeshError::Parse {
+                    location, message, ..
+                } => {
+                    assert_eq!(location, "line 5", "{face}");
+                    assert!(message.contains(want), "{face}: {message}");
+                }
+                e => panic!("{face}: {e}"),
+            }
+        }
+        let ok = format!("{base}f -3//1 -2//-1 -1//1\n");
+        assert_eq!(
+            Mesh::from_obj_bytes(ok.as_bytes(), 1.0, p)
+                .unwrap()
+                .indices
+                .len(),
+            1
+        );
+        // A face before the vertices it names (positive indices count the whole file).
+        let forward = "f 1 2 3\nv 0 0 0\nv 1 0 0\nv 0 1 0\n";
+        assert!(Mesh::from_obj_bytes(forward.as_bytes(), 1.0, p).is_ok());
     }
 }
