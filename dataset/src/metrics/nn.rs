@@ -101,12 +101,12 @@ impl PointIndex for u32 {
     }
 }
 
-/// `min ‖q − points[i]‖²` over the listed indices (`+∞` for an empty list).
+/// `min dist_sq(points[i])` over the listed indices (`+∞` for an empty list).
 #[inline]
-fn scan<I: PointIndex>(points: &[DVec3], list: &[I], q: DVec3) -> f64 {
+fn scan<I: PointIndex>(points: &[DVec3], list: &[I], dist_sq: impl Fn(DVec3) -> f64) -> f64 {
     let mut best = f64::INFINITY;
     for &i in list {
-        best = best.min((points[i.get()] - q).length_squared());
+        best = best.min(dist_sq(points[i.get()]));
     }
     best
 }
@@ -137,31 +137,44 @@ impl NnIndex {
         &self.points
     }
 
+    /// The grid cell holding `q` and its candidate list `cand[s..e]`, or `None` where the tree
+    /// must answer: outside the grid (NaN included) or in a cell whose list was too long.
+    #[inline]
+    fn cell_list(&self, q: DVec3) -> Option<(&Cands, usize, usize)> {
+        let g = self.grid.as_ref()?;
+        let f = (q - g.origin) * g.inv_h;
+        // Written so that NaN fails the test and goes to the tree.
+        let inside = f.x >= 0.0
+            && f.y >= 0.0
+            && f.z >= 0.0
+            && f.x < g.dims[0] as f64
+            && f.y < g.dims[1] as f64
+            && f.z < g.dims[2] as f64;
+        if !inside {
+            return None;
+        }
+        let c = f.x as usize + g.dims[0] * (f.y as usize + g.dims[1] * f.z as usize);
+        let (s, e) = (g.starts[c] as usize, g.starts[c + 1] as usize);
+        (s < e).then_some((&g.cand, s, e))
+    }
+
+    /// `min dist_sq(y)` over the candidates `cand[s..e]`.
+    #[inline]
+    fn scan_list(&self, cand: &Cands, s: usize, e: usize, dist_sq: impl Fn(DVec3) -> f64) -> f64 {
+        match cand {
+            Cands::U16(v) => scan(&self.points, &v[s..e], dist_sq),
+            Cands::U32(v) => scan(&self.points, &v[s..e], dist_sq),
+        }
+    }
+
     /// Squared distance from `q` to the nearest point, exactly as an exhaustive f64 scan of
     /// `min ‖q − y‖²` finds it.
     #[inline]
     pub(crate) fn nearest_sq(&self, q: DVec3) -> f64 {
-        if let Some(g) = &self.grid {
-            let f = (q - g.origin) * g.inv_h;
-            // Written so that NaN fails the test and goes to the tree.
-            if f.x >= 0.0
-                && f.y >= 0.0
-                && f.z >= 0.0
-                && f.x < g.dims[0] as f64
-                && f.y < g.dims[1] as f64
-                && f.z < g.dims[2] as f64
-            {
-                let c = f.x as usize + g.dims[0] * (f.y as usize + g.dims[1] * f.z as usize);
-                let (s, e) = (g.starts[c] as usize, g.starts[c + 1] as usize);
-                if s < e {
-                    return match &g.cand {
-                        Cands::U16(v) => scan(&self.points, &v[s..e], q),
-                        Cands::U32(v) => scan(&self.points, &v[s..e], q),
-                    };
-                }
-            }
+        match self.cell_list(q) {
+            Some((cand, s, e)) => self.scan_list(cand, s, e, |y| (q - y).length_squared()),
+            None => self.nearest_sq_tree(q),
         }
-        self.nearest_sq_tree(q)
     }
 
     /// The tree path: f32 nearest neighbour, then an f64 re-examination of every point the f32
@@ -207,29 +220,8 @@ impl NnIndex {
         scratch: &mut Vec<u32>,
     ) -> f64 {
         debug_assert!((1.0..=MAX_FACTOR).contains(&factor), "{factor}");
-        if let Some(g) = &self.grid {
-            let f = (q - g.origin) * g.inv_h;
-            if f.x >= 0.0
-                && f.y >= 0.0
-                && f.z >= 0.0
-                && f.x < g.dims[0] as f64
-                && f.y < g.dims[1] as f64
-                && f.z < g.dims[2] as f64
-            {
-                let c = f.x as usize + g.dims[0] * (f.y as usize + g.dims[1] * f.z as usize);
-                let (s, e) = (g.starts[c] as usize, g.starts[c + 1] as usize);
-                if s < e {
-                    let scan_by = |i: usize, best: f64| best.min(dist_sq(self.points[i]));
-                    return match &g.cand {
-                        Cands::U16(v) => v[s..e]
-                            .iter()
-                            .fold(f64::INFINITY, |b, &i| scan_by(i as usize, b)),
-                        Cands::U32(v) => v[s..e]
-                            .iter()
-                            .fold(f64::INFINITY, |b, &i| scan_by(i as usize, b)),
-                    };
-                }
-            }
+        if let Some((cand, s, e)) = self.cell_list(q) {
+            return self.scan_list(cand, s, e, dist_sq);
         }
         let d0 = self.nearest_sq_tree(q).sqrt();
         self.within(q, factor * d0, scratch);
