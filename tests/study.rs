@@ -17,8 +17,10 @@ fn scenes() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes")
 }
 
-/// Two objects, 128x96 images, 64 training frames, 2 occlusion bins and one noise sweep of two
-/// levels, 4 frames each, one mask-quality sweep (half the mask wrong) on 3 frames; eight epochs
+/// Two objects, 128x96 images, 64 training frames, 2 occlusion bins and two noise sweeps (depth
+/// and RGB) of two levels, 4 frames each, a distance sweep (0.5 and 1.5 m), a blob-hole sweep
+/// (half the object's depth dropped) and a truncation sweep on 2 frames per level or bin, one
+/// mask-quality sweep (half the mask wrong) on 3 frames; eight epochs
 /// of the small network at 64 points (about 300 steps: enough to beat the centroid-anchored
 /// random rotation on ADD-S).
 fn tiny_recipe(dir: &Path) -> PathBuf {
@@ -50,6 +52,26 @@ name = "kinect_axial"
 model = {{ model = "kinect_v1", lateral_base_px = 0.0, lateral_angle_px = 0.0 }}
 levels = [0.0, 3.0]
 
+[[noise.sweeps]]
+name = "rgb_blur"
+rgb = {{ model = "gaussian_blur" }}
+levels = [0.0, 4.0]
+
+[distance]
+recipe = "{}"
+frames = 2
+distances_m = [0.5, 1.5]
+
+[holes]
+frames = 2
+
+[[holes.sweeps]]
+kind = "blobs"
+levels = [0.0, 0.5]
+
+[truncation]
+frames_per_bin = 2
+
 [masks]
 frames = 3
 
@@ -75,6 +97,7 @@ epochs = 1
         s.join("tabletop.toml").display(),
         s.join("occlusion-sweep.toml").display(),
         s.join("noise-sweep.toml").display(),
+        s.join("distance-sweep.toml").display(),
         s.join("ycbv-like.toml").display()
     );
     let p = dir.join("tiny.toml");
@@ -323,6 +346,7 @@ fn tiny_study_end_to_end() {
     assert!(cmp.join("compare.md").is_file() && cmp.join("compare.json").is_file());
 
     mask_sweep_checks(&out, &first);
+    new_sweep_checks(&out, &first);
     pretrained_round_trip(tmp.path(), &recipe, &out, &first);
     external_round_trip(tmp.path(), &recipe, &out);
 }
@@ -467,6 +491,147 @@ fn mask_sweep_checks(out: &Path, r: &serde_json::Value) {
         checked += 1;
     }
     assert!(checked > 0);
+}
+
+/// The distance, hole, truncation and RGB sweeps change what they say they change, and each is a
+/// sweep of results.json with a bin per level.
+fn new_sweep_checks(out: &Path, r: &serde_json::Value) {
+    use bico_dataset::bop::Dataset;
+    let sweep = |name: &str| {
+        r["sweeps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["name"] == name)
+            .unwrap_or_else(|| panic!("a {name} sweep"))
+            .clone()
+    };
+    for (name, bins) in [
+        ("distance", 2),
+        ("holes_blobs", 2),
+        ("truncation", 2),
+        ("noise_rgb_blur", 2),
+    ] {
+        assert_eq!(
+            sweep(name)["bins"].as_array().unwrap().len(),
+            bins,
+            "{name}"
+        );
+    }
+
+    // Distance: the objects' mean depth follows the camera distance, and the Kinect noise on
+    // their surface grows with it.
+    let mut sigma = Vec::new();
+    for (k, d) in [0.5, 1.5].into_iter().enumerate() {
+        let dir = out.join(format!("data/distance{k}"));
+        let ds = Dataset::open(&dir).unwrap();
+        let mut z = Vec::new();
+        for sc in ds.split("test_noise1").unwrap().scenes() {
+            for &im in sc.frame_ids().unwrap() {
+                z.extend(sc.gt(im).unwrap().iter().map(|g| g.pose.t.z));
+            }
+        }
+        let mean = z.iter().sum::<f64>() / z.len() as f64;
+        assert!(
+            (mean - d).abs() < 0.1 + 0.1 * d,
+            "distance {d} m: mean object depth {mean}"
+        );
+        let q = read_json(&dir.join("noise_quality.json"));
+        let l = &q["levels"][1];
+        assert_eq!(l["split"], "test_noise1");
+        sigma.push(l["depth_sigma_mm"].as_f64().unwrap());
+    }
+    assert!(
+        sigma[0] > 0.0 && sigma[1] > sigma[0],
+        "depth sigma {sigma:?}"
+    );
+
+    // RGB blur: the colour changes, the depth does not.
+    let q = read_json(&out.join("data/noise_rgb_blur/noise_quality.json"));
+    assert!(q["levels"][1]["rgb_rms"].as_f64().unwrap() > 1.0);
+    assert_eq!(q["levels"][1]["depth_rms_mm"].as_f64(), Some(0.0));
+
+    // Holes: half of every object's valid visible depth pixels dropped (to the rounding of one
+    // pixel), nothing else changed.
+    let src = Dataset::open(&out.join("data/holes")).unwrap();
+    let dst = Dataset::open(&out.join("data/holes_blobs")).unwrap();
+    let mut checked = 0;
+    for sc in src.split("test").unwrap().scenes() {
+        let hs = dst.split("test_holes1").unwrap().scene(sc.id()).unwrap();
+        for &im in sc.frame_ids().unwrap() {
+            let (d0, d1) = (
+                sc.depth(im).unwrap().unwrap(),
+                hs.depth(im).unwrap().unwrap(),
+            );
+            let mut on_object = vec![false; d0.data.len()];
+            for gt in 0..sc.gt(im).unwrap().len() as u32 {
+                let m = sc.mask_visib(im, gt).unwrap().unwrap();
+                let (mut valid, mut dropped) = (0usize, 0usize);
+                for (i, &v) in m.as_raw().iter().enumerate() {
+                    if v != 0 && d0.data[i] > 0.0 {
+                        on_object[i] = true;
+                        valid += 1;
+                        dropped += (d1.data[i] == 0.0) as usize;
+                    }
+                }
+                if valid >= 25 {
+                    let f = dropped as f64 / valid as f64;
+                    assert!((f - 0.5).abs() <= 0.02, "frame {im} gt {gt}: dropped {f}");
+                    checked += 1;
+                }
+            }
+            for (i, (&a, &b)) in d0.data.iter().zip(&d1.data).enumerate() {
+                if !on_object[i] {
+                    assert_eq!(a, b, "frame {im}: pixel {i} off the objects changed");
+                }
+            }
+        }
+    }
+    assert!(checked > 0);
+
+    // Truncation: one object and nothing else per frame, so the visible pixels lost are exactly
+    // those the shift moved out of the image; the principal point moved with the content.
+    let rec = read_json(&out.join("data/truncation/truncation.json"));
+    let frames = rec["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 4);
+    let src = Dataset::open(&out.join("data/truncation_source")).unwrap();
+    let dst = Dataset::open(&out.join("data/truncation")).unwrap();
+    let mut in_bin = 0;
+    for f in frames {
+        let (sid, im) = (
+            f["scene_id"].as_u64().unwrap() as u32,
+            f["im_id"].as_u64().unwrap() as u32,
+        );
+        let shift = [
+            f["shift_px"][0].as_i64().unwrap(),
+            f["shift_px"][1].as_i64().unwrap(),
+        ];
+        let s0 = src.split("test").unwrap().scene(sid).unwrap();
+        let s1 = dst.split("test").unwrap().scene(sid).unwrap();
+        assert_eq!(s0.gt(im).unwrap().len(), 1, "one object, no occluder");
+        let m0 = s0.mask_visib(im, 0).unwrap().unwrap();
+        let (w, h) = (m0.width() as i64, m0.height() as i64);
+        let kept = m0
+            .enumerate_pixels()
+            .filter(|p| {
+                let (x, y) = (p.0 as i64 + shift[0], p.1 as i64 + shift[1]);
+                p.2 .0[0] != 0 && (0..w).contains(&x) && (0..h).contains(&y)
+            })
+            .count() as u64;
+        let info = s1.gt_info(im).unwrap().unwrap()[0];
+        assert_eq!(info.px_count_visib, kept);
+        let v = info.px_count_visib as f64 / info.px_count_all as f64;
+        assert!((info.visib_fract - v).abs() < 1e-12);
+        let (k0, k1) = (
+            s0.scene_camera(im).unwrap().cam_k,
+            s1.scene_camera(im).unwrap().cam_k,
+        );
+        assert_eq!(k1[2], k0[2] + shift[0] as f64);
+        assert_eq!(k1[5], k0[5] + shift[1] as f64);
+        let bin = [f["bin"][0].as_f64().unwrap(), f["bin"][1].as_f64().unwrap()];
+        in_bin += (info.visib_fract >= bin[0] && info.visib_fract <= bin[1]) as usize;
+    }
+    assert!(in_bin >= 3, "{in_bin} of 4 truncated targets in their bin");
 }
 
 /// A sweep's cells of `variant`, bin by bin, then pooled, without the variant's name.

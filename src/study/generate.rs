@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use bico_generator::job::{self, JobOptions};
 use bico_generator::recipe::{ObjectSpec, Recipe, SweepTarget};
+use bico_generator::sensor::{DepthNoiseModel, DisparityQuantisation, KinectV1};
 
+use super::degrade;
 use super::masks;
 use super::recipe::{derive_seed, StudyRecipe};
 use super::score::BinFilter;
@@ -137,9 +139,14 @@ pub fn targets(
             // The same seed for every noise sweep: the same scenes under each model.
             apply_study(&mut r, s, "generate_noise", s.noise.frames, "test");
             r.compose.occlusion = None;
-            r.sensor.depth = vec![sw.model.clone()];
+            r.sensor.depth = sw.model.iter().cloned().collect();
+            r.sensor.rgb = sw.rgb.iter().cloned().collect();
             r.sensor.noise_levels = sw.levels.iter().map(|&l| l as f64).collect();
-            r.sensor.sweep = SweepTarget::Depth;
+            r.sensor.sweep = if sw.rgb.is_some() {
+                SweepTarget::Rgb
+            } else {
+                SweepTarget::Depth
+            };
             out.push(GenTarget {
                 name: format!("noise_{}", sw.name),
                 recipe: r,
@@ -147,6 +154,76 @@ pub fn targets(
                 dir: data_dir.join(format!("noise_{}", sw.name)),
             });
         }
+    }
+    if let Some(d) = &s.distance {
+        let rel = d
+            .recipe
+            .as_ref()
+            .or(s.noise.recipe.as_ref())
+            .context("distance.recipe: required without noise.recipe")?;
+        for (k, &dist) in d.distances_m.iter().enumerate() {
+            let (mut r, file) = load_base(study_file, rel, "distance.recipe")?;
+            // The same seed at every distance: the same scenes, only the camera moves.
+            apply_study(&mut r, s, "generate_distance", d.frames, "test");
+            r.compose.occlusion = None;
+            r.compose.camera.distance_m = [dist, dist];
+            r.sensor.depth = vec![
+                DepthNoiseModel::KinectV1(KinectV1::default()),
+                DepthNoiseModel::DisparityQuantisation(DisparityQuantisation::default()),
+            ];
+            r.sensor.rgb.clear();
+            // Level 0 (clean, to measure the noise against) and the sensor's nominal level 1.
+            r.sensor.noise_levels = vec![0.0, 1.0];
+            r.sensor.sweep = SweepTarget::Depth;
+            out.push(GenTarget {
+                name: format!("distance{k}"),
+                recipe: r,
+                file,
+                dir: distance_dir(data_dir, k),
+            });
+        }
+    }
+    if let Some(h) = &s.holes {
+        let rel = h
+            .recipe
+            .as_ref()
+            .or(s.noise.recipe.as_ref())
+            .context("holes.recipe: required without noise.recipe")?;
+        let (mut r, file) = load_base(study_file, rel, "holes.recipe")?;
+        apply_study(&mut r, s, "generate_holes", h.frames, degrade::SOURCE_SPLIT);
+        clean_sensor(&mut r);
+        out.push(GenTarget {
+            name: "holes".into(),
+            recipe: r,
+            file,
+            dir: data_dir.join("holes"),
+        });
+    }
+    if let Some(t) = &s.truncation {
+        let rel = t
+            .recipe
+            .as_ref()
+            .or(s.noise.recipe.as_ref())
+            .context("truncation.recipe: required without noise.recipe")?;
+        let (mut r, file) = load_base(study_file, rel, "truncation.recipe")?;
+        let frames = t.effective_bins(&s.occlusion).len() * t.frames_per_bin;
+        apply_study(
+            &mut r,
+            s,
+            "generate_truncation",
+            frames,
+            degrade::SOURCE_SPLIT,
+        );
+        clean_sensor(&mut r);
+        // One object and nothing else: only the border can hide it.
+        r.compose.instances = [1, 1];
+        r.compose.distractors = [0, 0];
+        out.push(GenTarget {
+            name: "truncation_source".into(),
+            recipe: r,
+            file,
+            dir: truncation_source_dir(data_dir),
+        });
     }
     if let Some(m) = &s.masks {
         let rel = m
@@ -171,6 +248,70 @@ pub fn targets(
     Ok(out)
 }
 
+/// No sensor model and no occlusion targeting: the degradation of a derived sweep is the only one.
+fn clean_sensor(r: &mut Recipe) {
+    r.compose.occlusion = None;
+    r.sensor.depth.clear();
+    r.sensor.rgb.clear();
+    r.sensor.noise_levels.clear();
+}
+
+/// The dataset folder of distance level `k`.
+pub fn distance_dir(data_dir: &Path, k: usize) -> PathBuf {
+    data_dir.join(format!("distance{k}"))
+}
+
+/// The dataset folder of the one-object scenes the truncation sweep shifts.
+pub fn truncation_source_dir(data_dir: &Path) -> PathBuf {
+    data_dir.join("truncation_source")
+}
+
+/// The dataset folder of the truncation sweep.
+pub fn truncation_dir(data_dir: &Path) -> PathBuf {
+    data_dir.join("truncation")
+}
+
+/// The dataset folder of hole sweep `name`.
+pub fn holes_dir(data_dir: &Path, name: &str) -> PathBuf {
+    data_dir.join(holes_sweep_name(name))
+}
+
+/// The sweep (and dataset folder) name of hole sweep `name`.
+pub fn holes_sweep_name(name: &str) -> String {
+    format!("holes_{name}")
+}
+
+/// The label of a noise level in physical units, from the sweep's measured
+/// `noise_quality.json` when there is one.
+fn noise_label(
+    q: Option<&degrade::NoiseQuality>,
+    split: &str,
+    prefix: &str,
+    with_depth: bool,
+) -> String {
+    let Some(l) = q.and_then(|q| q.levels.iter().find(|l| l.split == split)) else {
+        return prefix.to_string();
+    };
+    let mut parts = Vec::new();
+    if let (Some(sig), Some(rms)) = (l.depth_sigma_mm, l.depth_rms_mm.filter(|z| *z > 0.0)) {
+        parts.push(format!("depth σ {sig:.1} mm, RMS {rms:.0} mm"));
+    }
+    if let Some(f) = l.depth_lost.filter(|f| *f >= 0.005) {
+        parts.push(format!("{:.0} % lost", 100.0 * f));
+    }
+    if let Some(g) = l.rgb_rms.filter(|g| *g > 0.0) {
+        parts.push(format!("RGB {g:.1} grey RMS"));
+    }
+    if let Some(z) = l.mean_depth_m.filter(|_| !parts.is_empty() && with_depth) {
+        parts.push(format!("at {z:.2} m"));
+    }
+    if parts.is_empty() {
+        prefix.to_string()
+    } else {
+        format!("{prefix} ({})", parts.join(", "))
+    }
+}
+
 /// The evaluated bins of a study, in report order.
 pub fn test_bins(s: &StudyRecipe, data_dir: &Path) -> Vec<TestBin> {
     let mut out = Vec::new();
@@ -186,14 +327,71 @@ pub fn test_bins(s: &StudyRecipe, data_dir: &Path) -> Vec<TestBin> {
         });
     }
     for sw in &s.noise.sweeps {
+        let dir = data_dir.join(format!("noise_{}", sw.name));
+        let q = degrade::read_noise_quality(&dir).ok();
         for (k, &l) in sw.levels.iter().enumerate() {
             out.push(TestBin {
                 sweep: format!("noise_{}", sw.name),
-                label: format!("level {l}"),
+                label: noise_label(
+                    q.as_ref(),
+                    &format!("test_noise{k}"),
+                    &format!("level {l}"),
+                    sw.model.is_some(),
+                ),
                 x: l as f64,
                 dir: data_dir.join(format!("noise_{}", sw.name)),
                 split: format!("test_noise{k}"),
                 filter: BinFilter::All,
+                mask_iou: None,
+            });
+        }
+    }
+    if let Some(d) = &s.distance {
+        for (k, &dist) in d.distances_m.iter().enumerate() {
+            let dir = distance_dir(data_dir, k);
+            let q = degrade::read_noise_quality(&dir).ok();
+            out.push(TestBin {
+                sweep: DISTANCE_SWEEP.into(),
+                label: noise_label(q.as_ref(), "test_noise1", &format!("{dist} m"), false),
+                x: dist,
+                dir,
+                split: "test_noise1".into(),
+                filter: BinFilter::All,
+                mask_iou: None,
+            });
+        }
+    }
+    for sw in s.holes.iter().flat_map(|h| h.effective_sweeps()) {
+        let dir = holes_dir(data_dir, sw.name());
+        let q = degrade::read_holes_quality(&dir).ok();
+        for (k, l) in sw.levels().into_iter().enumerate() {
+            let measured = q
+                .as_ref()
+                .and_then(|q| q.levels.get(k))
+                .and_then(|q| q.mean_dropped);
+            out.push(TestBin {
+                sweep: holes_sweep_name(sw.name()),
+                label: match measured {
+                    Some(m) => format!("{:.0} % dropped (measured {:.1} %)", 100.0 * l, 100.0 * m),
+                    None => format!("{:.0} % dropped", 100.0 * l),
+                },
+                x: 100.0 * l,
+                dir: dir.clone(),
+                split: degrade::holes_split(k),
+                filter: BinFilter::All,
+                mask_iou: None,
+            });
+        }
+    }
+    if let Some(t) = &s.truncation {
+        for &[lo, hi] in t.effective_bins(&s.occlusion) {
+            out.push(TestBin {
+                sweep: TRUNCATION_SWEEP.into(),
+                label: format!("{:.0}-{:.0} %", 100.0 * (1.0 - hi), 100.0 * (1.0 - lo)),
+                x: 100.0 * (1.0 - 0.5 * (lo + hi)),
+                dir: truncation_dir(data_dir),
+                split: degrade::SOURCE_SPLIT.into(),
+                filter: BinFilter::Visib([lo, hi]),
                 mask_iou: None,
             });
         }
@@ -245,6 +443,12 @@ pub fn sweep_axis(s: &StudyRecipe, sweep: &str) -> String {
         masks::axis(m.kind)
     } else if sweep == "occlusion" {
         "occlusion (1 - visib_fract), %".into()
+    } else if sweep == TRUNCATION_SWEEP {
+        "truncation by the image border (1 - visib_fract), %".into()
+    } else if sweep == DISTANCE_SWEEP {
+        "camera distance (Kinect v1 noise), m".into()
+    } else if let Some(kind) = sweep.strip_prefix("holes_") {
+        format!("object depth pixels dropped ({kind}), %")
     } else if sweep == REAL_SWEEP {
         "real dataset (sim-to-real)".into()
     } else {
@@ -371,6 +575,11 @@ pub fn real_bins(
         })
         .collect()
 }
+
+/// Name of the camera-distance sweep.
+pub const DISTANCE_SWEEP: &str = "distance";
+/// Name of the truncation sweep.
+pub const TRUNCATION_SWEEP: &str = "truncation";
 
 /// Name of the sim-to-real "sweep" (one bin per real dataset; not an axis).
 pub const REAL_SWEEP: &str = "real";

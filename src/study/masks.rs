@@ -278,7 +278,7 @@ pub fn perturb(m: &Mask, kind: MaskKind, level: f64, seed: u64) -> Mask {
 
 /// Hard-links (or copies where links fail) every file under `src` into `dst`, skipping
 /// sub-folders named in `skip`.
-fn link_tree(src: &Path, dst: &Path, skip: &[&str]) -> anyhow::Result<()> {
+pub(super) fn link_tree(src: &Path, dst: &Path, skip: &[&str]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dst).with_context(|| format!("creating {}", dst.display()))?;
     for entry in std::fs::read_dir(src).with_context(|| format!("reading {}", src.display()))? {
         let entry = entry.with_context(|| format!("reading {}", src.display()))?;
@@ -291,6 +291,24 @@ fn link_tree(src: &Path, dst: &Path, skip: &[&str]) -> anyhow::Result<()> {
         } else if std::fs::hard_link(&from, &to).is_err() {
             std::fs::copy(&from, &to)
                 .with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Links the root files of dataset `src` (camera, models info, dataset info) and its
+/// `models*` folders into `dst`, which is created; the splits are left to the caller.
+pub(super) fn link_root(src: &Path, dst: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dst).with_context(|| format!("creating {}", dst.display()))?;
+    for entry in std::fs::read_dir(src).with_context(|| format!("reading {}", src.display()))? {
+        let entry = entry?;
+        let (from, to) = (entry.path(), dst.join(entry.file_name()));
+        if from.is_dir() {
+            if entry.file_name().to_string_lossy().starts_with("models") {
+                link_tree(&from, &to, &[])?;
+            }
+        } else if std::fs::hard_link(&from, &to).is_err() {
+            std::fs::copy(&from, &to).with_context(|| format!("copying {}", from.display()))?;
         }
     }
     Ok(())
@@ -312,19 +330,7 @@ pub fn build_sweep(
     let sp = ds
         .split(SOURCE_SPLIT)
         .with_context(|| format!("{} has no split {SOURCE_SPLIT}", src.display()))?;
-    // Root files and the models.
-    std::fs::create_dir_all(dst).with_context(|| format!("creating {}", dst.display()))?;
-    for entry in std::fs::read_dir(src).with_context(|| format!("reading {}", src.display()))? {
-        let entry = entry?;
-        let (from, to) = (entry.path(), dst.join(entry.file_name()));
-        if from.is_dir() {
-            if entry.file_name().to_string_lossy().starts_with("models") {
-                link_tree(&from, &to, &[])?;
-            }
-        } else if std::fs::hard_link(&from, &to).is_err() {
-            std::fs::copy(&from, &to).with_context(|| format!("copying {}", from.display()))?;
-        }
-    }
+    link_root(src, dst)?;
     let mut levels = Vec::new();
     for (k, &level) in sw.levels().iter().enumerate() {
         let split = level_split(k);

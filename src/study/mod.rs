@@ -5,6 +5,7 @@
 //! the study does itself is the overlay pictures of the score stage (`score::write_overlays`).
 
 pub mod breakdown;
+pub mod degrade;
 pub mod estimate;
 pub mod external;
 pub mod generate;

@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use bico_generator::sensor::DepthNoiseModel;
+use bico_generator::sensor::{DepthNoiseModel, RgbNoiseModel};
 use serde::{Deserialize, Serialize};
 
 /// Errors of reading or checking a recipe; they name the file and the key.
@@ -58,6 +58,15 @@ pub struct StudyRecipe {
     /// `[masks]`: the optional mask-quality sweeps (the estimator is given a perturbed mask).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub masks: Option<MaskSweeps>,
+    /// `[distance]`: the optional camera-distance sweep (a real sensor's noise and resolution).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distance: Option<DistanceSweep>,
+    /// `[holes]`: the optional depth-dropout sweeps (object pixels without a depth reading).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub holes: Option<HoleSweeps>,
+    /// `[truncation]`: the optional truncation sweep (the image border hides the target).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truncation: Option<TruncationSweep>,
     /// `[train]`: the network training.
     pub train: TrainSettings,
     /// `[evaluate]`: variants and report options.
@@ -156,17 +165,164 @@ pub struct NoiseSweeps {
     pub sweeps: Vec<NoiseSweep>,
 }
 
-/// `[[noise.sweeps]]`: one model, several levels.
+/// `[[noise.sweeps]]`: one model, several levels: a depth model (`model = { ... }`) or an RGB
+/// model (`rgb = { model = "gaussian_blur" }`, the colour branch of the network), exactly one.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseSweep {
     /// Short name (file names, tables): `kinect_axial`.
     pub name: String,
-    /// The model with its parameters (`{ model = "kinect_v1", lateral_base_px = 0.0 }`); its
-    /// `level` is replaced by each of `levels`.
-    pub model: DepthNoiseModel,
+    /// The depth model with its parameters (`{ model = "kinect_v1", lateral_base_px = 0.0 }`);
+    /// its `level` is replaced by each of `levels`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<DepthNoiseModel>,
+    /// The RGB model with its parameters (`{ model = "shot_noise" }`), instead of `model`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rgb: Option<RgbNoiseModel>,
     /// Levels (the model's strength knob; 0 = clean).
     pub levels: Vec<f32>,
+}
+
+/// `[distance]`: the same scenes with the camera at several distances from the objects, seen
+/// through the Kinect v1 model (axial and lateral noise, then disparity quantisation) at its
+/// nominal level, so that noise and resolution degrade as a real sensor's do.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DistanceSweep {
+    /// Generator recipe of the scenes, relative to the study recipe's folder; default
+    /// `noise.recipe`. Its camera distance is replaced by each level and its sensor by the
+    /// Kinect v1 chain.
+    #[serde(default)]
+    pub recipe: Option<PathBuf>,
+    /// Frames per distance (the same scenes at every distance); default 20.
+    #[serde(default = "default_mask_frames")]
+    pub frames: usize,
+    /// Camera distances from the point of interest, metres; default 0.4, 0.7, 1.0, 1.5, 2.0,
+    /// 3.0 (the Kinect v1's working range and beyond).
+    #[serde(default = "default_distances")]
+    pub distances_m: Vec<f64>,
+}
+
+fn default_distances() -> Vec<f64> {
+    vec![0.4, 0.7, 1.0, 1.5, 2.0, 3.0]
+}
+
+/// `[holes]`: depth dropout on the objects. Each level is a copy of clean test scenes in which a
+/// fraction of every instance's valid visible depth pixels has no reading (`random` pixels, or
+/// contiguous `blobs`); RGB and the masks are untouched. Without `sweeps`, both kinds run at
+/// 0, 30, 60 and 90 %.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoleSweeps {
+    /// Generator recipe of the clean scenes; default `noise.recipe`.
+    #[serde(default)]
+    pub recipe: Option<PathBuf>,
+    /// Frames (the same frames at every level); default 20.
+    #[serde(default = "default_mask_frames")]
+    pub frames: usize,
+    /// The sweeps; empty or absent: one of each kind at the default levels.
+    #[serde(default)]
+    pub sweeps: Vec<HoleSweep>,
+}
+
+/// `[[holes.sweeps]]`: one kind of dropout at several fractions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoleSweep {
+    /// Short name; default the kind (`random`, `blobs`).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// How the dropped pixels are chosen.
+    pub kind: HoleKind,
+    /// Fractions of each instance's valid visible depth pixels dropped, in [0, 1); default
+    /// 0, 0.3, 0.6, 0.9.
+    #[serde(default)]
+    pub levels: Vec<f64>,
+}
+
+/// How depth holes are placed on an object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HoleKind {
+    /// Pixels drawn uniformly without replacement (speckle, thin-structure dropout).
+    Random,
+    /// Contiguous blobs, each about a tenth of the object, grown from random seeds (specular
+    /// or dark patches, IR interference).
+    Blobs,
+}
+
+impl HoleKind {
+    /// Recipe spelling.
+    pub fn key(self) -> &'static str {
+        match self {
+            HoleKind::Random => "random",
+            HoleKind::Blobs => "blobs",
+        }
+    }
+}
+
+impl HoleSweep {
+    /// `name`, else the kind's.
+    pub fn name(&self) -> &str {
+        self.name.as_deref().unwrap_or(self.kind.key())
+    }
+
+    /// `levels`, else 0, 0.3, 0.6, 0.9.
+    pub fn levels(&self) -> Vec<f64> {
+        if self.levels.is_empty() {
+            vec![0.0, 0.3, 0.6, 0.9]
+        } else {
+            self.levels.clone()
+        }
+    }
+}
+
+impl HoleSweeps {
+    /// `sweeps`, else one `random` and one `blobs` sweep at the default levels.
+    pub fn effective_sweeps(&self) -> Vec<HoleSweep> {
+        if !self.sweeps.is_empty() {
+            return self.sweeps.clone();
+        }
+        [HoleKind::Random, HoleKind::Blobs]
+            .into_iter()
+            .map(|kind| HoleSweep {
+                name: None,
+                kind,
+                levels: Vec::new(),
+            })
+            .collect()
+    }
+}
+
+/// `[truncation]`: the visible fraction set by the image border instead of by occluders. Scenes
+/// of one object without distractors (so nothing stands in front of it) are shifted in the image
+/// (the principal point moves with them, so the pose and the pinhole camera stay exact) until the
+/// part of the object left inside the image falls in the bin; bins as the occlusion sweep's, so
+/// the two kinds of missing data can be compared.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruncationSweep {
+    /// Generator recipe of the scenes; default `noise.recipe` (its instance count is set to
+    /// one and its distractors to none).
+    #[serde(default)]
+    pub recipe: Option<PathBuf>,
+    /// Visible-fraction bins; default `occlusion.bins`.
+    #[serde(default)]
+    pub bins: Option<Vec<[f64; 2]>>,
+    /// Frames per bin; default 10.
+    #[serde(default = "default_truncation_frames")]
+    pub frames_per_bin: usize,
+}
+
+fn default_truncation_frames() -> usize {
+    10
+}
+
+impl TruncationSweep {
+    /// `bins`, else the occlusion sweep's.
+    pub fn effective_bins<'a>(&'a self, occlusion: &'a OcclusionSweep) -> &'a [[f64; 2]] {
+        self.bins.as_deref().unwrap_or(&occlusion.bins)
+    }
 }
 
 /// `[masks]`: the mask-quality sweeps. The test scenes (clean sensor, no occlusion targeting)
@@ -512,6 +668,7 @@ impl StudyRecipe {
             self.validate_real()?;
             self.validate_noise()?;
             self.validate_masks()?;
+            self.validate_new_sweeps()?;
             self.validate_train()?;
             self.validate_evaluate()
         };
@@ -663,9 +820,24 @@ impl StudyRecipe {
             if let Some(l) = s.levels.iter().find(|l| !l.is_finite() || **l < 0.0) {
                 return bad(&format!("{k}.levels"), format!("{l} is not a level >= 0"));
             }
-            // The inline model's own parameters (a NaN sigma, a probability above 1, ...).
-            if let Err(e) = s.model.validate() {
-                return bad(&format!("{k}.model.{}", e.field), e.problem);
+            // Exactly one model, and its own parameters (a NaN sigma, a probability above 1).
+            match (&s.model, &s.rgb) {
+                (Some(m), None) => {
+                    if let Err(e) = m.validate() {
+                        return bad(&format!("{k}.model.{}", e.field), e.problem);
+                    }
+                }
+                (None, Some(m)) => {
+                    if let Err(e) = m.validate() {
+                        return bad(&format!("{k}.rgb.{}", e.field), e.problem);
+                    }
+                }
+                _ => {
+                    return bad(
+                        &k,
+                        "needs exactly one of model (a depth model) and rgb (an RGB model)".into(),
+                    )
+                }
             }
         }
         Ok(())
@@ -703,6 +875,82 @@ impl StudyRecipe {
                 );
             }
             validate_mask_levels(sw, &k)?;
+        }
+        Ok(())
+    }
+
+    /// `[distance]`, `[holes]` and `[truncation]`, when present: a scene recipe (their own or
+    /// noise's), frame counts, distances, fractions and bins.
+    fn validate_new_sweeps(&self) -> Result<(), Invalid> {
+        let has_recipe = |own: &Option<PathBuf>| own.is_some() || self.noise.recipe.is_some();
+        if let Some(d) = &self.distance {
+            if !has_recipe(&d.recipe) {
+                return bad("distance.recipe", "required without noise.recipe".into());
+            }
+            if d.frames == 0 {
+                return bad("distance.frames", "must be at least 1".into());
+            }
+            if d.distances_m.is_empty() {
+                return bad("distance.distances_m", "needs at least one distance".into());
+            }
+            if let Some(x) = d
+                .distances_m
+                .iter()
+                .find(|x| !(x.is_finite() && (0.1..=20.0).contains(*x)))
+            {
+                return bad(
+                    "distance.distances_m",
+                    format!("{x} is not a distance in 0.1..20 m"),
+                );
+            }
+        }
+        if let Some(h) = &self.holes {
+            if !has_recipe(&h.recipe) {
+                return bad("holes.recipe", "required without noise.recipe".into());
+            }
+            if h.frames == 0 {
+                return bad("holes.frames", "must be at least 1".into());
+            }
+            let sweeps = h.effective_sweeps();
+            for (i, sw) in sweeps.iter().enumerate() {
+                let k = format!("holes.sweeps[{i}]");
+                let name = sw.name();
+                if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+                    return bad(
+                        &format!("{k}.name"),
+                        format!("{name:?} must be [A-Za-z0-9_]+"),
+                    );
+                }
+                if sweeps[..i].iter().any(|o| o.name() == name) {
+                    return bad(&format!("{k}.name"), format!("{name:?} is used twice"));
+                }
+                if let Some(l) = sw
+                    .levels()
+                    .iter()
+                    .find(|l| !(l.is_finite() && (0.0..1.0).contains(*l)))
+                {
+                    return bad(
+                        &format!("{k}.levels"),
+                        format!("{l} is not a fraction in [0, 1)"),
+                    );
+                }
+            }
+        }
+        if let Some(t) = &self.truncation {
+            if !has_recipe(&t.recipe) {
+                return bad("truncation.recipe", "required without noise.recipe".into());
+            }
+            if t.frames_per_bin == 0 {
+                return bad("truncation.frames_per_bin", "must be at least 1".into());
+            }
+            for (i, [lo, hi]) in t.effective_bins(&self.occlusion).iter().enumerate() {
+                if !(lo.is_finite() && hi.is_finite() && 0.1 <= *lo && lo < hi && *hi <= 1.0) {
+                    return bad(
+                        &format!("truncation.bins[{i}]"),
+                        format!("[{lo}, {hi}] is not a visible-fraction range 0.1 <= lo < hi <= 1"),
+                    );
+                }
+            }
         }
         Ok(())
     }
@@ -930,7 +1178,7 @@ variants = ["pose-reg", "full", "icp"]
         assert_eq!(r.train.config, "small");
         assert_eq!(r.evaluate.overlay_variant, "full");
         assert_eq!(r.noise.sweeps[0].levels, vec![0.0, 2.0]);
-        match &r.noise.sweeps[0].model {
+        match r.noise.sweeps[0].model.as_ref().expect("a depth sweep") {
             DepthNoiseModel::KinectV1(k) => {
                 assert_eq!(k.lateral_base_px, 0.0);
                 assert!(k.axial_base_m > 0.0);
@@ -991,6 +1239,74 @@ variants = ["pose-reg", "full", "icp"]
             .unwrap_err()
             .to_string();
         assert!(e.contains("study.objects[0]"), "{e}");
+    }
+
+    #[test]
+    fn new_sweeps_have_documented_defaults_and_checked_values() {
+        let text = format!(
+            "{}\n[distance]\n\n[holes]\n\n[truncation]\n\n[[noise.sweeps]]\nname = \"blur\"\n\
+             rgb = {{ model = \"gaussian_blur\" }}\nlevels = [0.0, 4.0]\n",
+            base()
+        );
+        let r = parse(&text).unwrap();
+        let d = r.distance.as_ref().unwrap();
+        assert_eq!((d.frames, d.distances_m.len()), (20, 6));
+        assert_eq!((d.distances_m[0], d.distances_m[5]), (0.4, 3.0));
+        let h = r.holes.as_ref().unwrap().effective_sweeps();
+        assert_eq!(h.len(), 2);
+        assert_eq!((h[0].name(), h[1].name()), ("random", "blobs"));
+        assert_eq!(h[1].levels(), vec![0.0, 0.3, 0.6, 0.9]);
+        let t = r.truncation.as_ref().unwrap();
+        assert_eq!(t.frames_per_bin, 10);
+        assert_eq!(t.effective_bins(&r.occlusion), &r.occlusion.bins[..]);
+        assert!(r.noise.sweeps[1].rgb.is_some() && r.noise.sweeps[1].model.is_none());
+
+        let cases = [
+            (
+                "[distance]\n",
+                "[distance]\ndistances_m = [0.0]\n",
+                "distance.distances_m",
+            ),
+            (
+                "[distance]\n",
+                "[distance]\nframes = 0\n",
+                "distance.frames",
+            ),
+            (
+                "[holes]\n",
+                "[holes]\n[[holes.sweeps]]\nkind = \"random\"\nlevels = [0.0, 1.0]\n",
+                "holes.sweeps[0].levels",
+            ),
+            (
+                "[holes]\n",
+                "[holes]\n[[holes.sweeps]]\nkind = \"speckle\"\n",
+                "speckle",
+            ),
+            (
+                "[truncation]\n",
+                "[truncation]\nbins = [[0.0, 0.1]]\n",
+                "truncation.bins[0]",
+            ),
+            (
+                "rgb = { model = \"gaussian_blur\" }",
+                "rgb = { model = \"gaussian_blur\", sigma_px = -1.0 }",
+                "noise.sweeps[1].rgb.sigma_px",
+            ),
+            (
+                "rgb = { model = \"gaussian_blur\" }",
+                "rgb = { model = \"gaussian_blur\" }\nmodel = { model = \"kinect_v1\" }",
+                "exactly one of model",
+            ),
+            (
+                "rgb = { model = \"gaussian_blur\" }",
+                "",
+                "exactly one of model",
+            ),
+        ];
+        for (from, to, key) in cases {
+            let e = parse(&text.replacen(from, to, 1)).unwrap_err().to_string();
+            assert!(e.contains(key), "{key}: {e}");
+        }
     }
 
     #[test]

@@ -23,6 +23,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::breakdown;
+use super::degrade;
 use super::estimate;
 use super::external;
 use super::generate::{self, TestBin};
@@ -235,7 +236,69 @@ fn generate_all(
             continue;
         }
         stage(paths, &format!("generate_{}", t.name), times, || {
-            generate::run_target(&t, jobs).map(|_| ())
+            generate::run_target(&t, jobs)?;
+            // Noise and distance sweeps: what each level does to the objects, in physical units.
+            let levels = t.recipe.sensor.noise_levels.len();
+            if levels > 1 && (t.name.starts_with("noise_") || t.name.starts_with("distance")) {
+                let splits: Vec<String> = (0..levels).map(|k| format!("test_noise{k}")).collect();
+                let q = degrade::measure_noise(&t.dir, "test_noise0", &splits)?;
+                for l in &q.levels {
+                    eprintln!(
+                        "study: {}: {}: depth change σ {} mm (robust), {} mm RMS, {} of the \
+                         object pixels lost, RGB change {} grey levels RMS, mean object depth {} m",
+                        t.name,
+                        l.split,
+                        l.depth_sigma_mm.map_or("-".into(), |v| format!("{v:.2}")),
+                        l.depth_rms_mm.map_or("-".into(), |v| format!("{v:.2}")),
+                        l.depth_lost
+                            .map_or("-".into(), |v| format!("{:.1} %", 100.0 * v)),
+                        l.rgb_rms.map_or("-".into(), |v| format!("{v:.1}")),
+                        l.mean_depth_m.map_or("-".into(), |v| format!("{v:.2}")),
+                    );
+                }
+            }
+            Ok(())
+        })?;
+    }
+    for sw in s.holes.iter().flat_map(|h| h.effective_sweeps()) {
+        let name = generate::holes_sweep_name(sw.name());
+        stage(paths, &format!("generate_{name}"), times, || {
+            let seed = derive_seed(s.study.seed, &format!("holes/{}", sw.name()));
+            let q = degrade::build_holes(
+                &paths.data.join("holes"),
+                &generate::holes_dir(&paths.data, sw.name()),
+                &sw,
+                seed,
+            )?;
+            for l in &q.levels {
+                eprintln!(
+                    "study: {name}: {:.0} % requested: {} dropped on average over {} instances \
+                     (largest deviation {})",
+                    100.0 * l.level,
+                    l.mean_dropped
+                        .map_or("-".into(), |v| format!("{:.1} %", 100.0 * v)),
+                    l.instances,
+                    l.max_deviation
+                        .map_or("-".into(), |v| format!("{:.2} %", 100.0 * v)),
+                );
+            }
+            Ok(())
+        })?;
+    }
+    if let Some(t) = &s.truncation {
+        stage(paths, "generate_truncation", times, || {
+            let rec = degrade::build_truncation(
+                &generate::truncation_source_dir(&paths.data),
+                &generate::truncation_dir(&paths.data),
+                t.effective_bins(&s.occlusion),
+                derive_seed(s.study.seed, "truncation"),
+            )?;
+            eprintln!(
+                "study: truncation: {} of {} frames' targets in their bin",
+                rec.in_bin,
+                rec.frames.len()
+            );
+            Ok(())
         })?;
     }
     for sw in s.masks.iter().flat_map(|m| m.effective_sweeps()) {
