@@ -87,6 +87,7 @@ batch = 4
 
 [evaluate]
 variants = ["pose-reg", "full", "ransac", "icp"]
+bop19 = true
 
 [real]
 datasets = ["ycbv", "lm"]
@@ -347,6 +348,7 @@ fn tiny_study_end_to_end() {
 
     mask_sweep_checks(&out, &first);
     new_sweep_checks(&out, &first);
+    bop19_checks(&out, &first);
     pretrained_round_trip(tmp.path(), &recipe, &out, &first);
     external_round_trip(tmp.path(), &recipe, &out);
 }
@@ -491,6 +493,54 @@ fn mask_sweep_checks(out: &Path, r: &serde_json::Value) {
         checked += 1;
     }
     assert!(checked > 0);
+}
+
+/// `[evaluate] bop19`: every bin's cells carry the BOP19 average recalls, in [0, 1], AR the
+/// mean of the three; on the clean bin ICP from the centroid beats the uninformed random pose;
+/// the report has the table.
+fn bop19_checks(out: &Path, r: &serde_json::Value) {
+    let occ = &r["sweeps"][0];
+    assert_eq!(occ["name"], "occlusion");
+    let clean = &occ["bins"][0];
+    let fig = |v: &str| {
+        clean["cells"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["variant"] == v)
+            .unwrap_or_else(|| panic!("{v}"))["bop19"]
+            .clone()
+    };
+    for v in ["pose-reg", "full", "icp", "random", "random-scene"] {
+        let f = fig(v);
+        let (vsd, mssd, mspd) = (
+            f["ar_vsd"].as_f64().unwrap(),
+            f["ar_mssd"].as_f64().unwrap(),
+            f["ar_mspd"].as_f64().unwrap(),
+        );
+        for x in [vsd, mssd, mspd] {
+            assert!((0.0..=1.0).contains(&x), "{v}: {f}");
+        }
+        let ar = f["ar"].as_f64().unwrap();
+        assert!((ar - (vsd + mssd + mspd) / 3.0).abs() < 1e-12, "{v}: {f}");
+        assert!(f["targets"].as_u64().unwrap() > 0);
+    }
+    assert!(
+        fig("icp")["ar_mssd"].as_f64().unwrap() > fig("random-scene")["ar_mssd"].as_f64().unwrap(),
+        "ICP {} vs random-scene {}",
+        fig("icp"),
+        fig("random-scene")
+    );
+    // Every bin of every synthetic sweep has them.
+    for sw in r["sweeps"].as_array().unwrap() {
+        for b in sw["bins"].as_array().unwrap() {
+            for c in b["cells"].as_array().unwrap() {
+                assert!(c.get("bop19").is_some(), "{} {}", sw["name"], b["label"]);
+            }
+        }
+    }
+    let md = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(md.contains("### BOP19 average recall"));
 }
 
 /// The distance, hole, truncation and RGB sweeps change what they say they change, and each is a

@@ -6,7 +6,7 @@ mod dataset;
 mod estimate;
 mod generate;
 mod overfit;
-mod score_bop19;
+pub(crate) mod score_bop19;
 mod study;
 pub(crate) mod train;
 

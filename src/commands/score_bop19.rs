@@ -550,3 +550,101 @@ fn vsd_image(
     }
     Ok(out)
 }
+
+pub use crate::study::results::Bop19Figures as SplitAr;
+
+/// A split read once (ground truth in mm, models, symmetries, meshes), to score several sets of
+/// estimates and several subsets of its targets, as the study does per variant and bin.
+pub struct SplitScorer {
+    gt: SplitGtMm,
+    models: BTreeMap<u32, ModelMm>,
+    meshes: Vec<bico_dataset::mesh::Mesh>,
+    params: Bop19Params,
+}
+
+impl SplitScorer {
+    /// Reads split `split` of the dataset at `dataset` (its targets are enumerated from the
+    /// ground truth with `visib_fract ≥ 0.1`, the BOP19 default).
+    pub fn new(dataset: &Path, split: &str) -> anyhow::Result<Self> {
+        let ds =
+            Dataset::open(dataset).with_context(|| format!("opening {}", dataset.display()))?;
+        let sp = ds
+            .split(split)
+            .with_context(|| format!("{}: no split `{split}`", dataset.display()))?;
+        let params = Bop19Params::default();
+        let gt = read_split_gt_mm(sp)?;
+        let (models, meshes) = load_models_mm(&ds, dataset, &gt.gts, &params)?;
+        Ok(Self {
+            gt,
+            models,
+            meshes,
+            params,
+        })
+    }
+
+    /// The average recalls of `ests` (poses in metres, as bico's estimates) over the targets of
+    /// the GT instances whose visible fraction passes `keep` (and BOP's ≥ 0.1); VSD only when
+    /// `vsd`. A target is an (image, object) pair, as in the toolkit: an image with two
+    /// instances of one object, only one of them kept, asks for one.
+    pub fn ar(
+        &self,
+        ests: &[bico_dataset::bop::Estimate],
+        keep: &(dyn Fn(f64) -> bool + Sync),
+        vsd: bool,
+    ) -> anyhow::Result<SplitAr> {
+        let kept: Vec<Bop19Gt> = self
+            .gt
+            .gts
+            .iter()
+            .filter(|g| keep(g.visib_fract))
+            .cloned()
+            .collect();
+        let targets = bop19::enumerate_targets(&kept, self.params.visib_gt_min);
+        let ests_mm: Vec<Bop19Est> = ests
+            .iter()
+            .map(|e| {
+                let mut pose = e.pose;
+                pose.t *= 1e3;
+                Bop19Est {
+                    scene_id: e.scene_id,
+                    im_id: e.im_id,
+                    obj_id: e.obj_id,
+                    score: e.score,
+                    pose,
+                }
+            })
+            .collect();
+        let works = bop19::plan(&self.gt.gts, &ests_mm, &targets);
+        let mssd = bop19::average_recall(
+            &works,
+            &mssd_errors(&works, &self.models),
+            &bop19::single_grid(&self.params.mssd_thresholds),
+        );
+        let mspd = bop19::average_recall(
+            &works,
+            &mspd_errors(&works, &self.models, &self.gt.images),
+            &bop19::single_grid(&self.params.mspd_thresholds),
+        );
+        let vsd = if vsd {
+            vsd_errors(
+                &works,
+                &self.gt.images,
+                &self.models,
+                &self.meshes,
+                &self.params,
+                None,
+            )?
+            .map(|e| bop19::average_recall(&works, &e, &bop19::vsd_grid(&self.params)))
+        } else {
+            None
+        };
+        let ar_vsd = vsd.as_ref().map(|v| v.ar);
+        Ok(SplitAr {
+            ar_vsd,
+            ar_mssd: mssd.ar,
+            ar_mspd: mspd.ar,
+            ar: ar_vsd.map(|v| bop19::np_mean(&[v, mssd.ar, mspd.ar])),
+            targets: mssd.targets,
+        })
+    }
+}

@@ -1,14 +1,8 @@
-//! A built-in 5 × 7 pixel font and a plotters bitmap backend that draws text with it, so PNG
-//! plots have labels on any machine, with no system font and no font library.
+//! A built-in 5 × 7 pixel font for the labels of the overlay pictures (the plots draw their
+//! text with the embedded TTF of `super::plots`), so they have labels on any machine.
 //!
 //! Lower-case letters are drawn as capitals; a character without a glyph is drawn as `?`.
 //! This module must never read font files or depend on what is installed.
-
-use plotters::prelude::BitMapBackend;
-use plotters_backend::{text_anchor::HPos, text_anchor::VPos, DrawingErrorKind};
-use plotters_backend::{
-    BackendColor, BackendCoord, BackendStyle, BackendTextStyle, DrawingBackend,
-};
 
 /// Glyph rows, top first; bit 4 is the leftmost column.
 fn glyph(c: char) -> [u8; 7] {
@@ -117,133 +111,6 @@ pub fn rasterize(text: &str, size: f64, mut put: impl FnMut(i32, i32)) {
     }
 }
 
-/// A [`BitMapBackend`] whose text is drawn with the built-in font.
-pub struct LabelledBitmap<'a> {
-    inner: BitMapBackend<'a>,
-}
-
-impl<'a> LabelledBitmap<'a> {
-    /// Draws into `buf` (RGB8, `w × h × 3` bytes).
-    pub fn with_buffer(buf: &'a mut [u8], size: (u32, u32)) -> Self {
-        Self {
-            inner: BitMapBackend::with_buffer(buf, size),
-        }
-    }
-}
-
-type Err<'a> = DrawingErrorKind<<BitMapBackend<'a> as DrawingBackend>::ErrorType>;
-
-impl<'a> DrawingBackend for LabelledBitmap<'a> {
-    type ErrorType = <BitMapBackend<'a> as DrawingBackend>::ErrorType;
-
-    fn get_size(&self) -> (u32, u32) {
-        self.inner.get_size()
-    }
-    fn ensure_prepared(&mut self) -> Result<(), Err<'a>> {
-        self.inner.ensure_prepared()
-    }
-    fn present(&mut self) -> Result<(), Err<'a>> {
-        self.inner.present()
-    }
-    fn draw_pixel(&mut self, p: BackendCoord, c: BackendColor) -> Result<(), Err<'a>> {
-        self.inner.draw_pixel(p, c)
-    }
-    fn draw_line<S: BackendStyle>(
-        &mut self,
-        from: BackendCoord,
-        to: BackendCoord,
-        style: &S,
-    ) -> Result<(), Err<'a>> {
-        self.inner.draw_line(from, to, style)
-    }
-    fn draw_rect<S: BackendStyle>(
-        &mut self,
-        ul: BackendCoord,
-        br: BackendCoord,
-        style: &S,
-        fill: bool,
-    ) -> Result<(), Err<'a>> {
-        self.inner.draw_rect(ul, br, style, fill)
-    }
-    fn draw_path<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(
-        &mut self,
-        path: I,
-        style: &S,
-    ) -> Result<(), Err<'a>> {
-        self.inner.draw_path(path, style)
-    }
-    fn draw_circle<S: BackendStyle>(
-        &mut self,
-        c: BackendCoord,
-        r: u32,
-        style: &S,
-        fill: bool,
-    ) -> Result<(), Err<'a>> {
-        self.inner.draw_circle(c, r, style, fill)
-    }
-    fn fill_polygon<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(
-        &mut self,
-        vert: I,
-        style: &S,
-    ) -> Result<(), Err<'a>> {
-        self.inner.fill_polygon(vert, style)
-    }
-    fn blit_bitmap(
-        &mut self,
-        pos: BackendCoord,
-        size: (u32, u32),
-        src: &[u8],
-    ) -> Result<(), Err<'a>> {
-        self.inner.blit_bitmap(pos, size, src)
-    }
-
-    fn estimate_text_size<T: BackendTextStyle>(
-        &self,
-        text: &str,
-        style: &T,
-    ) -> Result<(u32, u32), Err<'a>> {
-        Ok(text_size(text, style.size()))
-    }
-
-    fn draw_text<T: BackendTextStyle>(
-        &mut self,
-        text: &str,
-        style: &T,
-        pos: BackendCoord,
-    ) -> Result<(), Err<'a>> {
-        let color = style.color();
-        if color.alpha == 0.0 {
-            return Ok(());
-        }
-        let (w, h) = text_size(text, style.size());
-        let (w, h) = (w as i32, h as i32);
-        let dx = match style.anchor().h_pos {
-            HPos::Left => 0,
-            HPos::Right => -w,
-            HPos::Center => -w / 2,
-        };
-        let dy = match style.anchor().v_pos {
-            VPos::Top => 0,
-            VPos::Center => -h / 2,
-            VPos::Bottom => -h,
-        };
-        let trans = style.transform();
-        let (iw, ih) = self.get_size();
-        let mut pixels = Vec::new();
-        rasterize(text, style.size(), |x, y| {
-            let (x, y) = trans.transform(x + dx, y + dy);
-            let (x, y) = (pos.0 + x, pos.1 + y);
-            if x >= 0 && x < iw as i32 && y >= 0 && y < ih as i32 {
-                pixels.push((x, y));
-            }
-        });
-        for p in pixels {
-            self.inner.draw_pixel(p, color)?;
-        }
-        Ok(())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -266,23 +133,5 @@ mod tests {
             n += 1;
         });
         assert!(n > 50);
-    }
-
-    #[test]
-    fn drawn_text_changes_the_buffer() {
-        let (w, h) = (80u32, 20u32);
-        let mut buf = vec![255u8; (w * h * 3) as usize];
-        {
-            use plotters::prelude::*;
-            let root = LabelledBitmap::with_buffer(&mut buf, (w, h)).into_drawing_area();
-            root.draw_text(
-                "AUC 9",
-                &("sans-serif", 10).into_font().color(&BLACK),
-                (2, 2),
-            )
-            .unwrap();
-            root.present().unwrap();
-        }
-        assert!(buf.contains(&0));
     }
 }

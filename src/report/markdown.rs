@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use super::plots::{write_plot, LinePlot, Series};
+use super::plots::{write_plot, LinePlot, Series, SeriesGroup};
 use crate::study::breakdown::BREAKDOWN_METRICS;
 use crate::study::results::{
     Breakdown, Cell, Interval, StudyResults, Sweep, TrainStep, TrainingLog, ValPoint,
@@ -150,6 +150,26 @@ fn breakdown_section(s: &mut String, r: &StudyResults) {
     let _ = writeln!(s);
 }
 
+/// The plot group of a variant: bico's learned variants, the training-free and random
+/// baselines, or an external estimator (any other name).
+fn variant_group(v: &str) -> SeriesGroup {
+    const BASELINES: [&str; 6] = [
+        "icp",
+        "ransac",
+        "ransac-s",
+        "ransac-m",
+        "random",
+        "random-scene",
+    ];
+    if BASELINES.contains(&v) {
+        SeriesGroup::Baseline
+    } else if crate::study::recipe::KNOWN_VARIANTS.contains(&v) {
+        SeriesGroup::Learned
+    } else {
+        SeriesGroup::External
+    }
+}
+
 fn sweep_plot(r: &StudyResults, sweep: &Sweep, m: Metric) -> LinePlot {
     let xs: Vec<f64> = sweep.bins.iter().map(|b| b.x).collect();
     let x_range = (
@@ -182,6 +202,7 @@ fn sweep_plot(r: &StudyResults, sweep: &Sweep, m: Metric) -> LinePlot {
                 points,
                 band,
                 marks,
+                group: variant_group(v),
             }
         })
         .filter(|s| !s.points.is_empty())
@@ -232,6 +253,7 @@ fn curve_plot(r: &StudyResults, sweep: &Sweep) -> LinePlot {
                     .collect(),
                 band: Vec::new(),
                 marks: Vec::new(),
+                group: variant_group(v),
             })
         })
         .collect();
@@ -409,6 +431,7 @@ fn sweep_section(s: &mut String, r: &StudyResults, sw: &Sweep) {
     for m in Metric::ALL {
         sweep_metric_table(s, r, sw, m, real);
     }
+    bop19_table(s, r, sw);
     let stem = curve_plot_stem(&sw.name);
     let _ = writeln!(
         s,
@@ -474,6 +497,57 @@ fn sweep_metric_table(s: &mut String, r: &StudyResults, sw: &Sweep, m: Metric, r
         let _ = write!(row, " {} |", cell_text(pooled(sw, v), m));
     }
     let _ = writeln!(s, "{row}\n");
+}
+
+/// The BOP19 average recalls of every bin and variant (`[evaluate] bop19`), in percent:
+/// `AR (VSD / MSSD / MSPD)`; nothing when the study did not compute them.
+fn bop19_table(s: &mut String, r: &StudyResults, sw: &Sweep) {
+    if !sw
+        .bins
+        .iter()
+        .any(|b| b.cells.iter().any(|c| c.bop19.is_some()))
+    {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "### BOP19 average recall (%): AR (AR_VSD / AR_MSSD / AR_MSPD)
+
+         The BOP Challenge 2019 protocol (`bico score --protocol bop19`, docs/scoring.md) on          the targets of each bin's instances (visible fraction >= 0.1); one target per image          and object. No interval: AR is not a mean over instances.
+"
+    );
+    let mut header = "| bin | split | targets |".to_string();
+    let mut rule = "|---|---|---:|".to_string();
+    for v in &r.variants {
+        let _ = write!(header, " {v} |");
+        rule.push_str("---|");
+    }
+    let _ = writeln!(s, "{header}\n{rule}");
+    let pct = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{:.1}", 100.0 * v));
+    for b in &sw.bins {
+        let targets = b
+            .cells
+            .iter()
+            .find_map(|c| c.bop19.map(|f| f.targets))
+            .unwrap_or(0);
+        let mut row = format!("| {} | {} | {targets} |", b.label, b.split);
+        for v in &r.variants {
+            let t = StudyResults::cell(b, v)
+                .and_then(|c| c.bop19)
+                .map_or("–".to_string(), |f| {
+                    format!(
+                        "{} ({} / {} / {})",
+                        pct(f.ar),
+                        pct(f.ar_vsd),
+                        pct(Some(f.ar_mssd)),
+                        pct(Some(f.ar_mspd))
+                    )
+                });
+            let _ = write!(row, " {t} |");
+        }
+        let _ = writeln!(s, "{row}");
+    }
+    let _ = writeln!(s);
 }
 
 /// The best, median and worst overlay of every cell of a sweep that has any; nothing when none
@@ -583,6 +657,7 @@ fn training_plots(t: &TrainingLog) -> Vec<(String, LinePlot)> {
         points: smoothed(&t.steps, w, f),
         band: Vec::new(),
         marks: Vec::new(),
+        group: SeriesGroup::Learned,
     };
     let loss_series = vec![
         loss("total", |s| s.total),
@@ -604,6 +679,7 @@ fn training_plots(t: &TrainingLog) -> Vec<(String, LinePlot)> {
             .collect(),
         band: Vec::new(),
         marks: Vec::new(),
+        group: SeriesGroup::Learned,
     };
     let plot = |title: &str, y_label: &str, y_range: (f64, f64), series: Vec<Series>| LinePlot {
         title: title.to_string(),

@@ -218,7 +218,7 @@ fn breakdown_points_reach_the_report_and_an_old_record_still_loads() {
         sweep_plot_stem("occlusion", Metric::AdLt01d)
     )))
     .unwrap();
-    assert!(svg.contains("(x: breakdown)") && svg.contains("r=\"8\""));
+    assert!(svg.contains("(x: breakdown)") && svg.contains("r=\"10\""));
     // The record round-trips, and a results.json written before breakdown points loads.
     let p = dir.path().join("results.json");
     r.save(&p).unwrap();

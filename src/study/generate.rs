@@ -312,6 +312,18 @@ fn noise_label(
     }
 }
 
+/// The axis position of a noise level in physical units, from the sweep's measured
+/// `noise_quality.json`: the robust depth σ on the objects (mm) of a depth sweep, the RMS RGB
+/// change (grey levels) of an RGB sweep; `None` without the measurement.
+fn noise_x(q: Option<&degrade::NoiseQuality>, split: &str, rgb: bool) -> Option<f64> {
+    let l = q?.levels.iter().find(|l| l.split == split)?;
+    if rgb {
+        l.rgb_rms
+    } else {
+        l.depth_sigma_mm
+    }
+}
+
 /// The evaluated bins of a study, in report order.
 pub fn test_bins(s: &StudyRecipe, data_dir: &Path) -> Vec<TestBin> {
     let mut out = Vec::new();
@@ -330,15 +342,16 @@ pub fn test_bins(s: &StudyRecipe, data_dir: &Path) -> Vec<TestBin> {
         let dir = data_dir.join(format!("noise_{}", sw.name));
         let q = degrade::read_noise_quality(&dir).ok();
         for (k, &l) in sw.levels.iter().enumerate() {
+            let split = format!("test_noise{k}");
             out.push(TestBin {
                 sweep: format!("noise_{}", sw.name),
+                x: noise_x(q.as_ref(), &split, sw.rgb.is_some()).unwrap_or(l as f64),
                 label: noise_label(
                     q.as_ref(),
                     &format!("test_noise{k}"),
                     &format!("level {l}"),
                     sw.model.is_some(),
                 ),
-                x: l as f64,
                 dir: data_dir.join(format!("noise_{}", sw.name)),
                 split: format!("test_noise{k}"),
                 filter: BinFilter::All,
@@ -433,7 +446,7 @@ pub fn mask_sweep_name(name: &str) -> String {
 }
 
 /// Axis label of a sweep of study `s`.
-pub fn sweep_axis(s: &StudyRecipe, sweep: &str) -> String {
+pub fn sweep_axis(s: &StudyRecipe, sweep: &str, data_dir: &Path) -> String {
     let mask = s
         .masks
         .iter()
@@ -452,7 +465,15 @@ pub fn sweep_axis(s: &StudyRecipe, sweep: &str) -> String {
     } else if sweep == REAL_SWEEP {
         "real dataset (sim-to-real)".into()
     } else {
-        format!("{} level", sweep.trim_start_matches("noise_"))
+        let name = sweep.trim_start_matches("noise_");
+        let measured = data_dir.join(sweep).join(degrade::NOISE_FILE).is_file();
+        match s.noise.sweeps.iter().find(|n| n.name == name) {
+            Some(n) if measured && n.rgb.is_some() => {
+                format!("{name}: RGB change on the objects, RMS (grey levels)")
+            }
+            Some(_) if measured => format!("{name}: depth noise on the objects, robust σ (mm)"),
+            _ => format!("{name} level"),
+        }
     }
 }
 

@@ -543,6 +543,11 @@ pub struct EvaluateSettings {
     pub overlay_variant: String,
     /// Evaluation seed; derived from the study seed when absent.
     pub seed: Option<u64>,
+    /// Also score every bin and variant with the BOP19 protocol (AR_VSD, AR_MSSD, AR_MSPD and
+    /// their mean AR, `bico score --protocol bop19`): a table beside the ADD-S figures. VSD
+    /// renders every estimate, so this costs time; default false.
+    #[serde(default)]
+    pub bop19: bool,
     /// `[[evaluate.external]]`: estimators run outside bico, read from BOP19 results CSVs and
     /// scored like the variants (see `crate::study::external`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

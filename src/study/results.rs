@@ -203,6 +203,26 @@ pub struct Cell {
     pub instances: Vec<InstanceResult>,
     /// Overlay pictures written for this cell (best, median, worst).
     pub overlays: Vec<Overlay>,
+    /// The BOP19 average recalls of the bin's targets, when the recipe asks for them
+    /// (`[evaluate] bop19 = true`; not in pooled cells).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bop19: Option<Bop19Figures>,
+}
+
+/// The BOP19 average recalls of one variant on one bin (fractions in [0, 1], as the BOP
+/// toolkit prints them).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Bop19Figures {
+    /// AR_VSD (None without depth images).
+    pub ar_vsd: Option<f64>,
+    /// AR_MSSD.
+    pub ar_mssd: f64,
+    /// AR_MSPD.
+    pub ar_mspd: f64,
+    /// The mean of the three (None without AR_VSD).
+    pub ar: Option<f64>,
+    /// Targets scored.
+    pub targets: usize,
 }
 
 /// The summary statistics of one cell; percentages with 95 % bootstrap intervals.

@@ -138,13 +138,14 @@ fn stage_recipe(s: &StudyRecipe) -> anyhow::Result<serde_json::Value> {
     if let Some(e) = v.get_mut("evaluate").and_then(|e| e.as_object_mut()) {
         e.remove("external");
         e.remove("overlay_variant");
+        e.remove("bop19");
     }
     Ok(v)
 }
 
 /// Records the recipe in `OUT/study_recipe.json`; a folder holding a study of another recipe is
-/// refused, except that external estimators and the overlay variant may change (they only
-/// affect the score and report stages, which always run).
+/// refused, except that external estimators, the overlay variant and `bop19` may change (they
+/// only affect the score and report stages, which always run).
 fn guard_recipe(paths: &StudyPaths, s: &StudyRecipe) -> anyhow::Result<()> {
     std::fs::create_dir_all(&paths.root)
         .with_context(|| format!("creating {}", paths.root.display()))?;
@@ -162,7 +163,8 @@ fn guard_recipe(paths: &StudyPaths, s: &StudyRecipe) -> anyhow::Result<()> {
         if !same {
             bail!(
                 "{} holds a study with another recipe; use a new --out folder (or delete it); \
-                 only [[evaluate.external]] and evaluate.overlay_variant may change in place",
+                 only [[evaluate.external]], evaluate.overlay_variant and evaluate.bop19 may change \
+                 in place",
                 paths.root.display()
             );
         }
@@ -494,6 +496,9 @@ pub fn collect(
     let split_of = |tb: &TestBin| &scored[&(tb.dir.clone(), tb.split.clone())];
     let jobs = grid(bins.len(), c.variants.len());
     let mut cells = c.bin_cells(&jobs, &split_of);
+    if s.evaluate.bop19 {
+        c.add_bop19(&jobs, &mut cells, &datasets)?;
+    }
     c.add_overlays(&jobs, &mut cells, &datasets, &split_of)?;
     let (mut sweeps, boots) = c.group_sweeps(cells);
     c.add_pooled(&mut sweeps, &boots);
@@ -577,7 +582,7 @@ impl Collect<'_> {
         &self,
         datasets: &BTreeMap<PathBuf, Dataset>,
     ) -> anyhow::Result<BTreeMap<(PathBuf, String), SplitScores>> {
-        let (s, paths, variants) = (self.s, self.paths, &self.variants);
+        let (s, variants) = (self.s, &self.variants);
         let random_seed = derive_seed(s.eval_seed(), "random");
         let mut scored: BTreeMap<(PathBuf, String), SplitScores> = BTreeMap::new();
         let mut scorer = Scorer::new();
@@ -594,18 +599,7 @@ impl Collect<'_> {
                 let per_variant: Vec<(Vec<InstanceResult>, Option<Vec<bop::Estimate>>)> = variants
                     .par_iter()
                     .map(|v| -> anyhow::Result<_> {
-                        let ests = if v == RANDOM_VARIANT {
-                            random_estimates(ds, &tb.split, random_seed)?
-                        } else if v == RANDOM_SCENE_VARIANT {
-                            random_scene_estimates(ds, &tb.split, random_seed)?
-                        } else if let Some(e) = s.evaluate.external.iter().find(|e| e.name == *v) {
-                            let f = external::results_file(e, &external::split_id(dir, &tb.split));
-                            external::read_external(&f, ds, &tb.split, v)?
-                        } else {
-                            let f = paths.estimates(dir, &tb.split).join(format!("{v}.csv"));
-                            bop::read_results(&f)
-                                .with_context(|| format!("reading {}", f.display()))?
-                        };
+                        let ests = self.estimates_of(ds, dir, &tb.split, v, random_seed)?;
                         let rows = scorer.rows(&gts, &ests).with_context(|| {
                             format!("scoring {v} on split {} of {}", tb.split, dir.display())
                         })?;
@@ -630,6 +624,74 @@ impl Collect<'_> {
             scorer.indices_built()
         );
         Ok(scored)
+    }
+
+    /// The estimates of variant `v` on `split` of dataset `ds` (folder `dir`): the random
+    /// baselines drawn, an external estimator's CSV read and checked, bico's own CSV read.
+    fn estimates_of(
+        &self,
+        ds: &Dataset,
+        dir: &Path,
+        split: &str,
+        v: &str,
+        random_seed: u64,
+    ) -> anyhow::Result<Vec<bop::Estimate>> {
+        let s = self.s;
+        if v == RANDOM_VARIANT {
+            random_estimates(ds, split, random_seed)
+        } else if v == RANDOM_SCENE_VARIANT {
+            random_scene_estimates(ds, split, random_seed)
+        } else if let Some(e) = s.evaluate.external.iter().find(|e| e.name == v) {
+            let f = external::results_file(e, &external::split_id(dir, split));
+            external::read_external(&f, ds, split, v)
+        } else {
+            let f = self.paths.estimates(dir, split).join(format!("{v}.csv"));
+            bop::read_results(&f).with_context(|| format!("reading {}", f.display()))
+        }
+    }
+
+    /// `[evaluate] bop19`: the BOP19 average recalls of every (bin, variant) cell of `jobs`
+    /// (each split read once; a bin scores the targets of its instances).
+    fn add_bop19(
+        &self,
+        jobs: &[(usize, usize)],
+        cells: &mut [(Cell, CellResamples)],
+        datasets: &BTreeMap<PathBuf, Dataset>,
+    ) -> anyhow::Result<()> {
+        let t0 = Instant::now();
+        let random_seed = derive_seed(self.s.eval_seed(), "random");
+        let mut splits: Vec<(PathBuf, String)> = self
+            .bins
+            .iter()
+            .map(|b| (b.dir.clone(), b.split.clone()))
+            .collect();
+        splits.sort();
+        splits.dedup();
+        for (dir, split) in &splits {
+            let scorer = crate::commands::score_bop19::SplitScorer::new(dir, split)
+                .with_context(|| format!("BOP19 scoring of split {split} of {}", dir.display()))?;
+            for (vi, v) in self.variants.iter().enumerate() {
+                let ests = self.estimates_of(&datasets[dir], dir, split, v, random_seed)?;
+                for (k, &(bi, vj)) in jobs.iter().enumerate() {
+                    let tb = &self.bins[bi];
+                    if vj != vi || tb.dir != *dir || tb.split != *split {
+                        continue;
+                    }
+                    let keep = |visib: f64| tb.filter.contains(Some(visib));
+                    let f = scorer.ar(&ests, &keep, true).with_context(|| {
+                        format!("BOP19 scoring of {v} on split {split} of {}", dir.display())
+                    })?;
+                    cells[k].0.bop19 = Some(f);
+                }
+            }
+        }
+        eprintln!(
+            "study: score: BOP19 average recalls of {} splits x {} variants in {:.1} s",
+            splits.len(),
+            self.variants.len(),
+            t0.elapsed().as_secs_f64()
+        );
+        Ok(())
     }
 
     /// One cell per (bin, variant) of `jobs` ([`grid`] of the bins), in parallel: the bin's
@@ -727,7 +789,7 @@ impl Collect<'_> {
                 None => {
                     sweeps.push(Sweep {
                         name: tb.sweep.clone(),
-                        axis: generate::sweep_axis(self.s, &tb.sweep),
+                        axis: generate::sweep_axis(self.s, &tb.sweep, &self.paths.data),
                         bins: vec![bin],
                         pooled: Vec::new(),
                         breakdown: Vec::new(),

@@ -292,6 +292,7 @@ pub fn make_cell_with_resamples(
         metrics,
         instances: rows,
         overlays: Vec::new(),
+        bop19: None,
     };
     (cell, boot)
 }
