@@ -27,11 +27,10 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::masks::{link_root, link_tree};
+pub use super::masks::SOURCE_SPLIT;
+use super::masks::{link_tree, start_derived};
 use super::recipe::{derive_seed, HoleKind, HoleSweep};
 
-/// The source split of the hole and truncation sweeps: the clean test scenes.
-pub const SOURCE_SPLIT: &str = "test";
 /// File of a hole sweep's dataset folder with the measured dropped fractions.
 pub const HOLES_FILE: &str = "holes_quality.json";
 /// File of the truncation dataset folder with every frame's bin and shift.
@@ -156,14 +155,8 @@ pub fn build_holes(
     sw: &HoleSweep,
     seed: u64,
 ) -> anyhow::Result<HoleQuality> {
-    if dst.exists() {
-        std::fs::remove_dir_all(dst).with_context(|| format!("removing {}", dst.display()))?;
-    }
-    let ds = Dataset::open(src).with_context(|| format!("opening {}", src.display()))?;
-    let sp = ds
-        .split(SOURCE_SPLIT)
-        .with_context(|| format!("{} has no split {SOURCE_SPLIT}", src.display()))?;
-    link_root(src, dst)?;
+    let ds = start_derived(src, dst)?;
+    let sp = ds.split(SOURCE_SPLIT).expect("checked by start_derived");
     let levels = sw.levels();
     let mut measured: Vec<Vec<f64>> = vec![Vec::new(); levels.len()];
     for scene in sp.scenes() {
@@ -387,14 +380,8 @@ pub fn build_truncation(
     if bins.is_empty() {
         bail!("truncation: no bins");
     }
-    if dst.exists() {
-        std::fs::remove_dir_all(dst).with_context(|| format!("removing {}", dst.display()))?;
-    }
-    let ds = Dataset::open(src).with_context(|| format!("opening {}", src.display()))?;
-    let sp = ds
-        .split(SOURCE_SPLIT)
-        .with_context(|| format!("{} has no split {SOURCE_SPLIT}", src.display()))?;
-    link_root(src, dst)?;
+    let ds = start_derived(src, dst)?;
+    let sp = ds.split(SOURCE_SPLIT).expect("checked by start_derived");
     let mut frames = Vec::new();
     let mut k = 0usize;
     for scene in sp.scenes() {

@@ -314,6 +314,21 @@ pub(super) fn link_root(src: &Path, dst: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Starts a dataset derived from the clean test scenes of `src` (a mask, hole or truncation
+/// sweep): `dst` is removed if it exists, `src` is opened and must have [`SOURCE_SPLIT`], and its
+/// root files and models are linked into `dst`. Returns the opened source.
+pub(super) fn start_derived(src: &Path, dst: &Path) -> anyhow::Result<Dataset> {
+    if dst.exists() {
+        std::fs::remove_dir_all(dst).with_context(|| format!("removing {}", dst.display()))?;
+    }
+    let ds = Dataset::open(src).with_context(|| format!("opening {}", src.display()))?;
+    if ds.split(SOURCE_SPLIT).is_none() {
+        anyhow::bail!("{} has no split {SOURCE_SPLIT}", src.display());
+    }
+    link_root(src, dst)?;
+    Ok(ds)
+}
+
 /// Builds mask sweep `sw` into `dst` from the clean test scenes of the dataset `src`: the
 /// dataset's root files, then one split per level whose `mask_visib/` is perturbed, and
 /// `mask_quality.json`. `dst` is rebuilt from scratch.
@@ -323,14 +338,8 @@ pub fn build_sweep(
     sw: &MaskSweep,
     seed: u64,
 ) -> anyhow::Result<SweepQuality> {
-    if dst.exists() {
-        std::fs::remove_dir_all(dst).with_context(|| format!("removing {}", dst.display()))?;
-    }
-    let ds = Dataset::open(src).with_context(|| format!("opening {}", src.display()))?;
-    let sp = ds
-        .split(SOURCE_SPLIT)
-        .with_context(|| format!("{} has no split {SOURCE_SPLIT}", src.display()))?;
-    link_root(src, dst)?;
+    let ds = start_derived(src, dst)?;
+    let sp = ds.split(SOURCE_SPLIT).expect("checked by start_derived");
     let mut levels = Vec::new();
     for (k, &level) in sw.levels().iter().enumerate() {
         let split = level_split(k);

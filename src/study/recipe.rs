@@ -805,20 +805,8 @@ impl StudyRecipe {
         }
         for (i, s) in self.noise.sweeps.iter().enumerate() {
             let k = format!("noise.sweeps[{i}]");
-            if s.name.is_empty()
-                || !s
-                    .name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '_')
-            {
-                return bad(
-                    &format!("{k}.name"),
-                    format!("{:?} must be [A-Za-z0-9_]+", s.name),
-                );
-            }
-            if self.noise.sweeps[..i].iter().any(|o| o.name == s.name) {
-                return bad(&format!("{k}.name"), format!("{:?} is used twice", s.name));
-            }
+            let earlier = self.noise.sweeps[..i].iter().map(|o| o.name.as_str());
+            check_sweep_name(&format!("{k}.name"), &s.name, earlier, "")?;
             if s.levels.is_empty() {
                 return bad(&format!("{k}.levels"), "needs at least one level".into());
             }
@@ -866,19 +854,13 @@ impl StudyRecipe {
         let sweeps = m.effective_sweeps();
         for (i, sw) in sweeps.iter().enumerate() {
             let k = format!("masks.sweeps[{i}]");
-            let name = sw.name();
-            if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
-                return bad(
-                    &format!("{k}.name"),
-                    format!("{name:?} must be [A-Za-z0-9_]+"),
-                );
-            }
-            if sweeps[..i].iter().any(|o| o.name() == name) {
-                return bad(
-                    &format!("{k}.name"),
-                    format!("{name:?} is used twice (give each sweep of a kind a name)"),
-                );
-            }
+            let earlier = sweeps[..i].iter().map(|o| o.name());
+            check_sweep_name(
+                &format!("{k}.name"),
+                sw.name(),
+                earlier,
+                " (give each sweep of a kind a name)",
+            )?;
             validate_mask_levels(sw, &k)?;
         }
         Ok(())
@@ -919,16 +901,8 @@ impl StudyRecipe {
             let sweeps = h.effective_sweeps();
             for (i, sw) in sweeps.iter().enumerate() {
                 let k = format!("holes.sweeps[{i}]");
-                let name = sw.name();
-                if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
-                    return bad(
-                        &format!("{k}.name"),
-                        format!("{name:?} must be [A-Za-z0-9_]+"),
-                    );
-                }
-                if sweeps[..i].iter().any(|o| o.name() == name) {
-                    return bad(&format!("{k}.name"), format!("{name:?} is used twice"));
-                }
+                let earlier = sweeps[..i].iter().map(|o| o.name());
+                check_sweep_name(&format!("{k}.name"), sw.name(), earlier, "")?;
                 if let Some(l) = sw
                     .levels()
                     .iter()
@@ -1103,6 +1077,23 @@ type Invalid = (String, String);
 /// The error `Err(Invalid)` for `key`.
 fn bad(key: &str, message: String) -> Result<(), Invalid> {
     Err((key.to_string(), message))
+}
+
+/// A sweep name at key `key`: `[A-Za-z0-9_]+` and not one of `earlier` (the names before it in
+/// its list); `hint` is appended to the message of a repeated name.
+fn check_sweep_name<'a>(
+    key: &str,
+    name: &str,
+    mut earlier: impl Iterator<Item = &'a str>,
+    hint: &str,
+) -> Result<(), Invalid> {
+    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+        return bad(key, format!("{name:?} must be [A-Za-z0-9_]+"));
+    }
+    if earlier.any(|o| o == name) {
+        return bad(key, format!("{name:?} is used twice{hint}"));
+    }
+    Ok(())
 }
 
 /// The levels of mask sweep `sw` (key `k`): each finite and >= 0, and whole pixels in 0..=64 for
