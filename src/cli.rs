@@ -600,6 +600,29 @@ pub enum BenchWhat {
         #[arg(long, value_name = "D", value_parser = clap::value_parser!(u32).range(1..=15))]
         rotation_digits: Option<u32>,
     },
+    /// The BOP19 protocol (`bico score --protocol bop19`: VSD renders, MSSD, MSPD, matching,
+    /// average recalls) on N estimates: a 640x480 test split of 6-object scenes of the LM-O
+    /// models (from --models or $BICO_REAL_DATA/lmo/models; the built-in LineMOD-like objects
+    /// otherwise) is generated first (raster backend, Kinect v1 depth noise, timed apart), then
+    /// one estimate per GT instance, perturbed by up to 30 degrees and 3 cm (a tenth of them far
+    /// off), is scored. Prints the generation and scoring seconds.
+    ///
+    /// Example: BICO_REAL_DATA=../shared/data bico bench score-bop19 --estimates 10000
+    ScoreBop19 {
+        /// Number of estimates (one per GT instance; 6 instances a frame).
+        #[arg(long, default_value_t = 10_000)]
+        estimates: usize,
+        /// Folder with obj_*.ply models in mm (default: $BICO_REAL_DATA/lmo/models).
+        #[arg(long, value_name = "DIR")]
+        models: Option<PathBuf>,
+        /// Seed of the scenes and the perturbations.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// Keep the generated dataset and results CSV here instead of a temporary folder (an
+        /// existing complete dataset there is reused, not regenerated).
+        #[arg(long, value_name = "DIR")]
+        work: Option<PathBuf>,
+    },
     /// The study's score stage on a finished study folder: scoring every variant on every bin,
     /// the bootstrap intervals, the pooled cells, the paired tests, the breakdown points and
     /// the overlays (drawn into a temporary folder), as `bico study` runs it; prints the

@@ -79,3 +79,37 @@ fn the_help_documents_the_exit_statuses() {
         "{text}"
     );
 }
+
+#[test]
+fn bench_score_bop19_runs_on_built_in_objects() {
+    // A tiny workload: 12 estimates on 2 generated frames of the built-in objects (no real
+    // models in CI); the figures and the time line are printed, the work folder is kept.
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_bico"))
+        .args(["bench", "score-bop19", "--estimates", "12", "--work"])
+        .arg(dir.path())
+        .env_remove("BICO_REAL_DATA")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stdout}\n{stderr}");
+    assert!(stderr.contains("built-in"), "{stderr}");
+    assert!(stdout.contains("12 estimates written"), "{stdout}");
+    assert!(stdout.contains("bop19 score seconds:"), "{stdout}");
+    // Perturbed ground truth (up to 30 degrees and 3 cm): the pooled AR, AR_VSD, AR_MSSD and
+    // AR_MSPD are each strictly between 0 and 100 percent.
+    let all: Vec<f64> = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("ALL"))
+        .unwrap_or_else(|| panic!("no ALL row: {stdout}"))
+        .split_whitespace()
+        .skip(1)
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert_eq!(all.len(), 4, "{stdout}");
+    assert!(all.iter().all(|&a| a > 0.0 && a < 100.0), "{stdout}");
+    assert!(stdout.contains("12 of 12 estimates evaluated"), "{stdout}");
+    assert!(dir.path().join("bench-bop19_test.csv").is_file());
+    assert!(dir.path().join("data/test").is_dir());
+}

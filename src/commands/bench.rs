@@ -208,3 +208,197 @@ pub fn render(
     print!("{}", report?);
     Ok(ExitCode::SUCCESS)
 }
+
+/// The recipe of `bico bench score-bop19`'s test split: 6-object scenes of `objects` (mesh
+/// paths in mm, or built-in names) through the LineMOD Kinect v1 camera with its depth noise.
+fn bop19_bench_recipe(objects: &[String], frames: u32, seed: u64) -> String {
+    let mut s = format!(
+        "name = \"bench-bop19\"\nframes = {frames}\nseed = {seed}\nsplit = \"test\"\n\n\
+         [camera]\ncam_K = [572.4114, 0.0, 325.2611, 0.0, 573.57043, 242.04899, 0.0, 0.0, 1.0]\n\
+         width = 640\nheight = 480\n\n"
+    );
+    for o in objects {
+        if o.ends_with(".ply") {
+            s.push_str(&format!("[[objects]]\nobject = {o:?}\nscale = 0.001\n"));
+        } else {
+            s.push_str(&format!("[[objects]]\nobject = {o:?}\n"));
+        }
+    }
+    s.push_str(
+        "\n[images]\nrgb = \"jpg\"\ndepth_scale = 1.0\n\n[compose]\ninstances = [6, 6]\n\
+         distractors = [0, 0]\n\n[compose.placement]\nmode = \"table\"\nextent_m = [0.5, 0.5]\n\n\
+         [compose.camera]\ndistance_m = [0.65, 1.3]\n\
+         elevation_deg = [20.0, 70.0]\nazimuth_deg = [0.0, 360.0]\nroll_deg = [-10.0, 10.0]\n\
+         look_at_jitter_m = 0.05\n\n[[sensor.depth]]\nmodel = \"kinect_v1\"\n",
+    );
+    s
+}
+
+/// `bico bench score-bop19`: generates (or reuses, under `work`) a test split of 6-object
+/// LM-O scenes, perturbs its ground truth into `n` estimates and times
+/// `bico score --protocol bop19` on them.
+pub fn score_bop19(
+    n: usize,
+    models: Option<&std::path::Path>,
+    seed: u64,
+    work: Option<&std::path::Path>,
+) -> anyhow::Result<ExitCode> {
+    use anyhow::Context;
+
+    anyhow::ensure!(n > 0, "--estimates must be at least 1");
+    let models = models.map(std::path::Path::to_path_buf).or_else(|| {
+        std::env::var_os("BICO_REAL_DATA").map(|r| std::path::PathBuf::from(r).join("lmo/models"))
+    });
+    let mut objects: Vec<String> = Vec::new();
+    if let Some(dir) = &models {
+        let dir = std::fs::canonicalize(dir).with_context(|| format!("{}", dir.display()))?;
+        for e in std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))? {
+            let p = e?.path();
+            let name = p.file_name().and_then(|f| f.to_str()).unwrap_or_default();
+            if name.starts_with("obj_") && name.ends_with(".ply") {
+                objects.push(p.display().to_string());
+            }
+        }
+        objects.sort();
+        anyhow::ensure!(
+            !objects.is_empty(),
+            "{}: no obj_*.ply models",
+            dir.display()
+        );
+        println!(
+            "models: {} LM-O-style meshes from {}",
+            objects.len(),
+            dir.display()
+        );
+    } else {
+        eprintln!(
+            "note: no --models and no BICO_REAL_DATA; using the built-in LineMOD-like objects"
+        );
+        objects = ["drill", "mug", "clamp", "bottle", "spatula", "wood_block"]
+            .map(String::from)
+            .to_vec();
+    }
+    let (work, remove) = match work {
+        Some(w) => (w.to_path_buf(), false),
+        None => (
+            std::env::temp_dir().join(format!("bico-bench-bop19-{}", std::process::id())),
+            true,
+        ),
+    };
+    let out = score_bop19_in(n, &objects, seed, &work);
+    if remove {
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    out
+}
+
+/// [`score_bop19`] in the folder `work`.
+fn score_bop19_in(
+    n: usize,
+    objects: &[String],
+    seed: u64,
+    work: &std::path::Path,
+) -> anyhow::Result<ExitCode> {
+    use anyhow::Context;
+    use bico_dataset::bop::{Dataset, Estimate};
+    use bico_dataset::Pose;
+    use glam::{DMat3, DVec3};
+    use rand::{RngExt, SeedableRng};
+
+    std::fs::create_dir_all(work).with_context(|| format!("creating {}", work.display()))?;
+    let frames = n.div_ceil(6) as u32;
+    let recipe_path = work.join("bench-bop19.toml");
+    bico_dataset::io::write_atomic(
+        &recipe_path,
+        bop19_bench_recipe(objects, frames, seed).as_bytes(),
+    )?;
+    let recipe = bico_generator::recipe::Recipe::load(&recipe_path)?;
+    let data = work.join("data");
+    let t_gen = std::time::Instant::now();
+    let opts = bico_generator::job::JobOptions {
+        backend: bico_generator::render::Backend::Raster,
+        jobs: 2,
+        ..bico_generator::job::JobOptions::new(&data)
+    };
+    let bar = indicatif::ProgressBar::new(0);
+    let progress = |p: bico_generator::job::Progress| {
+        bar.set_length(p.total);
+        bar.set_position(p.done);
+    };
+    let summary = bico_generator::job::run(&recipe, &recipe_path, &opts, &progress)
+        .with_context(|| format!("generating the bench split into {}", data.display()))?;
+    bar.finish_and_clear();
+    println!(
+        "generated {} frames ({} new) in {:.1} s with {}",
+        summary.frames_in_shard,
+        summary.frames_written,
+        t_gen.elapsed().as_secs_f64(),
+        summary.backend
+    );
+
+    // One estimate per GT instance: a rotation error up to 30° about a random axis and an
+    // offset up to 3 cm; one in ten 20-40 cm off (no VSD render: the spheres do not overlap).
+    let ds = Dataset::open(&data).with_context(|| format!("opening {}", data.display()))?;
+    let sp = ds
+        .split("test")
+        .context("the generated dataset has no test split")?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let unit = |rng: &mut rand_chacha::ChaCha8Rng| loop {
+        let v = DVec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let l = v.length();
+        if l > 1e-3 && l <= 1.0 {
+            return v / l;
+        }
+    };
+    let mut ests = Vec::new();
+    'scenes: for scene in sp.scenes() {
+        for &im_id in scene.frame_ids()? {
+            for g in scene.gt(im_id)?.iter() {
+                if ests.len() == n {
+                    break 'scenes;
+                }
+                let angle = rng.random_range(0.0..30f64).to_radians();
+                let r = DMat3::from_axis_angle(unit(&mut rng), angle) * g.pose.r;
+                let off = if rng.random_bool(0.1) {
+                    rng.random_range(0.2..0.4)
+                } else {
+                    rng.random_range(0.0..0.03)
+                };
+                let t = g.pose.t + unit(&mut rng) * off;
+                ests.push(Estimate {
+                    scene_id: scene.id(),
+                    im_id,
+                    obj_id: g.obj_id,
+                    score: rng.random_range(0.0..1.0),
+                    pose: Pose::new(r, t),
+                    time: -1.0,
+                });
+            }
+        }
+    }
+    let csv = work.join("bench-bop19_test.csv");
+    bico_dataset::bop::write_results(&csv, &ests)?;
+    println!("{} estimates written to {}", ests.len(), csv.display());
+    let t0 = std::time::Instant::now();
+    super::score_bop19::score(
+        &data,
+        &csv,
+        "test",
+        &super::score_bop19::Bop19Options {
+            visib_gt_min: 0.1,
+            dump_renders: None,
+        },
+        None,
+    )?;
+    println!(
+        "bop19 score seconds: {:.3} ({} estimates, {} threads)",
+        t0.elapsed().as_secs_f64(),
+        ests.len(),
+        rayon::current_num_threads()
+    );
+    Ok(ExitCode::SUCCESS)
+}

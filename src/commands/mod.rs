@@ -64,6 +64,12 @@ pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
                 seed,
                 rotation_digits,
             } => bench::score(estimates, seed, rotation_digits),
+            BenchWhat::ScoreBop19 {
+                estimates,
+                models,
+                seed,
+                work,
+            } => bench::score_bop19(estimates, models.as_deref(), seed, work.as_deref()),
             BenchWhat::StudyScore { study, real_data } => {
                 bench::study_score(&study, real_data.as_deref())
             }

@@ -165,55 +165,41 @@ pub fn score(
     json: Option<&Path>,
 ) -> anyhow::Result<std::process::ExitCode> {
     let t0 = std::time::Instant::now();
-    let ds = Dataset::open(dataset).with_context(|| format!("opening {}", dataset.display()))?;
-    let sp = ds
-        .split(split)
-        .with_context(|| format!("{}: no split `{split}`", dataset.display()))?;
     let params = Bop19Params {
         visib_gt_min: opts.visib_gt_min,
         ..Bop19Params::default()
     };
+    let (scorer, ds) = SplitScorer::open(dataset, split, params)?;
     let ests = read_results_mm(results)?;
-    let gt = read_split_gt_mm(sp)?;
-    let targets = read_targets(&ds, split, &gt.gts, &params)?;
-    let (models, meshes) = load_models_mm(&ds, dataset, &gt.gts, &params)?;
-
-    let works = bop19::plan(&gt.gts, &ests, &targets);
-    let mssd_errs = mssd_errors(&works, &models);
-    let mspd_errs = mspd_errors(&works, &models, &gt.images);
-    let t_pts = t0.elapsed().as_secs_f64();
-
+    let targets = read_targets(&ds, split, &scorer.gt.gts, &scorer.params)?;
     let dump = open_dump(opts.dump_renders)?;
-    let vsd_errs = vsd_errors(&works, &gt.images, &models, &meshes, &params, dump.as_ref())?;
-    let t_vsd = t0.elapsed().as_secs_f64() - t_pts;
-
-    let vsd = vsd_errs
-        .as_ref()
-        .map(|e| bop19::average_recall(&works, e, &bop19::vsd_grid(&params)));
-    let mssd = bop19::average_recall(
-        &works,
-        &mssd_errs,
-        &bop19::single_grid(&params.mssd_thresholds),
-    );
-    let mspd = bop19::average_recall(
-        &works,
-        &mspd_errs,
-        &bop19::single_grid(&params.mspd_thresholds),
-    );
+    let (recalls, works) = scorer.recalls(&ests, &targets, true, dump.as_ref())?;
     let report = bop19::report(
-        params,
-        vsd,
-        mssd,
-        mspd,
+        scorer.params.clone(),
+        recalls.vsd,
+        recalls.mssd,
+        recalls.mspd,
         &works,
         ests.len(),
-        gt.n_without_visib,
+        scorer.gt.n_without_visib,
     );
-    print_report(&report, t0, t_pts, t_vsd);
+    print_report(&report, t0, recalls.t_points, recalls.t_vsd);
     if let Some(path) = json {
         write_json_report(&report, path)?;
     }
     Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// The three average recalls of one set of estimates, with the seconds each part took.
+struct Recalls {
+    /// None when VSD was not asked for or the split has no depth.
+    vsd: Option<bop19::AverageRecall>,
+    mssd: bop19::AverageRecall,
+    mspd: bop19::AverageRecall,
+    /// Seconds of MSSD and MSPD (errors and recalls).
+    t_points: f64,
+    /// Seconds of VSD (renders, errors and recalls).
+    t_vsd: f64,
 }
 
 /// Every GT instance of the split (`scene_gt.json`, with `visib_fract` from
@@ -441,15 +427,17 @@ fn write_json_report(report: &bop19::Bop19Report, path: &Path) -> anyhow::Result
 
 type Dump = std::sync::Mutex<(std::fs::File, usize, PathBuf)>;
 
-/// Renders one object alone (depth in mm, f32 as a GL depth buffer would hold it, 0 outside).
-fn render_depth_mm(
+/// Renders one object alone: its distance image (mm) over the window of the image it covers,
+/// from the depth in mm as f32, as a GL depth buffer would hold it (0 outside the silhouette).
+/// The dump, when asked for, gets the full image's depth.
+fn render_dist_mm(
     ren: &mut RasterRenderer,
     k: &Intrinsics,
     mesh_index: usize,
     obj_id: u32,
     pose_mm: &Pose,
     dump: Option<&Dump>,
-) -> anyhow::Result<Vec<f64>> {
+) -> anyhow::Result<bop19::DistWindow> {
     let mut scene = RenderScene::new(*k);
     scene.normals = false;
     let mut p = *pose_mm;
@@ -462,27 +450,41 @@ fn render_depth_mm(
     let sil = ren
         .render_silhouettes(&scene, 1)
         .map_err(|e| anyhow::anyhow!("render: {e}"))?;
-    let d = sil[0].image_depth();
-    let mm: Vec<f32> = d.data.iter().map(|&z| (z as f64 * 1e3) as f32).collect();
+    let s = &sil[0];
+    let mm = |z: f32| f64::from((z as f64 * 1e3) as f32);
     if let Some(dump) = dump {
-        let mut g = dump.lock().map_err(|_| anyhow::anyhow!("dump lock"))?;
-        let n = g.1;
-        g.1 += 1;
-        let file = g.2.join(format!("{n:06}.f32"));
-        let bytes: Vec<u8> = mm.iter().flat_map(|v| v.to_le_bytes()).collect();
-        std::fs::write(&file, bytes)?;
-        let r = pose_mm.r;
-        let line = serde_json::json!({
-            "obj_id": obj_id,
-            "R": [r.x_axis.x, r.y_axis.x, r.z_axis.x, r.x_axis.y, r.y_axis.y, r.z_axis.y, r.x_axis.z, r.y_axis.z, r.z_axis.z],
-            "t": pose_mm.t.to_array(),
-            "file": format!("{n:06}.f32"),
-            "width": k.width,
-            "height": k.height,
-        });
-        writeln!(g.0, "{line}")?;
+        let full: Vec<f32> = s.image_depth().data.iter().map(|&z| mm(z) as f32).collect();
+        write_dump(dump, &full, obj_id, pose_mm, k)?;
     }
-    Ok(mm.into_iter().map(f64::from).collect())
+    let depth: Vec<f64> = s.depth.data.iter().map(|&z| mm(z)).collect();
+    Ok(bop19::DistWindow::from_depth(&depth, k, s.window))
+}
+
+/// Appends one full-image depth render (mm) to the dump.
+fn write_dump(
+    dump: &Dump,
+    mm: &[f32],
+    obj_id: u32,
+    pose_mm: &Pose,
+    k: &Intrinsics,
+) -> anyhow::Result<()> {
+    let mut g = dump.lock().map_err(|_| anyhow::anyhow!("dump lock"))?;
+    let n = g.1;
+    g.1 += 1;
+    let file = g.2.join(format!("{n:06}.f32"));
+    let bytes: Vec<u8> = mm.iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(&file, bytes).with_context(|| format!("writing {}", file.display()))?;
+    let r = pose_mm.r;
+    let line = serde_json::json!({
+        "obj_id": obj_id,
+        "R": [r.x_axis.x, r.y_axis.x, r.z_axis.x, r.x_axis.y, r.y_axis.y, r.z_axis.y, r.x_axis.z, r.y_axis.z, r.z_axis.z],
+        "t": pose_mm.t.to_array(),
+        "file": format!("{n:06}.f32"),
+        "width": k.width,
+        "height": k.height,
+    });
+    writeln!(g.0, "{line}")?;
+    Ok(())
 }
 
 fn vsd_image(
@@ -499,12 +501,12 @@ fn vsd_image(
         "depth image size differs from the camera's"
     );
     let dist_test = bop19::depth_to_dist(&depth, &im.k);
-    let mut gt_dist: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
+    let mut gt_dist: BTreeMap<usize, bop19::DistWindow> = BTreeMap::new();
     let mut out = Vec::new();
     for (obj_id, list) in &w.chosen {
         let m = &models[obj_id];
         for c in list {
-            let mut est_dist: Option<Vec<f64>> = None;
+            let mut est_dist: Option<bop19::DistWindow> = None;
             let mut errors = Vec::new();
             for (gi, g) in w.gts.iter().enumerate() {
                 if g.obj_id != *obj_id {
@@ -516,20 +518,25 @@ fn vsd_image(
                     vec![1.0; params.vsd_taus.len()]
                 } else {
                     if est_dist.is_none() {
-                        let d =
-                            render_depth_mm(ren, &im.k, m.mesh_index, *obj_id, &c.est.pose, dump)?;
-                        est_dist = Some(bop19::depth_to_dist(&d, &im.k));
+                        est_dist = Some(render_dist_mm(
+                            ren,
+                            &im.k,
+                            m.mesh_index,
+                            *obj_id,
+                            &c.est.pose,
+                            dump,
+                        )?);
                     }
-                    let gd = match gt_dist.entry(gi) {
-                        std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
-                        std::collections::btree_map::Entry::Vacant(v) => {
-                            let d =
-                                render_depth_mm(ren, &im.k, m.mesh_index, *obj_id, &g.pose, dump)?;
-                            v.insert(bop19::depth_to_dist(&d, &im.k))
-                        }
-                    };
-                    bop19::vsd_from_dist(
+                    let gd =
+                        match gt_dist.entry(gi) {
+                            std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
+                            std::collections::btree_map::Entry::Vacant(v) => v.insert(
+                                render_dist_mm(ren, &im.k, m.mesh_index, *obj_id, &g.pose, dump)?,
+                            ),
+                        };
+                    bop19::vsd_windowed(
                         &dist_test,
+                        im.k.width,
                         est_dist.as_ref().expect("set above"),
                         gd,
                         params.vsd_delta_mm,
@@ -566,20 +573,72 @@ impl SplitScorer {
     /// Reads split `split` of the dataset at `dataset` (its targets are enumerated from the
     /// ground truth with `visib_fract ≥ 0.1`, the BOP19 default).
     pub fn new(dataset: &Path, split: &str) -> anyhow::Result<Self> {
+        Ok(Self::open(dataset, split, Bop19Params::default())?.0)
+    }
+
+    /// The scorer of split `split` with `params`, and the dataset it opened.
+    fn open(dataset: &Path, split: &str, params: Bop19Params) -> anyhow::Result<(Self, Dataset)> {
         let ds =
             Dataset::open(dataset).with_context(|| format!("opening {}", dataset.display()))?;
         let sp = ds
             .split(split)
             .with_context(|| format!("{}: no split `{split}`", dataset.display()))?;
-        let params = Bop19Params::default();
         let gt = read_split_gt_mm(sp)?;
         let (models, meshes) = load_models_mm(&ds, dataset, &gt.gts, &params)?;
-        Ok(Self {
-            gt,
-            models,
-            meshes,
-            params,
-        })
+        Ok((
+            Self {
+                gt,
+                models,
+                meshes,
+                params,
+            },
+            ds,
+        ))
+    }
+
+    /// Matches `ests` (mm) to `targets` and computes the average recalls (VSD only when
+    /// `vsd`); the images' work lists too, for the report.
+    fn recalls<'a>(
+        &'a self,
+        ests: &'a [Bop19Est],
+        targets: &[Target],
+        vsd: bool,
+        dump: Option<&Dump>,
+    ) -> anyhow::Result<(Recalls, Vec<ImageWork<'a>>)> {
+        let t0 = std::time::Instant::now();
+        let works = bop19::plan(&self.gt.gts, ests, targets);
+        let mssd = bop19::average_recall(
+            &works,
+            &mssd_errors(&works, &self.models),
+            &bop19::single_grid(&self.params.mssd_thresholds),
+        );
+        let mspd = bop19::average_recall(
+            &works,
+            &mspd_errors(&works, &self.models, &self.gt.images),
+            &bop19::single_grid(&self.params.mspd_thresholds),
+        );
+        let t_points = t0.elapsed().as_secs_f64();
+        let vsd = if vsd {
+            vsd_errors(
+                &works,
+                &self.gt.images,
+                &self.models,
+                &self.meshes,
+                &self.params,
+                dump,
+            )?
+            .map(|e| bop19::average_recall(&works, &e, &bop19::vsd_grid(&self.params)))
+        } else {
+            None
+        };
+        let recalls = Recalls {
+            vsd,
+            mssd,
+            mspd,
+            t_points,
+            t_vsd: t0.elapsed().as_secs_f64() - t_points,
+        };
+        Ok((recalls, works))
     }
 
     /// The average recalls of `ests` (poses in metres, as bico's estimates) over the targets of
@@ -614,30 +673,8 @@ impl SplitScorer {
                 }
             })
             .collect();
-        let works = bop19::plan(&self.gt.gts, &ests_mm, &targets);
-        let mssd = bop19::average_recall(
-            &works,
-            &mssd_errors(&works, &self.models),
-            &bop19::single_grid(&self.params.mssd_thresholds),
-        );
-        let mspd = bop19::average_recall(
-            &works,
-            &mspd_errors(&works, &self.models, &self.gt.images),
-            &bop19::single_grid(&self.params.mspd_thresholds),
-        );
-        let vsd = if vsd {
-            vsd_errors(
-                &works,
-                &self.gt.images,
-                &self.models,
-                &self.meshes,
-                &self.params,
-                None,
-            )?
-            .map(|e| bop19::average_recall(&works, &e, &bop19::vsd_grid(&self.params)))
-        } else {
-            None
-        };
+        let (r, _) = self.recalls(&ests_mm, &targets, vsd, None)?;
+        let (vsd, mssd, mspd) = (r.vsd, r.mssd, r.mspd);
         let ar_vsd = vsd.as_ref().map(|v| v.ar);
         Ok(SplitAr {
             ar_vsd,

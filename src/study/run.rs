@@ -492,18 +492,32 @@ pub fn collect(
 
     let datasets = open_datasets(bins)?;
     check_external_splits(s, bins)?;
+    let t = Instant::now();
     let scored = c.score_splits(&datasets)?;
+    let t_match = t.elapsed().as_secs_f64();
     let split_of = |tb: &TestBin| &scored[&(tb.dir.clone(), tb.split.clone())];
     let jobs = grid(bins.len(), c.variants.len());
+    let t = Instant::now();
     let mut cells = c.bin_cells(&jobs, &split_of);
+    let t_cells = t.elapsed().as_secs_f64();
     if s.evaluate.bop19 {
         c.add_bop19(&jobs, &mut cells, &datasets)?;
     }
+    let t = Instant::now();
     c.add_overlays(&jobs, &mut cells, &datasets, &split_of)?;
+    let t_overlays = t.elapsed().as_secs_f64();
+    let t = Instant::now();
     let (mut sweeps, boots) = c.group_sweeps(cells);
     c.add_pooled(&mut sweeps, &boots);
+    let t_pooled = t.elapsed().as_secs_f64();
+    let t = Instant::now();
     let pairs = comparison_pairs(&c.variants, &externals);
     let paired = c.paired_tests(&sweeps, &pairs);
+    eprintln!(
+        "study: score: estimates and errors {t_match:.1} s, bin cells {t_cells:.1} s, overlays \
+         {t_overlays:.1} s, pooled cells {t_pooled:.1} s, paired tests {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
     Ok(StudyResults {
         schema: SCHEMA_VERSION,
         name: s.study.name.clone(),

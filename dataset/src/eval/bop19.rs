@@ -485,16 +485,45 @@ pub fn sphere_projections_overlap(radius: f64, p1: glam::DVec3, p2: glam::DVec3)
 /// `√((x̄ d)² + (ȳ d)² + d²)` with `x̄ = (u − cx) / fx`, `ȳ = (v − cy) / fy` at integer pixel
 /// coordinates; 0 stays 0. `depth` is row-major `k.width × k.height`, in mm.
 pub fn depth_to_dist(depth: &[f64], k: &Intrinsics) -> Vec<f64> {
-    let w = k.width as usize;
-    depth
-        .iter()
-        .enumerate()
-        .map(|(i, &d)| {
-            let xs = ((i % w) as f64 - k.cx) / k.fx;
-            let ys = ((i / w) as f64 - k.cy) / k.fy;
-            ((xs * d).powi(2) + (ys * d).powi(2) + d * d).sqrt()
-        })
-        .collect()
+    DistWindow::from_depth(depth, k, [0, 0, k.width, k.height]).dist
+}
+
+/// A distance image (mm) over the pixels `[x0, x0 + w) × [y0, y0 + h)` of an image, 0 outside:
+/// an object rendered alone is zero outside its window, so VSD needs no more of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DistWindow {
+    /// `[x0, y0, w, h]` in image pixels.
+    pub window: [u32; 4],
+    /// Row-major `w × h` distances, mm.
+    pub dist: Vec<f64>,
+}
+
+impl DistWindow {
+    /// [`depth_to_dist`] of `depth` (row-major over `window`, mm), at the window's own image
+    /// pixel coordinates: every value is bit for bit the full image's at that pixel.
+    pub fn from_depth(depth: &[f64], k: &Intrinsics, window: [u32; 4]) -> Self {
+        let [x0, y0, w, _] = window;
+        let w = w.max(1) as usize;
+        let dist = depth
+            .iter()
+            .enumerate()
+            .map(|(i, &d)| {
+                let xs = ((x0 as usize + i % w) as f64 - k.cx) / k.fx;
+                let ys = ((y0 as usize + i / w) as f64 - k.cy) / k.fy;
+                ((xs * d).powi(2) + (ys * d).powi(2) + d * d).sqrt()
+            })
+            .collect();
+        Self { window, dist }
+    }
+
+    /// The distance at image pixel `(u, v)`, 0 outside the window.
+    fn at(&self, u: u32, v: u32) -> f64 {
+        let [x0, y0, w, h] = self.window;
+        if u < x0 || v < y0 || u - x0 >= w || v - y0 >= h {
+            return 0.0;
+        }
+        self.dist[((v - y0) * w + (u - x0)) as usize]
+    }
 }
 
 /// VSD (`pose_error.vsd`, step cost, `visib_mode = 'bop19'`) from the three distance images
@@ -515,13 +544,73 @@ pub fn vsd_from_dist(
     diameter: f64,
     normalized_by_diameter: bool,
 ) -> Vec<f64> {
+    let pixels = dist_test
+        .iter()
+        .zip(dist_est)
+        .zip(dist_gt)
+        .map(|((&t, &e), &g)| (t, e, g));
+    vsd_of_pixels(pixels, delta, taus, diameter, normalized_by_diameter)
+}
+
+/// [`vsd_from_dist`] with the two renders as windows of the test image (`dist_test`, row-major,
+/// `width` wide): only the pixels of the windows' bounding rectangle are visited, since outside
+/// both renders are 0 and no pixel is visible in either. The same figures as
+/// [`vsd_from_dist`] on the full images.
+#[allow(clippy::too_many_arguments)] // vsd_from_dist's seven, with the test image's width
+pub fn vsd_windowed(
+    dist_test: &[f64],
+    width: u32,
+    est: &DistWindow,
+    gt: &DistWindow,
+    delta: f64,
+    taus: &[f64],
+    diameter: f64,
+    normalized_by_diameter: bool,
+) -> Vec<f64> {
+    let height = if width == 0 {
+        0
+    } else {
+        (dist_test.len() / width as usize) as u32
+    };
+    let span = |w: &DistWindow| {
+        let [x0, y0, ww, hh] = w.window;
+        (ww > 0 && hh > 0).then(|| [x0, y0, (x0 + ww).min(width), (y0 + hh).min(height)])
+    };
+    let rect = match (span(est), span(gt)) {
+        (Some(a), Some(b)) => [
+            a[0].min(b[0]),
+            a[1].min(b[1]),
+            a[2].max(b[2]),
+            a[3].max(b[3]),
+        ],
+        (Some(a), None) | (None, Some(a)) => a,
+        (None, None) => [0, 0, 0, 0],
+    };
+    let [x0, y0, x1, y1] = rect;
+    let pixels = (y0..y1).flat_map(|v| {
+        (x0..x1).map(move |u| {
+            let t = dist_test[(v * width + u) as usize];
+            (t, est.at(u, v), gt.at(u, v))
+        })
+    });
+    vsd_of_pixels(pixels, delta, taus, diameter, normalized_by_diameter)
+}
+
+/// The VSD of (test, estimate, GT) distance triples, one per pixel, in any order.
+fn vsd_of_pixels(
+    pixels: impl Iterator<Item = (f64, f64, f64)>,
+    delta: f64,
+    taus: &[f64],
+    diameter: f64,
+    normalized_by_diameter: bool,
+) -> Vec<f64> {
     let mut union = 0usize;
     let mut inter = 0usize;
     let mut dists = Vec::new();
     let visible = |model: f64, test: f64| {
         model > 0.0 && ((model as f32 - test as f32) as f64 <= delta || test == 0.0)
     };
-    for ((&t, &e), &g) in dist_test.iter().zip(dist_est).zip(dist_gt) {
+    for (t, e, g) in pixels {
         let vg = visible(g, t);
         let ve = visible(e, t) || (vg && e > 0.0);
         if vg || ve {

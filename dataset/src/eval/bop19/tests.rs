@@ -315,3 +315,68 @@ fn mssd_mspd_hand_cases() {
     let moved = Pose::from_translation(DVec3::new(1.0, 0.0, 1000.0));
     assert!((mspd_f64(&ring, &none, &k, &moved, &face) - 0.5).abs() < 1e-12);
 }
+
+/// The pixels of a `w × h` image inside `window`, as a full image with 0 outside.
+fn crop_window(full: &[f64], w: u32, window: [u32; 4]) -> DistWindow {
+    let [x0, y0, ww, hh] = window;
+    let mut dist = Vec::new();
+    for v in y0..y0 + hh {
+        for u in x0..x0 + ww {
+            dist.push(full[(v * w + u) as usize]);
+        }
+    }
+    DistWindow { window, dist }
+}
+
+proptest::proptest! {
+    /// Renders that are 0 outside their windows give the same VSD windowed as on the full
+    /// images, and a window's distances are the full image's bit for bit.
+    #[test]
+    fn windowed_vsd_equals_full_image_vsd(
+        seed in 0u64..1000,
+        ew in proptest::array::uniform4(0u32..12),
+        gw in proptest::array::uniform4(0u32..12),
+    ) {
+        use rand::{RngExt, SeedableRng};
+        let (w, h) = (12u32, 10u32);
+        let k = Intrinsics::new(500.0, 510.0, 5.7, 4.2, w, h).unwrap();
+        let fit = |r: [u32; 4]| {
+            let x0 = r[0] % w;
+            let y0 = r[1] % h;
+            [x0, y0, r[2].min(w - x0), r[3].min(h - y0)]
+        };
+        let (ew, gw) = (fit(ew), fit(gw));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let n = (w * h) as usize;
+        let test_depth: Vec<f64> = (0..n)
+            .map(|_| if rng.random_bool(0.1) { 0.0 } else { rng.random_range(900.0..1100.0) })
+            .collect();
+        // A render: depth inside its window (some holes), 0 outside.
+        let mut render = |win: [u32; 4]| {
+            let mut d = vec![0.0; n];
+            for v in win[1]..win[1] + win[3] {
+                for u in win[0]..win[0] + win[2] {
+                    if !rng.random_bool(0.2) {
+                        d[(v * w + u) as usize] = rng.random_range(950.0..1050.0);
+                    }
+                }
+            }
+            d
+        };
+        let (est_depth, gt_depth) = (render(ew), render(gw));
+        let dt = depth_to_dist(&test_depth, &k);
+        let de = depth_to_dist(&est_depth, &k);
+        let dg = depth_to_dist(&gt_depth, &k);
+        let taus = [0.05, 0.2, 0.5];
+        let full = vsd_from_dist(&dt, &de, &dg, 15.0, &taus, 100.0, true);
+        let ewin = crop_window(&de, w, ew);
+        let depth_in_window = crop_window(&est_depth, w, ew);
+        proptest::prop_assert_eq!(
+            &DistWindow::from_depth(&depth_in_window.dist, &k, ew),
+            &ewin
+        );
+        let gwin = crop_window(&dg, w, gw);
+        let windowed = vsd_windowed(&dt, w, &ewin, &gwin, 15.0, &taus, 100.0, true);
+        proptest::prop_assert_eq!(full, windowed);
+    }
+}
