@@ -30,7 +30,7 @@ use super::generate::{self, TestBin};
 use super::masks;
 use super::recipe::{derive_seed, StudyRecipe};
 use super::results::*;
-use super::score::{random_estimates, random_scene_estimates, write_overlays, Scorer};
+use super::score::{random_baselines, write_overlays, RandomBaselines, Scorer};
 use super::stats::{make_cell_with_resamples, paired_test, pooled_cell, CellResamples, Metric};
 
 /// The folders of a study run.
@@ -610,10 +610,11 @@ impl Collect<'_> {
                     .split(ds, &tb.split)
                     .with_context(|| format!("scoring split {} of {}", tb.split, dir.display()))?;
                 let scorer = &scorer;
+                let baselines = random_baselines(ds, &tb.split, random_seed)?;
                 let per_variant: Vec<(Vec<InstanceResult>, Option<Vec<bop::Estimate>>)> = variants
                     .par_iter()
                     .map(|v| -> anyhow::Result<_> {
-                        let ests = self.estimates_of(ds, dir, &tb.split, v, random_seed)?;
+                        let ests = self.estimates_of(ds, dir, &tb.split, v, &baselines)?;
                         let rows = scorer.rows(&gts, &ests).with_context(|| {
                             format!("scoring {v} on split {} of {}", tb.split, dir.display())
                         })?;
@@ -641,20 +642,21 @@ impl Collect<'_> {
     }
 
     /// The estimates of variant `v` on `split` of dataset `ds` (folder `dir`): the random
-    /// baselines drawn, an external estimator's CSV read and checked, bico's own CSV read.
+    /// baselines taken from `baselines` (the split's), an external estimator's CSV read and
+    /// checked, bico's own CSV read.
     fn estimates_of(
         &self,
         ds: &Dataset,
         dir: &Path,
         split: &str,
         v: &str,
-        random_seed: u64,
+        baselines: &RandomBaselines,
     ) -> anyhow::Result<Vec<bop::Estimate>> {
         let s = self.s;
         if v == RANDOM_VARIANT {
-            random_estimates(ds, split, random_seed)
+            Ok(baselines.random.clone())
         } else if v == RANDOM_SCENE_VARIANT {
-            random_scene_estimates(ds, split, random_seed)
+            Ok(baselines.random_scene.clone())
         } else if let Some(e) = s.evaluate.external.iter().find(|e| e.name == v) {
             let f = external::results_file(e, &external::split_id(dir, split));
             external::read_external(&f, ds, split, v)
@@ -684,8 +686,9 @@ impl Collect<'_> {
         for (dir, split) in &splits {
             let scorer = crate::commands::score_bop19::SplitScorer::new(dir, split)
                 .with_context(|| format!("BOP19 scoring of split {split} of {}", dir.display()))?;
+            let baselines = random_baselines(&datasets[dir], split, random_seed)?;
             for (vi, v) in self.variants.iter().enumerate() {
-                let ests = self.estimates_of(&datasets[dir], dir, split, v, random_seed)?;
+                let ests = self.estimates_of(&datasets[dir], dir, split, v, &baselines)?;
                 for (k, &(bi, vj)) in jobs.iter().enumerate() {
                     let tb = &self.bins[bi];
                     if vj != vi || tb.dir != *dir || tb.split != *split {

@@ -252,95 +252,103 @@ fn observed_centroid(
     (n > 0).then(|| sum / n as f64)
 }
 
-/// The random-pose baseline: for every GT instance of `split`, a uniformly random rotation
-/// placed at the centroid of the instance's observed depth points (its visible mask), or at
-/// the ground-truth translation when it has no valid depth. It knows where the object is (as a
-/// segmentation does) but guesses the orientation. Each instance's rotation depends only on
-/// `(seed, scene, image, gt id)`.
-pub fn random_estimates(ds: &Dataset, split: &str, seed: u64) -> anyhow::Result<Vec<Estimate>> {
+/// Both random baselines of a split, one estimate per GT instance each; an instance's pose
+/// depends only on `(seed, scene, image, gt id)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RandomBaselines {
+    /// The random-pose baseline (`random`): a uniformly random rotation placed at the centroid
+    /// of the instance's observed depth points (its visible mask), or at the ground-truth
+    /// translation when it has no valid depth. It knows where the object is (as a segmentation
+    /// does) but guesses the orientation.
+    pub random: Vec<Estimate>,
+    /// The uninformed random-pose baseline (`random-scene`): a uniformly random rotation placed
+    /// at a uniformly random valid depth point of the whole frame (back-projected), so it knows
+    /// neither where the object is nor how it is turned: a pose drawn from the scene, not from
+    /// the object. A frame without valid depth falls back to the ground-truth translation (then
+    /// it is the `random` rule).
+    pub random_scene: Vec<Estimate>,
+}
+
+/// Both random baselines of `split` in one pass: each depth image is read once, the images in
+/// parallel; the estimates in the order of the split's scenes, images and GT ids.
+pub fn random_baselines(ds: &Dataset, split: &str, seed: u64) -> anyhow::Result<RandomBaselines> {
     let sp = ds
         .split(split)
         .with_context(|| format!("{} has no split {split}", ds.root().display()))?;
-    let mut out = Vec::new();
+    let mut images = Vec::new();
     for scene in sp.scenes() {
         for &im in scene.frame_ids()? {
-            let depth = scene.depth(im)?;
-            let camera = scene.camera(im)?;
-            for (gt_id, g) in scene.gt(im)?.iter().enumerate() {
-                let key = format!("{}/{}/{}", scene.id(), im, gt_id);
-                let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, &key));
-                let t = match (&depth, scene.mask_visib(im, gt_id as u32)?) {
-                    (Some(d), Some(m)) => observed_centroid(d, &m, &camera),
-                    _ => None,
-                }
-                .unwrap_or(g.pose.t);
-                out.push(Estimate {
-                    scene_id: scene.id(),
-                    im_id: im,
-                    obj_id: g.obj_id,
-                    score: 1.0,
-                    pose: Pose::new(random_rotation(&mut rng), t),
-                    time: -1.0,
-                });
-            }
+            images.push((scene, im));
         }
+    }
+    let per_image: Vec<(Vec<Estimate>, Vec<Estimate>)> = images
+        .par_iter()
+        .map(|&(scene, im)| image_baselines(scene, im, seed))
+        .collect::<anyhow::Result<_>>()?;
+    let mut out = RandomBaselines {
+        random: Vec::new(),
+        random_scene: Vec::new(),
+    };
+    for (r, rs) in per_image {
+        out.random.extend(r);
+        out.random_scene.extend(rs);
     }
     Ok(out)
 }
 
-/// The uninformed random-pose baseline (`random-scene`): for every GT instance of `split`, a
-/// uniformly random rotation placed at a uniformly random valid depth point of the whole frame
-/// (back-projected), so it knows neither where the object is nor how it is turned: a pose drawn
-/// from the scene, not from the object. A frame without valid depth falls back to the
-/// ground-truth translation (then it is the [`random_estimates`] rule). Each instance's pose
-/// depends only on `(seed, scene, image, gt id)`.
-pub fn random_scene_estimates(
-    ds: &Dataset,
-    split: &str,
+/// The two random baselines' estimates of one image, from one read of its depth.
+fn image_baselines(
+    scene: &bico_dataset::bop::Scene,
+    im: u32,
     seed: u64,
-) -> anyhow::Result<Vec<Estimate>> {
-    let sp = ds
-        .split(split)
-        .with_context(|| format!("{} has no split {split}", ds.root().display()))?;
-    let mut out = Vec::new();
-    for scene in sp.scenes() {
-        for &im in scene.frame_ids()? {
-            let depth = scene.depth(im)?;
-            let camera = scene.camera(im)?;
-            let valid: Vec<(u32, u32, f64)> = depth
-                .as_ref()
-                .map(|d| {
-                    (0..d.height)
-                        .flat_map(|v| (0..d.width).map(move |u| (u, v)))
-                        .filter_map(|(u, v)| {
-                            let z = d.get(u, v) as f64;
-                            (z > 0.0 && z.is_finite()).then_some((u, v, z))
-                        })
-                        .collect()
-                })
-                .unwrap_or_default();
-            for (gt_id, g) in scene.gt(im)?.iter().enumerate() {
-                let key = format!("scene/{}/{}/{}", scene.id(), im, gt_id);
-                let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, &key));
-                let r = random_rotation(&mut rng);
-                let t = if valid.is_empty() {
-                    g.pose.t
-                } else {
-                    let (u, v, z) = valid[rng.random_range(0..valid.len())];
-                    camera.back_project(u as f64, v as f64, z)
-                };
-                out.push(Estimate {
-                    scene_id: scene.id(),
-                    im_id: im,
-                    obj_id: g.obj_id,
-                    score: 1.0,
-                    pose: Pose::new(r, t),
-                    time: -1.0,
-                });
-            }
+) -> anyhow::Result<(Vec<Estimate>, Vec<Estimate>)> {
+    let depth = scene.depth(im)?;
+    let camera = scene.camera(im)?;
+    // The frame's valid depth pixels (row-major indices), for `random-scene`.
+    let valid: Vec<u32> = depth
+        .as_ref()
+        .map(|d| {
+            d.data
+                .iter()
+                .enumerate()
+                .filter(|(_, &z)| z > 0.0 && z.is_finite())
+                .map(|(i, _)| i as u32)
+                .collect()
+        })
+        .unwrap_or_default();
+    let (mut random, mut random_scene) = (Vec::new(), Vec::new());
+    for (gt_id, g) in scene.gt(im)?.iter().enumerate() {
+        let estimate = |pose| Estimate {
+            scene_id: scene.id(),
+            im_id: im,
+            obj_id: g.obj_id,
+            score: 1.0,
+            pose,
+            time: -1.0,
+        };
+        let key = format!("{}/{}/{}", scene.id(), im, gt_id);
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, &key));
+        let t = match (&depth, scene.mask_visib(im, gt_id as u32)?) {
+            (Some(d), Some(m)) => observed_centroid(d, &m, &camera),
+            _ => None,
         }
+        .unwrap_or(g.pose.t);
+        random.push(estimate(Pose::new(random_rotation(&mut rng), t)));
+
+        let key = format!("scene/{}/{}/{}", scene.id(), im, gt_id);
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(seed, &key));
+        let r = random_rotation(&mut rng);
+        let t = match &depth {
+            Some(d) if !valid.is_empty() => {
+                let i = valid[rng.random_range(0..valid.len())];
+                let (u, v) = (i % d.width, i / d.width);
+                camera.back_project(u as f64, v as f64, d.get(u, v) as f64)
+            }
+            _ => g.pose.t,
+        };
+        random_scene.push(estimate(Pose::new(r, t)));
     }
-    Ok(out)
+    Ok((random, random_scene))
 }
 
 /// The best, median and worst rows by ADD-S (failures are worst), as `(case, row)`.
@@ -445,7 +453,7 @@ mod tests {
             return;
         };
         let ds = Dataset::open(&root.join("ycbv")).unwrap();
-        let mut ests = random_estimates(&ds, "test", 3).unwrap();
+        let mut ests = random_baselines(&ds, "test", 3).unwrap().random;
         let extra: Vec<Estimate> = ests
             .iter()
             .step_by(3)

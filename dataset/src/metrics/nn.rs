@@ -8,8 +8,8 @@
 //! [`NnIndex::nearest_sq_by`]). A query then scans one short list in f64 and
 //! returns exactly the minimum that an exhaustive f64 scan would find. Queries outside the grid,
 //! or in a cell whose list would be too long (far from every point), go to the k-d tree: an f32
-//! nearest-neighbour search whose winner's neighbourhood is re-examined in f64, so that path is
-//! exact too.
+//! search of the two nearest neighbours; the winner's neighbourhood is re-examined in f64
+//! unless the runner-up is farther than the f32 rounding can explain, so that path is exact too.
 //!
 //! This module must never approximate (every path returns the exhaustive f64 minimum up to the
 //! rounding of one distance), never allocate per query on the grid path, and never panic on
@@ -177,20 +177,33 @@ impl NnIndex {
         }
     }
 
-    /// The tree path: f32 nearest neighbour, then an f64 re-examination of every point the f32
-    /// rounding could have hidden behind it.
+    /// The tree path: the two f32 nearest neighbours; when the second is farther than the first
+    /// by more than the f32 rounding can explain, the first is the f64 nearest too; otherwise
+    /// an f64 re-examination of every point the f32 rounding could have hidden behind it.
     pub(crate) fn nearest_sq_tree(&self, q: DVec3) -> f64 {
         let q32 = q.as_vec3().to_array();
-        let nn = self
+        let two = self
             .tree
             .query(&q32)
-            .nearest_one::<SquaredEuclidean<f32>>()
+            .nearest_n::<SquaredEuclidean<f32>>(std::num::NonZeroUsize::MIN.saturating_add(1))
             .execute();
-        let d0_sq = (q - self.points[nn.item as usize]).length_squared();
+        let (first, second) = match two.as_slice() {
+            [a] => (a, None),
+            [a, b] if a.distance <= b.distance => (a, Some(b)),
+            [a, b] => (b, Some(a)),
+            _ => unreachable!("a non-empty tree answers at least one neighbour"),
+        };
+        let d0_sq = (q - self.points[first.item as usize]).length_squared();
         let d0 = d0_sq.sqrt();
         // |f32 distance − f64 distance| ≤ rounding of q, of the points and of the f32 sum:
         // far below 1e-6 of the coordinate scale.
         let margin = 1e-6 * (1.0 + q.abs().max_element() + self.max_abs + d0);
+        // Every other point's f32 distance is at least the second's, so its f64 distance is at
+        // least that less the margin; the first's f64 distance is d0.
+        let other_min = second.map_or(f64::INFINITY, |b| (b.distance as f64).sqrt() - margin);
+        if other_min > d0 + 2.0 * margin {
+            return d0_sq;
+        }
         let r = (d0 + 2.0 * margin) as f32;
         let mut best = d0_sq;
         for n in self
