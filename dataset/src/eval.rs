@@ -558,11 +558,29 @@ pub fn eval_model(
     diameter: f64,
     symmetric: bool,
 ) -> Result<EvalModel, metrics::MetricsError> {
+    eval_model_with(points, diameter, symmetric, true)
+}
+
+/// [`eval_model`], with the nearest-neighbour grid only when `with_grid` (see
+/// [`AddsIndex::from_f64_with`]: the same errors, bit for bit, either way).
+pub fn eval_model_with(
+    points: &[glam::DVec3],
+    diameter: f64,
+    symmetric: bool,
+    with_grid: bool,
+) -> Result<EvalModel, metrics::MetricsError> {
     Ok(EvalModel {
         diameter,
         symmetric,
-        index: AddsIndex::from_f64(points)?,
+        index: AddsIndex::from_f64_with(points, with_grid)?,
     })
+}
+
+impl EvalModel {
+    /// Whether its ADD-S queries can use the nearest-neighbour grid.
+    pub fn has_grid(&self) -> bool {
+        self.index.has_grid()
+    }
 }
 
 /// Errors of scoring a BOP dataset.

@@ -607,7 +607,7 @@ impl Collect<'_> {
                     continue;
                 }
                 let gts = scorer
-                    .split(ds, &tb.split)
+                    .split(ds, &tb.split, variants.len())
                     .with_context(|| format!("scoring split {} of {}", tb.split, dir.display()))?;
                 let scorer = &scorer;
                 let baselines = random_baselines(ds, &tb.split, random_seed)?;

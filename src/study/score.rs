@@ -78,13 +78,27 @@ pub struct SplitGt {
 /// generated datasets all carry the same built-in models); an object that differs is rebuilt.
 /// [`eval::score_bop`] rebuilds every index on every call; the rows are the same (see the test
 /// `scorer_rows_equal_score_bop`).
+///
+/// The grid of an index costs about as much to build as [`GRID_MIN_ESTIMATES`] estimates save
+/// with it, so an object gets its grid only once that many estimates are announced for it (GT
+/// instances × estimates per instance, summed over the splits scored with it); before, its
+/// queries go to the k-d tree. Both give the same errors bit for bit. (A real split with one
+/// LineMOD instance of 15,736 points scored for 14 variants: 3.4 s with the grid, under 0.1 s
+/// without.)
 #[derive(Default)]
 pub struct Scorer {
     models: BTreeMap<u32, EvalModel>,
     keys: BTreeMap<u32, ModelKey>,
+    /// Estimates announced per object (since its index last changed key).
+    uses: BTreeMap<u32, usize>,
     /// Indices built, for the record.
     built: usize,
 }
+
+/// Estimates of one object after which its index gets the nearest-neighbour grid: a grid has
+/// about 48 cells per model point, each costing a few tree queries to fill, against a saving
+/// of a fraction of a tree query per point of every estimate.
+pub const GRID_MIN_ESTIMATES: usize = 240;
 
 impl Scorer {
     /// A scorer with no index yet.
@@ -98,9 +112,16 @@ impl Scorer {
     }
 
     /// The ground truth of `split` of `ds` (as [`eval::score_bop`] reads it), after making the
-    /// index of every object in it that of `ds` (built in parallel where missing or different).
+    /// index of every object in it that of `ds` (built in parallel where missing or different,
+    /// or where the grid is now due: `per_instance` is the number of estimate sets, e.g. of
+    /// variants, that will be scored against each GT instance of the split).
     /// The rows of this split must be computed before the next dataset's `split` call.
-    pub fn split(&mut self, ds: &Dataset, split: &str) -> anyhow::Result<SplitGt> {
+    pub fn split(
+        &mut self,
+        ds: &Dataset,
+        split: &str,
+        per_instance: usize,
+    ) -> anyhow::Result<SplitGt> {
         let root = ds.root().display().to_string();
         let sp = ds
             .split(split)
@@ -147,15 +168,26 @@ impl Scorer {
                 Ok((id, key, pts))
             })
             .collect::<anyhow::Result<_>>()?;
-        let stale: Vec<(u32, ModelKey, Vec<glam::DVec3>)> = keys
-            .into_iter()
-            .filter(|(id, key, _)| self.keys.get(id) != Some(key))
-            .collect();
+        let mut stale: Vec<(u32, ModelKey, Vec<glam::DVec3>, bool)> = Vec::new();
+        for (id, key, pts) in keys {
+            let same = self.keys.get(&id) == Some(&key);
+            if !same {
+                self.uses.remove(&id);
+            }
+            let n = gts.iter().filter(|g| g.obj_id == id).count();
+            let uses = self.uses.entry(id).or_default();
+            *uses += n * per_instance;
+            let grid = *uses >= GRID_MIN_ESTIMATES;
+            let has_grid = self.models.get(&id).is_some_and(EvalModel::has_grid);
+            if !same || (grid && !has_grid) {
+                stale.push((id, key, pts, grid));
+            }
+        }
         let built: Vec<(u32, ModelKey, EvalModel)> = stale
             .into_par_iter()
-            .map(|(id, key, pts)| -> anyhow::Result<_> {
+            .map(|(id, key, pts, grid)| -> anyhow::Result<_> {
                 let diameter_m = f64::from_bits(key.diameter_mm) * 1e-3;
-                let m = eval::eval_model(&pts, diameter_m, key.symmetric)
+                let m = eval::eval_model_with(&pts, diameter_m, key.symmetric, grid)
                     .with_context(|| format!("{}", ds.model_path(id).display()))?;
                 Ok((id, key, m))
             })
@@ -468,14 +500,24 @@ mod tests {
         let diam = diameters_m(&ds);
         let sym = eval::default_symmetric_ids(&ds);
         let report = eval::score_bop(&ds, "test", &ests, None).unwrap();
+        // First with too few estimates announced for a grid (tree-only indices), then with
+        // enough (the grid built): the same rows bit for bit, and those of score_bop.
         let mut scorer = Scorer::new();
-        let split = scorer.split(&ds, "test").unwrap();
+        let split = scorer.split(&ds, "test", 1).unwrap();
         let built = scorer.indices_built();
         assert!(built > 0);
+        assert!(scorer.models.values().all(|m| !m.has_grid()));
         let rows = scorer.rows(&split, &ests).unwrap();
         // A second read of the split reuses every index and gives the same records.
-        assert_eq!(scorer.split(&ds, "test").unwrap(), split);
+        assert_eq!(scorer.split(&ds, "test", 0).unwrap(), split);
         assert_eq!(scorer.indices_built(), built);
+        assert_eq!(
+            scorer.split(&ds, "test", GRID_MIN_ESTIMATES).unwrap(),
+            split
+        );
+        assert_eq!(scorer.indices_built(), 2 * built);
+        assert!(scorer.models.values().all(|m| m.has_grid()));
+        assert_eq!(scorer.rows(&split, &ests).unwrap(), rows);
         for filter in [
             BinFilter::All,
             BinFilter::Visib([0.0, 0.5]),

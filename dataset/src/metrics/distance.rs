@@ -169,12 +169,25 @@ impl AddsIndex {
     /// is scaled to metres exactly rather than by an f32 `1e-3` (see
     /// [`crate::eval::metric_points`]).
     pub fn from_f64(dpoints: &[DVec3]) -> Result<Self, MetricsError> {
+        Self::from_f64_with(dpoints, true)
+    }
+
+    /// [`Self::from_f64`], with the nearest-neighbour grid only when `with_grid`: without it
+    /// every query goes to the k-d tree, which costs more per query but nothing to build (worth
+    /// it for an index that answers few queries). The points keep the same order, so every
+    /// error is the same bit for bit either way.
+    pub fn from_f64_with(dpoints: &[DVec3], with_grid: bool) -> Result<Self, MetricsError> {
         check_points(dpoints)?;
         let order = spatial_order(dpoints);
         let sorted = order.iter().map(|&i| dpoints[i]).collect();
         Ok(Self {
-            nn: NnIndex::new(sorted, true)?,
+            nn: NnIndex::new(sorted, with_grid)?,
         })
+    }
+
+    /// Whether queries can use the nearest-neighbour grid.
+    pub fn has_grid(&self) -> bool {
+        self.nn.has_grid()
     }
 
     /// The tree alone, for a single query (the grid would cost more than it saves).

@@ -133,6 +133,11 @@ impl NnIndex {
         Ok(index)
     }
 
+    /// Whether the candidate grid was built (queries inside it skip the tree).
+    pub(crate) fn has_grid(&self) -> bool {
+        self.grid.is_some()
+    }
+
     pub(crate) fn points(&self) -> &[DVec3] {
         &self.points
     }
