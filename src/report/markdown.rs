@@ -474,13 +474,7 @@ fn sweep_metric_table(s: &mut String, r: &StudyResults, sw: &Sweep, m: Metric, r
             sweep_plot_stem(&sw.name, m)
         );
     }
-    let mut header = "| bin | split | n |".to_string();
-    let mut rule = "|---|---|---:|".to_string();
-    for v in &r.variants {
-        let _ = write!(header, " {v} |");
-        rule.push_str("---|");
-    }
-    let _ = writeln!(s, "{header}\n{rule}");
+    bin_table_header(s, "n", &r.variants);
     for b in &sw.bins {
         let n = b.cells.first().map_or(0, |c| c.metrics.n);
         let mut row = format!("| {} | {} | {n} |", b.label, b.split);
@@ -516,13 +510,7 @@ fn bop19_table(s: &mut String, r: &StudyResults, sw: &Sweep) {
          The BOP Challenge 2019 protocol (`bico score --protocol bop19`, docs/scoring.md) on          the targets of each bin's instances (visible fraction >= 0.1); one target per image          and object. No interval: AR is not a mean over instances.
 "
     );
-    let mut header = "| bin | split | targets |".to_string();
-    let mut rule = "|---|---|---:|".to_string();
-    for v in &r.variants {
-        let _ = write!(header, " {v} |");
-        rule.push_str("---|");
-    }
-    let _ = writeln!(s, "{header}\n{rule}");
+    bin_table_header(s, "targets", &r.variants);
     let pct = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{:.1}", 100.0 * v));
     for b in &sw.bins {
         let targets = b
@@ -869,4 +857,16 @@ pub fn write_report(r: &StudyResults, report_dir: &Path) -> anyhow::Result<Repor
         .with_context(|| format!("writing {}", md.display()))?;
     files.markdown = PathBuf::from("report.md");
     Ok(files)
+}
+
+/// The header and rule of a per-bin table: `bin`, `split`, a right-aligned count column named
+/// `count`, then one column per variant.
+fn bin_table_header(s: &mut String, count: &str, variants: &[String]) {
+    let mut header = format!("| bin | split | {count} |");
+    let mut rule = "|---|---|---:|".to_string();
+    for v in variants {
+        let _ = write!(header, " {v} |");
+        rule.push_str("---|");
+    }
+    let _ = writeln!(s, "{header}\n{rule}");
 }
